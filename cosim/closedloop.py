@@ -1,0 +1,151 @@
+"""Closed-loop state-space models (continuous and sampled-data) and their frequency responses."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+from .gains import GainSet
+from .model import AvisModel
+
+__all__ = ["ClosedLoop", "closed_loop", "open_loop", "performance_channel",
+           "sampled_data_matrix", "freqresp", "decoupling_ratio", "step_response",
+           "time_scaled"]
+
+
+@dataclass(frozen=True)
+class ClosedLoop:
+    """Continuous closed loop with state ``[X; v]`` (18) or ``X`` (12, open loop).
+
+    ``dx/dt = A x + Br r + Bq q_b + Bv dq_b``, ``Y = Cy x``,
+    ``U = Cu x + Du_q q_b + Du_v dq_b``.
+    """
+
+    A: np.ndarray
+    Br: np.ndarray
+    Bq: np.ndarray
+    Bv: np.ndarray
+    Cy: np.ndarray
+    Cu: np.ndarray
+    Du_q: np.ndarray
+    Du_v: np.ndarray
+
+    def ground_ss(self):
+        """Proper realisation from ``q_b`` (with ``dq_b = s q_b``) to ``Y``.
+
+        ``(sI-A)^-1 (Bq + s Bv) = (sI-A)^-1 (Bq + A Bv) + Bv``, and ``Cy Bv = 0``.
+        """
+        return self.A, self.Bq + self.A @ self.Bv, self.Cy, self.Cy @ self.Bv
+
+
+def open_loop(model: AvisModel) -> ClosedLoop:
+    """The passive table (``U = 0``) in the same form."""
+    Bg = np.array(model.Bg)
+    z = np.zeros((6, 12))
+    return ClosedLoop(np.array(model.A), np.zeros((12, 6)), Bg[:, :6], Bg[:, 6:],
+                      np.array(model.C), z, np.zeros((6, 6)), np.zeros((6, 6)))
+
+
+def closed_loop(model: AvisModel, gains: GainSet, feedforward: bool = True) -> ClosedLoop:
+    """Plant with ``U = -F X + G v + Kff [q_b; dq_b]`` and ``dv/dt = r - Y``.
+
+    ``feedforward=False`` drops ``Kff`` (the controller is then Eq. 10).
+    """
+    A, B, C, Bg = (np.array(x) for x in (model.A, model.B, model.C, model.Bg))
+    F, G = gains.F, gains.G
+    Kff = gains.Kff if feedforward else np.zeros((6, 12))
+    Acl = np.block([[A - B @ F, B @ G], [-C, np.zeros((6, 6))]])
+    Br = np.vstack([np.zeros((12, 6)), np.eye(6)])
+    Bgc = np.vstack([Bg + B @ Kff, np.zeros((6, 12))])
+    Cy = np.hstack([C, np.zeros((6, 6))])
+    Cu = np.hstack([-F, G])
+    return ClosedLoop(Acl, Br, Bgc[:, :6], Bgc[:, 6:], Cy, Cu, Kff[:, :6], Kff[:, 6:])
+
+
+def performance_channel(model: AvisModel, gains: GainSet, effort_weight: float):
+    """Closed loop from the generalised disturbance ``e`` to ``z`` (the LMI's channel).
+
+    ``e`` is a ground-induced generalised force in units of the passive
+    stiffness, ``d = diag(K) e`` (so ``e`` reads as an equivalent ground
+    displacement per axis); ``z = [Y; rho diag(K)^-1 U]`` weighs the actuator
+    effort in the same units. Feedforward does not enter. Returns
+    ``(A, Bw, Cz)``.
+    """
+    Kd = np.diag(np.diag(model.K))
+    Kdi = np.diag(1.0 / np.diag(model.K))
+    cl = closed_loop(model, gains, feedforward=False)
+    Bw = np.vstack([np.array(model.B) @ Kd, np.zeros((6, 6))])
+    Cz = np.vstack([cl.Cy, effort_weight * Kdi @ cl.Cu])
+    return cl.A, Bw, Cz
+
+
+def time_scaled(A, B, C, T, omega_s):
+    """Realisation in scaled state ``T x`` and time ``omega_s t``; same H-inf norm."""
+    Ti = np.linalg.inv(T)
+    return T @ A @ Ti / omega_s, T @ B / omega_s, C @ Ti
+
+
+def sampled_data_matrix(model: AvisModel, gains: GainSet, h: float) -> np.ndarray:
+    """Transition matrix of the sampled-data loop at controller step ``h``.
+
+    The plant is discretised exactly with ``U`` held over the step; the
+    controller samples ``X`` at ``t_k`` and integrates ``v+ = v + h (r - Y)``
+    (forward Euler, as the controller FMU does).
+    """
+    A, B, C = (np.array(x) for x in (model.A, model.B, model.C))
+    n = A.shape[0]
+    S = np.zeros((n + 6, n + 6))
+    S[:n, :n], S[:n, n:] = A, B
+    E = expm(S * h)
+    Phi, Gam = E[:n, :n], E[:n, n:]
+    return np.block([[Phi - Gam @ gains.F, Gam @ gains.G], [-h * C, np.eye(6)]])
+
+
+def freqresp(A, B, C, D=None, freqs_hz=None, B1=None) -> np.ndarray:
+    """Frequency response ``C (jwI - A)^-1 (B + jw B1) + D``, shape (nf, ny, nu)."""
+    w = 2j * np.pi * np.asarray(freqs_hz, float)
+    n = A.shape[0]
+    rhs = B[None, :, :] + (0 if B1 is None else w[:, None, None] * B1[None, :, :])
+    X = np.linalg.solve(w[:, None, None] * np.eye(n)[None] - A[None], rhs)
+    H = C[None] @ X
+    if D is not None:
+        H = H + D[None]
+    return H
+
+
+def decoupling_ratio(H) -> tuple[float, float]:
+    """Worst ``max_{i!=j} |H_ij| / |H_jj|`` over frequency and input column ``j``.
+
+    Returns ``(ratio, frequency_index)``.
+    """
+    mag = np.abs(H)
+    diag = np.diagonal(mag, axis1=1, axis2=2)           # (nf, n)
+    off = mag.copy()
+    idx = np.arange(mag.shape[1])
+    off[:, idx, idx] = 0.0
+    ratio = off.max(axis=1) / diag                       # per column j
+    k = np.unravel_index(np.argmax(ratio), ratio.shape)
+    return float(ratio[k]), int(k[0])
+
+
+def step_response(A, B, C, t, u_of_t):
+    """Exact response for a piecewise-constant input sampled on grid ``t``.
+
+    ``u_of_t(t)`` returns the input (shape (nu,)) held on ``[t_k, t_{k+1})``;
+    ``t`` must be uniform. Returns ``Y`` with shape ``(len(t), ny)``.
+    """
+    t = np.asarray(t, float)
+    h = t[1] - t[0]
+    n, nu = B.shape
+    S = np.zeros((n + nu, n + nu))
+    S[:n, :n], S[:n, n:] = A, B
+    E = expm(S * h)
+    Phi, Gam = E[:n, :n], E[:n, n:]
+    x = np.zeros(n)
+    Y = np.empty((len(t), C.shape[0]))
+    for k, tk in enumerate(t):
+        Y[k] = C @ x
+        x = Phi @ x + Gam @ u_of_t(tk)
+    return Y

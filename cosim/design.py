@@ -1,0 +1,269 @@
+"""Offline LMI design of the noninteracting and ITS controllers, and their certification."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+
+import control
+import numpy as np
+
+from .closedloop import (
+    closed_loop,
+    decoupling_ratio,
+    freqresp,
+    performance_channel,
+    sampled_data_matrix,
+    time_scaled,
+)
+from .errors import CertificationError, ParameterError
+from .gains import GainSet
+from .lmi import PoleRegion, SolverOptions, hinf_analysis, hinf_state_feedback
+from .model import AvisModel
+from .noninteracting import decoupling_structure, ground_feedforward
+from .parameters import AXES
+from .presets import paper_its, paper_noninteracting
+
+__all__ = ["DesignSpec", "design_noninteracting", "design_its", "certify", "design_all",
+           "DECOUPLING_BAND_HZ"]
+
+#: Band over which decoupling figures are evaluated [Hz].
+DECOUPLING_BAND_HZ = (0.01, 1000.0)
+
+
+@dataclass(frozen=True)
+class DesignSpec:
+    """What the LMI designs optimise and must satisfy.
+
+    Parameters
+    ----------
+    region : PoleRegion
+        Closed-loop pole region (decay rate, disc, damping sector).
+    effort_weight : float
+        ``rho`` in ``z = [Y; rho diag(K)^-1 U]``.
+    solver : SolverOptions
+        cvxpy solver, tolerance and strictness margin.
+    controller_step : float
+        Sample time [s] at which the sampled-data loop must be stable.
+    """
+
+    region: PoleRegion = field(default_factory=PoleRegion)
+    effort_weight: float = 0.01
+    solver: SolverOptions = field(default_factory=SolverOptions)
+    controller_step: float = 1e-3
+
+    def __post_init__(self):
+        if not (np.isfinite(self.effort_weight) and self.effort_weight > 0):
+            raise ParameterError(
+                f"effort_weight must be positive, got {self.effort_weight!r}")
+        if not (np.isfinite(self.controller_step) and self.controller_step > 0):
+            raise ParameterError(
+                f"controller_step must be positive, got {self.controller_step!r}")
+
+    @property
+    def omega_s(self) -> float:
+        """Time scale of the unit-free LMI coordinates [rad/s]."""
+        return float(np.sqrt(self.region.alpha * self.region.omega_max))
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _state_scaling(n_axes: int, omega_s: float) -> np.ndarray:
+    """``diag(1 (q), 1/omega_s (dq), omega_s (v))``: positions, rates, integrals."""
+    return np.diag(np.concatenate([np.ones(n_axes), np.full(n_axes, 1 / omega_s),
+                                   np.full(n_axes, omega_s)]))
+
+
+def coupling_groups(model: AvisModel) -> list[np.ndarray]:
+    """Axes linked by off-diagonal stiffness or damping (connected components).
+
+    With the default geometry: ``{x, phi_y}``, ``{y, phi_x}``, ``{z}``, ``{phi_z}``.
+    """
+    link = (np.abs(np.asarray(model.K)) + np.abs(np.asarray(model.D))) > 0
+    groups, seen = [], set()
+    for start in range(6):
+        if start in seen:
+            continue
+        stack, comp = [start], set()
+        while stack:
+            i = stack.pop()
+            if i not in comp:
+                comp.add(i)
+                stack.extend(np.flatnonzero(link[i]).tolist())
+        seen |= comp
+        groups.append(np.array(sorted(comp)))
+    return groups
+
+
+def design_noninteracting(model: AvisModel, spec: DesignSpec = DesignSpec()) -> GainSet:
+    """Noninteracting gains: Eq. (18), (26) with ``F̄``, ``Ḡ`` from a structured LMI.
+
+    After ``F = Δ^-1 (A* + F̄ S_a)`` each output obeys
+    ``ddy_i = u_i + kappa_i e_i`` with ``u_i = -f_i0 y_i - f_i1 dy_i + g_i v_i``
+    and ``kappa_i = K_ii / M_ii``: six ``(y_i, dy_i, v_i)`` chains. The LMI has
+    ``Q`` and ``Z`` block-diagonal per axis (3x3 and 1x3 blocks, NOTES §2), so
+    the gains are diagonal and decoupling is exact by construction. The effort
+    output ``rho diag(K)^-1 U`` with ``U = K q + D dq + M u`` links the axes
+    that the springs couple, so the LMI splits into independent groups
+    (:func:`coupling_groups`); each group is solved for its own smallest
+    ``gamma``, which also minimises the overall ``gamma = max``.
+    """
+    st = decoupling_structure(model.A, model.B, model.C)
+    ws, rho = spec.omega_s, spec.effort_weight
+    K, D, Md = np.array(model.K), np.array(model.D), np.diag(model.M)
+    kappa = np.diag(K) / Md
+    chain = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 0.0], [-1.0, 0.0, 0.0]])
+    rows, gbar = [None] * 6, np.zeros(6)
+    gammas = {}
+    for grp in coupling_groups(model):
+        na = len(grp)
+        A = np.kron(np.eye(na), chain)
+        Bu = np.kron(np.eye(na), [[0.0], [1.0], [0.0]])
+        Bw = Bu * np.repeat(kappa[grp], 3)[:, None]
+        pos, vel = 3 * np.arange(na), 3 * np.arange(na) + 1
+        Cz = np.zeros((2 * na, 3 * na))
+        Cz[np.arange(na), pos] = 1.0
+        for r, i in enumerate(grp):
+            Cz[na + r, pos] = rho * K[i, grp] / K[i, i]
+            Cz[na + r, vel] = rho * D[i, grp] / K[i, i]
+        Dz = np.vstack([np.zeros((na, na)), rho * np.diag(Md[grp] / np.diag(K)[grp])])
+        T = np.kron(np.eye(na), np.diag([1.0, 1.0 / ws, ws]))
+        Su = ws ** 2
+        Ah, Bwh, Czh = time_scaled(A, Bw, Cz, T, ws)
+        blocks = [np.arange(3 * r, 3 * r + 3) for r in range(na)]
+        res = hinf_state_feedback(
+            Ah, T @ Bu * Su / ws, Bwh, Czh, Dz * Su, spec.region.scaled(ws), spec.solver,
+            q_blocks=blocks, z_blocks=[(np.array([r]), b) for r, b in enumerate(blocks)],
+            what=f"noninteracting LMI, axes {[AXES[i] for i in grp]}")
+        Kx = Su * res.K @ T                           # u = Kx xi, xi = (y, dy, v) per axis
+        for r, i in enumerate(grp):
+            k = Kx[r, 3 * r:3 * r + 3]
+            rows[i] = [-k[0], -k[1]]
+            gbar[i] = k[2]
+        gammas["+".join(AXES[i] for i in grp)] = res.gamma
+    F = st.F_from_Fbar(st.Fbar_from_blocks(rows))
+    G = st.G_from_Gbar(np.diag(gbar))
+    gs = GainSet("noninteracting", F, G, ground_feedforward(model),
+                 "LMI noninteracting design (Eq. 18, 26), LMI with Q and Z "
+                 "block-diagonal per axis; ground feedforward on")
+    gs.certificate["gamma_synthesis"] = float(max(gammas.values()))
+    gs.certificate["gamma_synthesis_per_group"] = {k: float(v) for k, v in gammas.items()}
+    return gs
+
+
+def design_its(model: AvisModel, spec: DesignSpec = DesignSpec(),
+               include_reference: bool = False) -> GainSet:
+    """ITS gains from LMI (34): full ``Q`` (18x18) and ``Z`` (6x18), same weights and region.
+
+    ``include_reference=True`` adds ``r`` to the disturbance ``d`` as the paper
+    does; integral action then fixes ``T_rY(0) = I``, so ``gamma >= 1``
+    (NOTES §2). It is there to show that fact, not for use.
+    """
+    ws, rho = spec.omega_s, spec.effort_weight
+    A, B, C = (np.array(x) for x in (model.A, model.B, model.C))
+    Kd = np.diag(np.diag(model.K))
+    Kdi = np.diag(1.0 / np.diag(model.K))
+    At = np.block([[A, np.zeros((12, 6))], [-C, np.zeros((6, 6))]])
+    Bt = np.vstack([B, np.zeros((6, 6))])
+    Bw = np.vstack([B @ Kd, np.zeros((6, 6))])
+    if include_reference:
+        Bw = np.hstack([Bw, np.vstack([np.zeros((12, 6)), np.eye(6)])])
+    Cz = np.vstack([np.hstack([C, np.zeros((6, 6))]), np.zeros((6, 18))])
+    Dz = np.vstack([np.zeros((6, 6)), rho * Kdi])
+    T = _state_scaling(6, ws)
+    Su = np.array(model.M) * ws ** 2                  # U = M ws^2 u_hat
+    Ah, Bwh, Czh = time_scaled(At, Bw, Cz, T, ws)
+    Buh = T @ Bt @ Su / ws
+    res = hinf_state_feedback(Ah, Buh, Bwh, Czh, Dz @ Su, spec.region.scaled(ws),
+                              spec.solver, what="ITS LMI (34)")
+    Kt = Su @ res.K @ T                               # U = Kt [X; v] = -F X + G v
+    gs = GainSet("its", -Kt[:, :12], Kt[:, 12:], np.zeros((6, 12)),
+                 "LMI integral-type servo (Eq. 33-34), full Q and Z, no feedforward")
+    gs.certificate["gamma_synthesis"] = res.gamma
+    return gs
+
+
+def _freqs(n=600):
+    return np.logspace(np.log10(DECOUPLING_BAND_HZ[0]), np.log10(DECOUPLING_BAND_HZ[1]), n)
+
+
+def certify(model: AvisModel, gains: GainSet, spec: DesignSpec = DesignSpec(),
+            lmi_design: bool = True, strict: bool = True) -> GainSet:
+    """Re-check a gain set independently and store the figures in ``gains.certificate``.
+
+    * closed-loop poles (eigenvalues of the 18-state loop) and pole-region test;
+    * ``hinf``: H-infinity norm of :func:`performance_channel` by python-control
+      (SLICOT ``ab13dd``), independent of any LMI;
+    * for LMI designs, ``gamma_bound`` from the bounded-real-lemma analysis LMI
+      on the rebuilt closed loop, which must be ``>= hinf`` and within 1 %;
+    * spectral radius of the sampled-data loop at ``spec.controller_step``;
+    * decoupling: worst off-diagonal/diagonal magnitude over 0.01-1000 Hz, for
+      ``r -> Y`` and ``q_b -> Y`` with and without feedforward.
+
+    With ``strict`` a failed check raises :class:`CertificationError`.
+    """
+    cl = closed_loop(model, gains)
+    poles = np.linalg.eigvals(cl.A)
+    poles = poles[np.lexsort((poles.imag, poles.real))]
+    stable = bool(np.all(poles.real < 0))
+    in_region = bool(np.all(spec.region.contains(poles)))
+    Ap, Bw, Cz = performance_channel(model, gains, spec.effort_weight)
+    hinf = float(control.norm(control.ss(Ap, Bw, Cz, 0), p="inf", method="slycot")) \
+        if stable else float("inf")
+    rho_sd = float(np.max(np.abs(np.linalg.eigvals(
+        sampled_data_matrix(model, gains, spec.controller_step)))))
+    f = _freqs()
+    H_r = freqresp(cl.A, cl.Br, cl.Cy, freqs_hz=f)
+    A0, B0, C0, D0 = cl.ground_ss()
+    H_g = freqresp(A0, B0, C0, D0, freqs_hz=f)
+    cl_nf = closed_loop(model, gains, feedforward=False)
+    H_gn = freqresp(*cl_nf.ground_ss()[:3], cl_nf.ground_ss()[3], freqs_hz=f)
+    cert = gains.certificate
+    cert.update({
+        "hinf": hinf,
+        "poles": [[float(p.real), float(p.imag)] for p in poles],
+        "stable": stable,
+        "in_pole_region": in_region,
+        "pole_region_margins": spec.region.margins(poles),
+        "controller_step": spec.controller_step,
+        "sampled_spectral_radius": rho_sd,
+        "decoupling_r_to_Y": decoupling_ratio(H_r)[0],
+        "decoupling_ground_to_Y_feedforward": decoupling_ratio(H_g)[0],
+        "decoupling_ground_to_Y_no_feedforward": decoupling_ratio(H_gn)[0],
+    })
+    problems = []
+    if not stable:
+        problems.append("closed loop unstable")
+    if rho_sd >= 1.0:
+        problems.append(f"sampled-data loop unstable at h = {spec.controller_step} "
+                        f"(spectral radius {rho_sd:.6f})")
+    if lmi_design and stable:
+        T = _state_scaling(6, spec.omega_s)
+        gb = hinf_analysis(*time_scaled(Ap, Bw, Cz, T, spec.omega_s), options=spec.solver,
+                           what=f"{gains.name}: bounded-real-lemma analysis")
+        gains.gamma_bound = gb
+        cert["gamma_bound_rel_gap"] = (gb - hinf) / hinf
+        if not in_region:
+            problems.append(f"poles outside the region: margins {cert['pole_region_margins']}")
+        if gb < hinf:
+            problems.append(f"LMI bound {gb:.9g} below the true norm {hinf:.9g}")
+        if gb > 1.01 * hinf:
+            problems.append(f"LMI bound {gb:.9g} more than 1 % above the true norm {hinf:.9g}")
+    if problems and strict:
+        raise CertificationError(f"gain set {gains.name!r} failed certification: "
+                                 + "; ".join(problems))
+    cert["certified"] = not problems
+    return gains
+
+
+def design_all(model: AvisModel | None = None, spec: DesignSpec = DesignSpec()):
+    """Design, certify and return the four gain sets and the wall time [s]."""
+    model = AvisModel() if model is None else model
+    t0 = time.perf_counter()
+    sets = [certify(model, design_noninteracting(model, spec), spec),
+            certify(model, design_its(model, spec), spec)]
+    elapsed = time.perf_counter() - t0
+    sets += [certify(model, paper_noninteracting(), spec, lmi_design=False),
+             certify(model, paper_its(), spec, lmi_design=False)]
+    return sets, elapsed

@@ -1,0 +1,120 @@
+"""Exact zero-order/first-order-hold discretisation of the plant and a plain-numpy plant stepper."""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+from .errors import ParameterError
+from .model import AvisModel
+
+__all__ = ["DiscretePlant", "PlantDiscretizer", "PlantStepper", "ground_state_matrices"]
+
+
+def ground_state_matrices(model: AvisModel):
+    """Plant in the coordinates ``z = [q; w]``, ``w = dq - M^-1 D q_b``.
+
+    Returns ``(A, Bf, E, Lw)`` with ``dz/dt = A z + Bf f + E q_b`` and
+    ``dq = w + Lw q_b``. In these coordinates ``dq_b`` does not appear, so a step
+    of ``q_b`` leaves ``z`` continuous and makes ``dq`` jump by ``Lw Δq_b``:
+    the damper impulse of NOTES §1 is transmitted exactly.
+    """
+    Lw = model.ground_velocity_gain
+    E = np.vstack([Lw, model.Minv @ model.K - Lw @ Lw])
+    return model.A, model.Ba_state, E, Lw
+
+
+@dataclass(frozen=True)
+class DiscretePlant:
+    """One step of length ``h``: ``z+ = Phi z + Gf f + Gq q_b + Gv v_b``."""
+
+    h: float
+    Phi: np.ndarray
+    Gf: np.ndarray
+    Gq: np.ndarray
+    Gv: np.ndarray
+
+
+class PlantDiscretizer:
+    """Exact discretisation over a step with forces held and ground motion ramped.
+
+    Over ``[t_k, t_k + h]`` the forces are constant and the ground follows
+    ``q_b(t) = q_b,k + v_b,k (t - t_k)``; the step map is the matrix exponential
+    of the augmented system ``[z, f, q_b, v_b]``, so it is exact for that input.
+
+    Results are cached per step size. A request within ``rtol`` of a cached
+    step reuses it: importers compute steps as differences of times, which
+    jitter in the last digits.
+    """
+
+    def __init__(self, model: AvisModel, rtol: float = 1e-9, maxsize: int = 8):
+        self.model = model
+        self.rtol = float(rtol)
+        self.maxsize = int(maxsize)
+        self.A, self.Bf, self.E, self.Lw = ground_state_matrices(model)
+        self._cache: OrderedDict[float, DiscretePlant] = OrderedDict()
+
+    def __call__(self, h: float) -> DiscretePlant:
+        h = float(h)
+        if not np.isfinite(h) or h <= 0.0:
+            raise ParameterError(f"step size h must be positive and finite, got {h!r}")
+        for key, value in self._cache.items():
+            if abs(h - key) <= self.rtol * key:
+                self._cache.move_to_end(key)
+                return value
+        value = self._compute(h)
+        self._cache[h] = value
+        if len(self._cache) > self.maxsize:
+            self._cache.popitem(last=False)
+        return value
+
+    def _compute(self, h: float) -> DiscretePlant:
+        n, nf = self.A.shape[0], self.Bf.shape[1]
+        N = n + nf + 12
+        S = np.zeros((N, N))
+        S[:n, :n] = self.A
+        S[:n, n:n + nf] = self.Bf
+        S[:n, n + nf:n + nf + 6] = self.E
+        S[n + nf:n + nf + 6, n + nf + 6:] = np.eye(6)
+        T = expm(S * h)
+        blocks = [T[:n, :n], T[:n, n:n + nf], T[:n, n + nf:n + nf + 6], T[:n, n + nf + 6:]]
+        for b in blocks:
+            b.setflags(write=False)
+        return DiscretePlant(h, *blocks)
+
+
+class PlantStepper:
+    """The plant as a discrete-time system with state ``z = [q; w]`` (plain numpy).
+
+    This is the numerical core of the plant FMU and of the monolithic
+    reference loops: both call :meth:`outputs` at a communication point and
+    :meth:`step` to advance.
+    """
+
+    def __init__(self, model: AvisModel, discretizer: PlantDiscretizer | None = None):
+        self.model = model
+        self.disc = PlantDiscretizer(model) if discretizer is None else discretizer
+        self.Lw = self.disc.Lw
+        self.R = np.array(model.R)
+        self.z = np.zeros(12)
+
+    def reset(self, q0=None, dq0=None, qb0=None):
+        """Set the initial pose, rate and ground pose (all default to zero)."""
+        q0 = np.zeros(6) if q0 is None else np.asarray(q0, float)
+        dq0 = np.zeros(6) if dq0 is None else np.asarray(dq0, float)
+        qb0 = np.zeros(6) if qb0 is None else np.asarray(qb0, float)
+        self.z = np.concatenate([q0, dq0 - self.Lw @ qb0])
+
+    def outputs(self, qb):
+        """Return ``(q, dq)`` at the current point for the current ground pose."""
+        q = self.z[:6]
+        return q.copy(), self.z[6:] + self.Lw @ np.asarray(qb, float)
+
+    def step(self, h, f, qb, vb):
+        """Advance by ``h`` with forces ``f`` held and ground ramp ``qb + vb t``."""
+        d = self.disc(h)
+        self.z = d.Phi @ self.z + d.Gf @ f + d.Gq @ qb + d.Gv @ vb
+        return self.z

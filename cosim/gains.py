@@ -1,0 +1,105 @@
+"""Gain sets (F, G, Kff) with their certificates, and their JSON form."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ParameterError
+
+__all__ = ["GainSet", "GAIN_SET_NAMES", "load_gains", "save_gains", "check_shape"]
+
+#: Names of the gain sets in ``gains.json``, in the order they are written.
+GAIN_SET_NAMES = ("noninteracting", "its", "paper-noninteracting", "paper-its")
+
+
+def check_shape(name: str, value, shape) -> np.ndarray:
+    """Return ``value`` as a finite float array of ``shape`` or raise ParameterError."""
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{name} must be a numeric array of shape {shape}, "
+                             f"got {type(value).__name__}") from None
+    if arr.shape != tuple(shape):
+        raise ParameterError(f"{name} must have shape {tuple(shape)}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        idx = tuple(int(i) for i in np.argwhere(~np.isfinite(arr))[0])
+        label = ",".join(str(i + 1) for i in idx)
+        raise ParameterError(f"{name}[{label}] must be finite, got {arr[idx]}")
+    return arr
+
+
+@dataclass
+class GainSet:
+    """Controller ``U = -F X + G v + Kff [q_b; dq_b]``, ``dv/dt = r - Y``.
+
+    Rows of ``F``, ``G`` and ``Kff`` are ``U = [f_x f_y f_z tau_x tau_y tau_z]``;
+    columns of ``F`` are ``X = [q; dq]``, of ``G`` the integrator states in the
+    order of ``Y``, of ``Kff`` the ground motion ``[q_b; dq_b]``.
+    """
+
+    name: str
+    F: np.ndarray
+    G: np.ndarray
+    Kff: np.ndarray
+    description: str = ""
+    gamma_bound: float | None = None
+    certificate: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.F = check_shape(f"{self.name}.F", self.F, (6, 12))
+        self.G = check_shape(f"{self.name}.G", self.G, (6, 6))
+        self.Kff = check_shape(f"{self.name}.Kff", self.Kff, (6, 12))
+
+    @property
+    def feedforward(self) -> bool:
+        return bool(np.any(self.Kff != 0))
+
+    def to_dict(self, parameters: dict | None = None) -> dict:
+        out = {"description": self.description,
+               "F": self.F.tolist(), "G": self.G.tolist(), "Kff": self.Kff.tolist(),
+               "ground_feedforward": self.feedforward,
+               "gamma_bound": self.gamma_bound}
+        out.update(self.certificate)
+        if parameters is not None:
+            out["model"] = parameters
+        return out
+
+    @classmethod
+    def from_dict(cls, name: str, data: dict) -> GainSet:
+        missing = [k for k in ("F", "G", "Kff") if k not in data]
+        if missing:
+            raise ParameterError(f"gain set {name!r} lacks {missing}")
+        cert = {k: v for k, v in data.items()
+                if k not in ("F", "G", "Kff", "description", "gamma_bound", "model",
+                             "ground_feedforward")}
+        return cls(name, data["F"], data["G"], data["Kff"], data.get("description", ""),
+                   data.get("gamma_bound"), cert)
+
+
+def save_gains(path, gain_sets, parameters: dict) -> Path:
+    """Write ``gains.json``: an object keyed by gain-set name.
+
+    Every entry carries the model parameters it was designed or certified for
+    under ``"model"``.
+    """
+    path = Path(path)
+    data = {g.name: g.to_dict(parameters) for g in gain_sets}
+    path.write_text(json.dumps(data, indent=1) + "\n")
+    return path
+
+
+def load_gains(path) -> dict[str, GainSet]:
+    """Read ``gains.json`` into ``{name: GainSet}``."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ParameterError(f"cannot read gains file {str(path)!r}: {exc}") from exc
+    if not isinstance(data, dict):
+        raise ParameterError(f"gains file {str(path)!r} must hold a JSON object keyed by "
+                             f"gain-set name, got {type(data).__name__}")
+    return {name: GainSet.from_dict(name, entry) for name, entry in data.items()}

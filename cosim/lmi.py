@@ -1,0 +1,203 @@
+"""LMI building blocks: H-infinity state feedback with a pole region, and the analysis LMI."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cvxpy as cp
+import numpy as np
+
+from .errors import DesignError, ParameterError
+
+__all__ = ["PoleRegion", "SolverOptions", "SynthesisResult", "hinf_state_feedback",
+           "hinf_analysis", "pole_region_lmis", "solve"]
+
+
+@dataclass(frozen=True)
+class PoleRegion:
+    """LMI region of the s-plane (Chilali & Gahinet 1996).
+
+    Poles satisfy ``Re s <= -alpha``, ``|s| <= omega_max`` and damping
+    ``>= zeta_min`` (a sector about the negative real axis). Units rad/s.
+    """
+
+    alpha: float = 15.0
+    omega_max: float = 800.0
+    zeta_min: float = 0.7
+
+    def __post_init__(self):
+        for name in ("alpha", "omega_max"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ParameterError(f"PoleRegion.{name} must be positive, got {v!r}")
+        if not self.omega_max > self.alpha:
+            raise ParameterError(
+                f"PoleRegion.omega_max ({self.omega_max!r}) must exceed alpha ({self.alpha!r})")
+        if not 0.0 <= self.zeta_min < 1.0:
+            raise ParameterError(
+                f"PoleRegion.zeta_min must be in [0, 1), got {self.zeta_min!r}")
+
+    def scaled(self, omega_s: float) -> PoleRegion:
+        """The same region in time scaled by ``omega_s`` (``s -> s / omega_s``)."""
+        return PoleRegion(self.alpha / omega_s, self.omega_max / omega_s, self.zeta_min)
+
+    def contains(self, poles, tol: float = 1e-6) -> np.ndarray:
+        """Boolean per pole; ``tol`` is relative to ``omega_max``."""
+        p = np.asarray(poles, complex)
+        slack = tol * self.omega_max
+        ok = p.real <= -self.alpha + slack
+        ok &= np.abs(p) <= self.omega_max + slack
+        ok &= -p.real >= self.zeta_min * np.abs(p) - slack
+        return ok
+
+    def margins(self, poles) -> dict:
+        """Distance of the worst pole to each boundary (positive inside)."""
+        p = np.asarray(poles, complex)
+        return {"alpha": float(np.min(-p.real - self.alpha)),
+                "omega_max": float(np.min(self.omega_max - np.abs(p))),
+                "zeta_min": float(np.min(-p.real / np.abs(p) - self.zeta_min))}
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """cvxpy solver and tolerances; ``margin`` is the LMI strictness margin.
+
+    ``margin`` must exceed the solver's feasibility tolerance, so that a
+    matrix the solver reports as ``<= -margin I`` is negative definite in
+    exact arithmetic too.
+    """
+
+    solver: str = "CLARABEL"
+    tol: float = 1e-9
+    margin: float = 1e-7
+    max_iters: int = 500
+
+    def __post_init__(self):
+        if self.solver not in ("CLARABEL", "SCS"):
+            raise ParameterError(f"solver must be 'CLARABEL' or 'SCS', got {self.solver!r}")
+        if not self.margin > self.tol:
+            raise ParameterError(
+                f"margin ({self.margin!r}) must exceed the solver tolerance ({self.tol!r})")
+
+    def kwargs(self) -> dict:
+        if self.solver == "CLARABEL":
+            return {"tol_gap_abs": self.tol, "tol_gap_rel": self.tol, "tol_feas": self.tol,
+                    "max_iter": self.max_iters}
+        return {"eps_abs": self.tol, "eps_rel": self.tol, "max_iters": 100 * self.max_iters}
+
+
+def _sym(X):
+    return (X + X.T) / 2
+
+
+def solve(problem: cp.Problem, options: SolverOptions, what: str, relax: str) -> None:
+    """Solve ``problem``; raise :class:`DesignError` unless the status is optimal."""
+    try:
+        problem.solve(solver=options.solver, **options.kwargs())
+    except cp.error.SolverError as exc:
+        raise DesignError(f"{what}: solver {options.solver} failed ({exc}); {relax}") from exc
+    if problem.status != cp.OPTIMAL:
+        raise DesignError(f"{what}: solver {options.solver} returned status "
+                          f"{problem.status!r}, not 'optimal'; {relax}")
+
+
+def pole_region_lmis(Mq, Q, region: PoleRegion, eps: float) -> list:
+    """Constraints placing the eigenvalues of ``Mq Q^-1`` in ``region``.
+
+    ``Mq`` is ``A Q + B Z`` (an affine cvxpy expression), ``Q`` the Lyapunov
+    variable.
+    """
+    n = Q.shape[0]
+    I1, I2 = np.eye(n), np.eye(2 * n)
+    theta = np.arccos(region.zeta_min)
+    s, c = np.sin(theta), np.cos(theta)
+    H = Mq + Mq.T
+    S = Mq - Mq.T
+    cons = [H + 2 * region.alpha * Q << -eps * I1,
+            _sym(cp.bmat([[-region.omega_max * Q, Mq], [Mq.T, -region.omega_max * Q]]))
+            << -eps * I2]
+    if region.zeta_min > 0:
+        cons.append(_sym(cp.bmat([[s * H, c * S], [-c * S, s * H]])) << -eps * I2)
+    return cons
+
+
+@dataclass(frozen=True)
+class SynthesisResult:
+    K: np.ndarray
+    gamma: float
+    Q: np.ndarray
+    status: str
+
+
+def hinf_state_feedback(A, Bu, Bw, Cz, Dz, region: PoleRegion,
+                        options: SolverOptions = SolverOptions(),
+                        q_blocks=None, z_blocks=None, what="H-infinity synthesis"):
+    """State feedback ``u = K x`` minimising the bound ``gamma`` on ``|Tzw|_inf``.
+
+    Solves, in ``Q = Q' > 0`` and ``Z = K Q``::
+
+        [[A Q + Q A' + Bu Z + Z' Bu' + Bw Bw',  (Cz Q + Dz Z)'],
+         [Cz Q + Dz Z,                          -gamma^2 I   ]]  <= -margin I
+
+    together with the pole-region LMIs on the same ``Q``. Optional
+    ``q_blocks``/``z_blocks`` (lists of index arrays) restrict ``Q`` and ``Z``
+    to be block-diagonal.
+    """
+    A, Bu, Bw, Cz, Dz = (np.asarray(x, float) for x in (A, Bu, Bw, Cz, Dz))
+    n, m = Bu.shape
+    nz = Cz.shape[0]
+    eps = options.margin
+    if q_blocks is None:
+        Q = cp.Variable((n, n), symmetric=True)
+        Z = cp.Variable((m, n))
+        cons = []
+    else:
+        Q = cp.Variable((n, n), symmetric=True)
+        Z = cp.Variable((m, n))
+        maskQ = np.zeros((n, n), bool)
+        for blk in q_blocks:
+            maskQ[np.ix_(blk, blk)] = True
+        maskZ = np.zeros((m, n), bool)
+        for rows, cols in z_blocks:
+            maskZ[np.ix_(rows, cols)] = True
+        cons = [Q[~maskQ] == 0] if (~maskQ).any() else []
+        if (~maskZ).any():
+            cons.append(Z[~maskZ] == 0)
+    mu = cp.Variable(nonneg=True)
+    Mq = A @ Q + Bu @ Z
+    CzQ = Cz @ Q + Dz @ Z
+    brl = cp.bmat([[Mq + Mq.T + Bw @ Bw.T, CzQ.T], [CzQ, -mu * np.eye(nz)]])
+    cons += [Q >> eps * np.eye(n), _sym(brl) << -eps * np.eye(n + nz)]
+    cons += pole_region_lmis(Mq, Q, region, eps)
+    prob = cp.Problem(cp.Minimize(mu), cons)
+    solve(prob, options, what,
+          "relax the pole region (smaller alpha, larger omega_max, smaller zeta_min) "
+          "or raise the effort weight")
+    Qv, Zv = Q.value, Z.value
+    K = np.linalg.solve(Qv.T, Zv.T).T
+    return SynthesisResult(K, float(np.sqrt(mu.value)), Qv, prob.status)
+
+
+def hinf_analysis(A, B, C, D=None, options: SolverOptions = SolverOptions(),
+                  what="H-infinity analysis") -> float:
+    """Bounded-real-lemma bound on ``|C (sI - A)^-1 B + D|_inf`` (A stable).
+
+    Minimises ``gamma`` over ``P = P' > 0`` with::
+
+        [[A'P + P A, P B, C'], [B'P, -gamma I, D'], [C, D, -gamma I]] <= -margin I
+
+    The strictness margin makes the result an upper bound.
+    """
+    A, B, C = (np.asarray(x, float) for x in (A, B, C))
+    n, nw, nz = A.shape[0], B.shape[1], C.shape[0]
+    D = np.zeros((nz, nw)) if D is None else np.asarray(D, float)
+    eps = options.margin
+    P = cp.Variable((n, n), symmetric=True)
+    g = cp.Variable(nonneg=True)
+    lmi = cp.bmat([[A.T @ P + P @ A, P @ B, C.T],
+                   [B.T @ P, -g * np.eye(nw), D.T],
+                   [C, D, -g * np.eye(nz)]])
+    prob = cp.Problem(cp.Minimize(g), [P >> eps * np.eye(n),
+                                       _sym(lmi) << -eps * np.eye(n + nw + nz)])
+    solve(prob, options, what, "check that the closed loop is stable and well scaled")
+    return float(g.value)

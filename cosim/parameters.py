@@ -1,0 +1,202 @@
+"""Physical parameters of the 6-DoF vibration isolation table (paper Table 1)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import ParameterError
+
+__all__ = ["AvisParameters", "AXES", "ACTUATORS", "SENSORS_D", "SENSORS_S"]
+
+#: Generalised coordinates of the top plate, in the order of ``q``.
+AXES = ("x", "y", "z", "phi_x", "phi_y", "phi_z")
+#: Actuator names, in the order of ``f`` (paper Eq. 4).
+ACTUATORS = ("f_x1", "f_x2", "f_y1", "f_y2", "f_z1", "f_z2", "f_z3", "f_z4")
+#: Displacement sensor names (NOTES §4).
+SENSORS_D = ("d_x1", "d_x2", "d_y1", "d_y2", "d_z1", "d_z2", "d_z3", "d_z4")
+#: Velocity sensor names (NOTES §4).
+SENSORS_S = ("s_x1", "s_x2", "s_y1", "s_y2", "s_z1", "s_z2", "s_z3", "s_z4")
+
+_SCALARS_POSITIVE = ("m", "Jxx", "Jyy", "Jzz")
+_SCALARS_GEOMETRY = ("a", "b", "c", "l_xy", "l_xz", "l_yx", "l_yz", "l_zx", "l_zy")
+_SENSOR_FIELDS = ("L_xy", "L_xz", "L_yx", "L_yz", "L_zx", "L_zy")
+
+
+def _spring_default(value: float) -> np.ndarray:
+    return np.full((4, 3), value)
+
+
+@dataclass(frozen=True, eq=False)
+class AvisParameters:
+    """Parameters of the table, with the defaults of the paper's Table 1.
+
+    All lengths are distances from the top plate's centre of mass, in metres.
+    Springs sit at ``(±a, ±b, -c)`` in the order (a,-b), (a,b), (-a,b), (-a,-b)
+    (NOTES §1).
+
+    Parameters
+    ----------
+    m : float
+        Sprung mass [kg].
+    Jxx, Jyy, Jzz : float
+        Principal moments of inertia about the centre of mass [kg m^2].
+    a, b, c : float
+        Spring attachment offsets along x, y and (downwards) z [m].
+    spring_stiffness : array_like, shape (4, 3)
+        Stiffness ``(k_x, k_y, k_z)`` of each of the four springs [N/m].
+        Default 14180 N/m for every entry (the text's reading, NOTES §1).
+    spring_damping : array_like, shape (4, 3)
+        Damping ``(c_x, c_y, c_z)`` of each spring [N s/m]. Default 100.
+    l_xy, l_xz : float
+        x actuators sit at ``y = ∓l_xy``, ``z = -(c + l_xz)`` [m].
+    l_yx, l_yz : float
+        y actuators sit at ``x = ±l_yx``, ``z = -(c + l_yz)`` [m]. Table 1
+        prints ``l_yx`` as ``l_xx`` (NOTES §1).
+    l_zx, l_zy : float
+        z actuators sit at ``(±l_zx, ±l_zy)`` in the order z1..z4 of NOTES §1.
+    L_xy, L_xz, L_yx, L_yz, L_zx, L_zy : float or None
+        Sensor offsets in the same convention as the actuators, except that the
+        ``z`` offsets are measured from the centre of mass (``L_xz = c + l_xz``
+        when the sensor sits at its actuator). ``None`` places the sensor at its
+        actuator, the default (the paper gives no values).
+    """
+
+    m: float = 288.0
+    Jxx: float = 34.8
+    Jyy: float = 15.6
+    Jzz: float = 49.92
+    a: float = 0.4
+    b: float = 0.6
+    c: float = 0.2
+    spring_stiffness: np.ndarray = field(default_factory=lambda: _spring_default(14180.0))
+    spring_damping: np.ndarray = field(default_factory=lambda: _spring_default(100.0))
+    l_xy: float = 0.53
+    l_xz: float = 0.015
+    l_yx: float = 0.29
+    l_yz: float = 0.015
+    l_zx: float = 0.37
+    l_zy: float = 0.53
+    L_xy: float | None = None
+    L_xz: float | None = None
+    L_yx: float | None = None
+    L_yz: float | None = None
+    L_zx: float | None = None
+    L_zy: float | None = None
+
+    def __post_init__(self):
+        for name in _SCALARS_POSITIVE + _SCALARS_GEOMETRY:
+            value = getattr(self, name)
+            try:
+                value = float(value)
+            except (TypeError, ValueError):
+                raise ParameterError(
+                    f"parameter {name!r} must be a real number, got {value!r}") from None
+            if not np.isfinite(value):
+                raise ParameterError(f"parameter {name!r} must be finite, got {value!r}")
+            if name in _SCALARS_POSITIVE and value <= 0.0:
+                raise ParameterError(
+                    f"parameter {name!r} must be positive, got {value!r}")
+            if name in _SCALARS_GEOMETRY and value < 0.0:
+                raise ParameterError(
+                    f"parameter {name!r} is a distance and must be >= 0, got {value!r}")
+            object.__setattr__(self, name, value)
+        defaults = {"L_xy": self.l_xy, "L_xz": self.c + self.l_xz, "L_yx": self.l_yx,
+                    "L_yz": self.c + self.l_yz, "L_zx": self.l_zx, "L_zy": self.l_zy}
+        for name in _SENSOR_FIELDS:
+            value = getattr(self, name)
+            value = defaults[name] if value is None else value
+            try:
+                value = float(value)
+            except (TypeError, ValueError):
+                raise ParameterError(
+                    f"parameter {name!r} must be a real number or None, got {value!r}") from None
+            if not np.isfinite(value):
+                raise ParameterError(f"parameter {name!r} must be finite, got {value!r}")
+            object.__setattr__(self, name, value)
+        for name, positive in (("spring_stiffness", True), ("spring_damping", False)):
+            arr = np.array(getattr(self, name), dtype=float)
+            if arr.ndim == 0:
+                arr = np.full((4, 3), float(arr))
+            if arr.shape != (4, 3):
+                raise ParameterError(
+                    f"parameter {name!r} must have shape (4, 3) (springs x axes), "
+                    f"got shape {arr.shape}")
+            if not np.all(np.isfinite(arr)):
+                raise ParameterError(f"parameter {name!r} must be finite, got {arr.tolist()}")
+            bad = arr <= 0.0 if positive else arr < 0.0
+            if np.any(bad):
+                i, j = np.argwhere(bad)[0]
+                need = "positive" if positive else ">= 0"
+                raise ParameterError(
+                    f"parameter {name}[{i + 1},{j + 1}] must be {need}, got {arr[i, j]!r}")
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+
+    # --- geometry -------------------------------------------------------------------
+    @property
+    def spring_positions(self) -> np.ndarray:
+        """Spring attachment points, shape (4, 3) [m]."""
+        a, b, c = self.a, self.b, self.c
+        return np.array([[a, -b, -c], [a, b, -c], [-a, b, -c], [-a, -b, -c]])
+
+    @property
+    def actuator_directions(self) -> np.ndarray:
+        """Unit line of action of each actuator, shape (8, 3)."""
+        return np.repeat(np.eye(3), [2, 2, 4], axis=0)
+
+    @property
+    def actuator_positions(self) -> np.ndarray:
+        """A point on each actuator's line of action, shape (8, 3) [m]."""
+        zx, zy = self.l_zx, self.l_zy
+        dz_x, dz_y = -(self.c + self.l_xz), -(self.c + self.l_yz)
+        return np.array([
+            [0.0, -self.l_xy, dz_x], [0.0, self.l_xy, dz_x],
+            [self.l_yx, 0.0, dz_y], [-self.l_yx, 0.0, dz_y],
+            [zx, -zy, 0.0], [zx, zy, 0.0], [-zx, zy, 0.0], [-zx, -zy, 0.0]])
+
+    @property
+    def sensor_positions(self) -> np.ndarray:
+        """A point on each sensor's measuring axis, shape (8, 3) [m] (Eq. A4)."""
+        zx, zy = self.L_zx, self.L_zy
+        return np.array([
+            [0.0, -self.L_xy, -self.L_xz], [0.0, self.L_xy, -self.L_xz],
+            [self.L_yx, 0.0, -self.L_yz], [-self.L_yx, 0.0, -self.L_yz],
+            [zx, -zy, 0.0], [zx, zy, 0.0], [-zx, zy, 0.0], [-zx, -zy, 0.0]])
+
+    # --- conversion -----------------------------------------------------------------
+    def replace(self, **changes) -> AvisParameters:
+        """Return a copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        """Plain-JSON dictionary, with the sensor offsets resolved."""
+        out = {}
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            out[f.name] = value.tolist() if isinstance(value, np.ndarray) else value
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict) -> AvisParameters:
+        """Inverse of :meth:`to_dict`; unknown keys raise :class:`ParameterError`."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ParameterError(
+                f"unknown parameter(s) {unknown}; expected a subset of {sorted(names)}")
+        return cls(**data)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2)
+
+    def __eq__(self, other):
+        if not isinstance(other, AvisParameters):
+            return NotImplemented
+        return all(np.array_equal(getattr(self, f.name), getattr(other, f.name))
+                   for f in dataclasses.fields(self))
+
+    __hash__ = None

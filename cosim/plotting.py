@@ -1,0 +1,118 @@
+"""Matplotlib figures: Bode grids of Fig. 3 and 5, and the time response of Fig. 4."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .parameters import AXES  # noqa: E402
+
+__all__ = ["STYLES", "bode_grid", "step_figure"]
+
+#: One line style per controller, used in every figure.
+STYLES = {
+    "uncontrolled": dict(color="0.45", ls="--", lw=1.2, label="uncontrolled"),
+    "its": dict(color="tab:red", ls=":", lw=1.8, label="LMI ITS"),
+    "noninteracting": dict(color="tab:blue", ls="-", lw=1.4, label="LMI noninteracting"),
+    "paper-its": dict(color="tab:orange", ls="-.", lw=1.2, label="paper ITS (35)"),
+    "paper-noninteracting": dict(color="tab:green", ls="-", lw=1.0,
+                                 label="paper noninteracting (32)"),
+    "ground": dict(color="k", ls=(0, (6, 2, 1, 2)), lw=1.0, label="bottom plate"),
+}
+
+_UNIT = {a: ("m" if i < 3 else "rad") for i, a in enumerate(AXES)}
+_TEX = {"x": "x", "y": "y", "z": "z", "phi_x": r"\varphi_x", "phi_y": r"\varphi_y",
+        "phi_z": r"\varphi_z"}
+
+
+def _db(H):
+    with np.errstate(divide="ignore"):
+        return 20 * np.log10(np.maximum(np.abs(H), 1e-300))
+
+
+def bode_grid(freqs_hz, responses: dict, path, title: str, input_names, floor_db=-200.0):
+    """6x6 grid of Bode magnitudes; ``responses[name]`` has shape ``(nf, 6, 6)``.
+
+    Row ``i`` is output ``Y_i``, column ``j`` input ``j``. Magnitudes below
+    ``floor_db`` (structural zeros) are clipped so the axes stay readable.
+    """
+    fig, axes = plt.subplots(6, 6, figsize=(17, 13), sharex=True)
+    for name, H in responses.items():
+        mag = np.maximum(_db(H), floor_db)
+        for i in range(6):
+            for j in range(6):
+                axes[i, j].semilogx(freqs_hz, mag[:, i, j], **STYLES[name])
+    for i in range(6):
+        for j in range(6):
+            ax = axes[i, j]
+            ax.grid(True, which="both", lw=0.3)
+            if i == 0:
+                ax.set_title(f"from ${input_names[j]}$", fontsize=10)
+            if j == 0:
+                ax.set_ylabel(f"${_TEX[AXES[i]]}$ [dB]", fontsize=10)
+            if i == 5:
+                ax.set_xlabel("frequency [Hz]")
+            ax.tick_params(labelsize=7)
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="upper center", ncol=len(labels), fontsize=10,
+               bbox_to_anchor=(0.5, 0.985))
+    fig.suptitle(title, y=0.998, fontsize=12)
+    fig.tight_layout(rect=(0, 0, 1, 0.965))
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def step_figure(t, ground, responses: dict, path, title: str, zoom=("its", "noninteracting"),
+                own_window: float = 1.0):
+    """Fig. 4 layout: pose vs time, all controllers (left) and a zoom on the
+    cross-axis motion of ``zoom`` controllers (right).
+
+    ``ground`` and ``responses[name]`` have shape ``(len(t), 6)``.
+    """
+    fig, axes = plt.subplots(6, 2, figsize=(14, 13), sharex=True)
+    for i, axis in enumerate(AXES):
+        unit = _UNIT[axis]
+        left, right = axes[i]
+        left.plot(t, ground[:, i], **STYLES["ground"])
+        for name, Y in responses.items():
+            left.plot(t, Y[:, i], **STYLES[name])
+        left.set_ylabel(f"${_TEX[axis]}$ [{unit}]")
+        # zoom on cross-axis motion: hide the second after each own-axis step
+        own = np.zeros(t.size, bool)
+        for k in np.flatnonzero(np.diff(ground[:, i]) != 0) + 1:
+            own |= (t >= t[k]) & (t < t[k] + own_window)
+        lim = 0.0
+        for name in zoom:
+            if name in responses:
+                right.plot(t, responses[name][:, i], **STYLES[name])
+                lim = max(lim, float(np.max(np.abs(responses[name][~own, i]), initial=0.0)))
+        if lim > 0:
+            right.set_ylim(-1.3 * lim, 1.3 * lim)
+        right.set_ylabel(f"${_TEX[axis]}$ [{unit}] (zoom)")
+        for ax in (left, right):
+            ax.grid(True, lw=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
+    axes[0, 0].set_title("(a) uncontrolled vs controlled")
+    axes[0, 1].set_title("(b) cross-axis motion, zoomed")
+    handles, labels = [], []
+    for ax in axes[0]:
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            if lab not in labels:
+                handles.append(h)
+                labels.append(lab)
+    fig.legend(handles, labels, loc="upper center", ncol=len(labels), fontsize=10,
+               bbox_to_anchor=(0.5, 0.985))
+    fig.suptitle(title, y=0.998, fontsize=12)
+    fig.tight_layout(rect=(0, 0, 1, 0.965))
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
