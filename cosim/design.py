@@ -42,7 +42,10 @@ class DesignSpec:
     effort_weight : float
         ``rho`` in ``z = [Y; rho diag(K)^-1 U]``.
     solver : SolverOptions
-        cvxpy solver, tolerance and strictness margin.
+        cvxpy solver, tolerance and strictness margin of the synthesis LMIs.
+    certify_solver : SolverOptions
+        Solver of the analysis LMI behind ``gamma_bound``; Clarabel by default
+        whatever the synthesis used, since the 1 % test needs its accuracy.
     controller_step : float
         Sample time [s] at which the sampled-data loop must be stable.
     """
@@ -51,6 +54,7 @@ class DesignSpec:
     effort_weight: float = 0.01
     solver: SolverOptions = field(default_factory=SolverOptions)
     controller_step: float = 1e-3
+    certify_solver: SolverOptions = field(default_factory=SolverOptions)
 
     def __post_init__(self):
         if not (np.isfinite(self.effort_weight) and self.effort_weight > 0):
@@ -209,7 +213,8 @@ def certify(model: AvisModel, gains: GainSet, spec: DesignSpec = DesignSpec(),
     stable = bool(np.all(poles.real < 0))
     in_region = bool(np.all(spec.region.contains(poles)))
     Ap, Bw, Cz = performance_channel(model, gains, spec.effort_weight)
-    hinf = float(control.norm(control.ss(Ap, Bw, Cz, 0), p="inf", method="slycot")) \
+    hinf = float(control.norm(control.ss(Ap, Bw, Cz, 0), p="inf", tol=1e-10,
+                                method="slycot")) \
         if stable else float("inf")
     rho_sd = float(np.max(np.abs(np.linalg.eigvals(
         sampled_data_matrix(model, gains, spec.controller_step)))))
@@ -240,7 +245,8 @@ def certify(model: AvisModel, gains: GainSet, spec: DesignSpec = DesignSpec(),
                         f"(spectral radius {rho_sd:.6f})")
     if lmi_design and stable:
         T = _state_scaling(6, spec.omega_s)
-        gb = hinf_analysis(*time_scaled(Ap, Bw, Cz, T, spec.omega_s), options=spec.solver,
+        gb = hinf_analysis(*time_scaled(Ap, Bw, Cz, T, spec.omega_s),
+                           options=spec.certify_solver,
                            what=f"{gains.name}: bounded-real-lemma analysis")
         gains.gamma_bound = gb
         cert["gamma_bound_rel_gap"] = (gb - hinf) / hinf

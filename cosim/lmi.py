@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import cvxpy as cp
@@ -58,23 +59,32 @@ class PoleRegion:
                 "zeta_min": float(np.min(-p.real / np.abs(p) - self.zeta_min))}
 
 
+_DEFAULT_TOL = {"CLARABEL": 1e-9, "SCS": 1e-6}
+
+
 @dataclass(frozen=True)
 class SolverOptions:
     """cvxpy solver and tolerances; ``margin`` is the LMI strictness margin.
 
     ``margin`` must exceed the solver's feasibility tolerance, so that a
     matrix the solver reports as ``<= -margin I`` is negative definite in
-    exact arithmetic too.
+    exact arithmetic too. ``None`` picks per-solver defaults: tolerance 1e-9
+    for Clarabel and 1e-6 for SCS (a first-order method, inaccurate below
+    that here), margin 100 times the tolerance.
     """
 
     solver: str = "CLARABEL"
-    tol: float = 1e-9
-    margin: float = 1e-7
+    tol: float | None = None
+    margin: float | None = None
     max_iters: int = 500
 
     def __post_init__(self):
-        if self.solver not in ("CLARABEL", "SCS"):
+        if self.solver not in _DEFAULT_TOL:
             raise ParameterError(f"solver must be 'CLARABEL' or 'SCS', got {self.solver!r}")
+        if self.tol is None:
+            object.__setattr__(self, "tol", _DEFAULT_TOL[self.solver])
+        if self.margin is None:
+            object.__setattr__(self, "margin", 100 * self.tol)
         if not self.margin > self.tol:
             raise ParameterError(
                 f"margin ({self.margin!r}) must exceed the solver tolerance ({self.tol!r})")
@@ -83,7 +93,7 @@ class SolverOptions:
         if self.solver == "CLARABEL":
             return {"tol_gap_abs": self.tol, "tol_gap_rel": self.tol, "tol_feas": self.tol,
                     "max_iter": self.max_iters}
-        return {"eps_abs": self.tol, "eps_rel": self.tol, "max_iters": 100 * self.max_iters}
+        return {"eps_abs": self.tol, "eps_rel": self.tol, "max_iters": 20 * self.max_iters}
 
 
 def _sym(X):
@@ -93,7 +103,10 @@ def _sym(X):
 def solve(problem: cp.Problem, options: SolverOptions, what: str, relax: str) -> None:
     """Solve ``problem``; raise :class:`DesignError` unless the status is optimal."""
     try:
-        problem.solve(solver=options.solver, **options.kwargs())
+        with warnings.catch_warnings():
+            # an inaccurate solution is reported through the status check below
+            warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+            problem.solve(solver=options.solver, **options.kwargs())
     except cp.error.SolverError as exc:
         raise DesignError(f"{what}: solver {options.solver} failed ({exc}); {relax}") from exc
     if problem.status != cp.OPTIMAL:

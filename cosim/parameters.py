@@ -132,7 +132,7 @@ class AvisParameters:
                 i, j = np.argwhere(bad)[0]
                 need = "positive" if positive else ">= 0"
                 raise ParameterError(
-                    f"parameter {name}[{i + 1},{j + 1}] must be {need}, got {arr[i, j]!r}")
+                    f"parameter {name}[{i + 1},{j + 1}] must be {need}, got {float(arr[i, j])!r}")
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
 

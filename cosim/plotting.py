@@ -35,13 +35,14 @@ def _db(H):
         return 20 * np.log10(np.maximum(np.abs(H), 1e-300))
 
 
-def bode_grid(freqs_hz, responses: dict, path, title: str, input_names, floor_db=-200.0):
+def bode_grid(freqs_hz, responses: dict, path, title: str, input_names, floor_db=-150.0,
+              top_db=30.0):
     """6x6 grid of Bode magnitudes; ``responses[name]`` has shape ``(nf, 6, 6)``.
 
     Row ``i`` is output ``Y_i``, column ``j`` input ``j``. Magnitudes below
-    ``floor_db`` (structural zeros) are clipped so the axes stay readable.
+    ``floor_db`` (structural zeros, decoupled channels) are drawn at the floor.
     """
-    fig, axes = plt.subplots(6, 6, figsize=(17, 13), sharex=True)
+    fig, axes = plt.subplots(6, 6, figsize=(17, 13), sharex=True, sharey=True)
     for name, H in responses.items():
         mag = np.maximum(_db(H), floor_db)
         for i in range(6):
@@ -51,6 +52,7 @@ def bode_grid(freqs_hz, responses: dict, path, title: str, input_names, floor_db
         for j in range(6):
             ax = axes[i, j]
             ax.grid(True, which="both", lw=0.3)
+            ax.set_ylim(floor_db - 5, top_db)
             if i == 0:
                 ax.set_title(f"from ${input_names[j]}$", fontsize=10)
             if j == 0:
