@@ -43,7 +43,8 @@ def test_bad_scalar_rejected(name, value, match):
 def test_bad_spring_arrays_rejected():
     k = np.full((4, 3), 14180.0)
     k[2, 1] = -5.0
-    with pytest.raises(ParameterError, match=r"spring_stiffness\[3,2\] must be positive, got -5\.0"):
+    with pytest.raises(ParameterError,
+                       match=r"spring_stiffness\[3,2\] must be positive, got -5\.0"):
         AvisParameters(spring_stiffness=k)
     with pytest.raises(ParameterError,
                        match=r"'spring_damping' must have shape \(4, 3\).*got shape \(4,\)"):

@@ -1,0 +1,138 @@
+"""Command line and gains.json: schema, and an independent re-check from the file alone."""
+
+import json
+import subprocess
+import sys
+
+import control
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from cosim import AvisModel, AvisParameters, GainSet, load_gains
+from cosim.cli import build_parser, main
+
+pytestmark = pytest.mark.integration
+
+
+@pytest.fixture(scope="module")
+def design_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("design")
+    proc = subprocess.run([sys.executable, "-m", "cosim", "design", "--out", str(out)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
+def test_gains_json_schema(design_dir):
+    data = json.loads((design_dir / "gains.json").read_text())
+    assert list(data) == ["noninteracting", "its", "paper-noninteracting", "paper-its"]
+    for name, e in data.items():
+        assert np.array(e["F"]).shape == (6, 12)
+        assert np.array(e["G"]).shape == (6, 6)
+        assert np.array(e["Kff"]).shape == (6, 12)
+        assert np.array(e["poles"]).shape == (18, 2)
+        assert isinstance(e["hinf"], float)
+        if name.startswith("paper"):
+            assert e["gamma_bound"] is None
+        else:
+            assert isinstance(e["gamma_bound"], float)
+        assert AvisParameters.from_dict(e["model"]) == AvisParameters()
+    assert np.any(np.array(data["noninteracting"]["Kff"]) != 0)
+    for name in ("its", "paper-noninteracting", "paper-its"):
+        assert not np.any(np.array(data[name]["Kff"]))
+    report = (design_dir / "design.md").read_text()
+    assert "Design time" in report and " s**" in report
+
+
+def test_independent_recheck_from_json(design_dir):
+    """Rebuild the closed loops from gains.json and its model only, with own algebra."""
+    data = json.loads((design_dir / "gains.json").read_text())
+    for name, e in data.items():
+        p = AvisParameters.from_dict(e["model"])
+        m = AvisModel(p)
+        F, G, Kff = (np.array(e[k]) for k in ("F", "G", "Kff"))
+        Mi = np.linalg.inv(np.array(m.M))
+        A = np.block([[np.zeros((6, 6)), np.eye(6)], [-Mi @ m.K, -Mi @ m.D]])
+        B = np.vstack([np.zeros((6, 6)), Mi])
+        C = np.hstack([np.eye(6), np.zeros((6, 6))])
+        Acl = np.block([[A - B @ F, B @ G], [-C, np.zeros((6, 6))]])
+        poles = np.linalg.eigvals(Acl)
+        assert poles.real.max() < 0, name
+        np.testing.assert_allclose(np.sort_complex(poles),
+                                   np.sort_complex([complex(*x) for x in e["poles"]]),
+                                   rtol=1e-8)
+        # gamma: z = [Y; rho diag(K)^-1 U] from d = diag(K) e
+        rho = 0.01
+        Kd = np.diag(np.diag(m.K))
+        Bw = np.vstack([B @ Kd, np.zeros((6, 6))])
+        Cz = np.vstack([np.hstack([C, np.zeros((6, 6))]),
+                        rho * np.linalg.inv(Kd) @ np.hstack([-F, G])])
+        hinf = control.norm(control.ss(Acl, Bw, Cz, 0), p="inf", tol=1e-10)
+        assert hinf == pytest.approx(e["hinf"], rel=1e-6)
+        if e["gamma_bound"] is not None:
+            assert hinf <= e["gamma_bound"] <= 1.01 * hinf
+        # sampled-data stability at 1 ms
+        h = 1e-3
+        S = np.zeros((18, 18))
+        S[:12, :12], S[:12, 12:] = A, B
+        E = expm(S * h)
+        Md = np.block([[E[:12, :12] - E[:12, 12:] @ F, E[:12, 12:] @ G],
+                       [-h * C, np.eye(6)]])
+        assert np.abs(np.linalg.eigvals(Md)).max() < 1
+        # decoupling r -> Y and ground -> Y (with dq_b = s q_b)
+        w = 2j * np.pi * np.logspace(-2, 3, 300)
+        Bq = np.vstack([np.zeros((6, 6)), Mi @ m.K + Mi @ Kff[:, :6], np.zeros((6, 6))])
+        Bv = np.vstack([np.zeros((6, 6)), Mi @ m.D + Mi @ Kff[:, 6:], np.zeros((6, 6))])
+        Br = np.vstack([np.zeros((12, 6)), np.eye(6)])
+        Cy = np.hstack([C, np.zeros((6, 6))])
+        worst_r = worst_g = 0.0
+        for wk in w:
+            X = np.linalg.solve(wk * np.eye(18) - Acl, np.hstack([Br, Bq + wk * Bv]))
+            for H, key in ((np.abs(Cy @ X[:, :6]), "r"), (np.abs(Cy @ X[:, 6:]), "g")):
+                off = (H - np.diag(np.diag(H))).max(axis=0) / np.diag(H)
+                if key == "r":
+                    worst_r = max(worst_r, off.max())
+                else:
+                    worst_g = max(worst_g, off.max())
+        assert worst_r <= e["decoupling_r_to_Y"] * (1 + 1e-6) + 1e-12
+        if name == "noninteracting":
+            assert worst_r < 1e-9 and worst_g < 1e-9
+        if name == "paper-its":
+            assert worst_r > 0.1
+
+
+def test_load_gains_roundtrip(design_dir):
+    sets = load_gains(design_dir / "gains.json")
+    assert isinstance(sets["its"], GainSet)
+    assert sets["noninteracting"].feedforward and not sets["its"].feedforward
+
+
+def test_figures_from_gains(design_dir, tmp_path):
+    assert main(["figures", "--out", str(tmp_path), "--gains",
+                 str(design_dir / "gains.json")]) == 0
+    for name in ("fig3_transmissibility.png", "fig5_positioning.png",
+                 "fig4_ground_steps_continuous.png"):
+        data = (tmp_path / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 50_000
+
+
+def test_help_explains_every_option(capsys):
+    parser = build_parser()
+    for cmd in ("design", "figures", "demo"):
+        with pytest.raises(SystemExit):
+            parser.parse_args([cmd, "--help"])
+        text = capsys.readouterr().out
+        for opt in ("--out",):
+            assert opt in text
+        if cmd != "figures":
+            for opt in ("--alpha", "--omega-max", "--zeta-min", "--effort-weight",
+                        "--solver", "--controller-step"):
+                assert opt in text
+
+
+def test_bad_gains_file_clear_error(tmp_path, capsys):
+    bad = tmp_path / "gains.json"
+    bad.write_text("[1, 2]")
+    assert main(["figures", "--out", str(tmp_path), "--gains", str(bad)]) == 2
+    assert "must hold a JSON object keyed by gain-set name" in capsys.readouterr().err
