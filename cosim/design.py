@@ -264,12 +264,23 @@ def certify(model: AvisModel, gains: GainSet, spec: DesignSpec = DesignSpec(),
 
 
 def design_all(model: AvisModel | None = None, spec: DesignSpec = DesignSpec()):
-    """Design, certify and return the four gain sets and the wall time [s]."""
+    """Design and certify the four gain sets.
+
+    Returns ``(gain_sets, timings)``; ``timings`` holds the wall time [s] of
+    each LMI design, of the certification of all four sets, and their
+    ``"total"``.
+    """
     model = AvisModel() if model is None else model
+    timings = {}
     t0 = time.perf_counter()
-    sets = [certify(model, design_noninteracting(model, spec), spec),
-            certify(model, design_its(model, spec), spec)]
-    elapsed = time.perf_counter() - t0
-    sets += [certify(model, paper_noninteracting(), spec, lmi_design=False),
-             certify(model, paper_its(), spec, lmi_design=False)]
-    return sets, elapsed
+    ni = design_noninteracting(model, spec)
+    t1 = time.perf_counter()
+    its = design_its(model, spec)
+    t2 = time.perf_counter()
+    sets = [certify(model, ni, spec), certify(model, its, spec),
+            certify(model, paper_noninteracting(), spec, lmi_design=False),
+            certify(model, paper_its(), spec, lmi_design=False)]
+    t3 = time.perf_counter()
+    timings.update({"noninteracting": t1 - t0, "its": t2 - t1, "certification": t3 - t2,
+                    "total": t3 - t0})
+    return sets, timings

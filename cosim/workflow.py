@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
@@ -20,13 +19,15 @@ def _fmt(x, digits=4):
     return "n/a" if x is None else f"{x:.{digits}g}"
 
 
-def design_report(sets, elapsed: float, spec: DesignSpec, model: AvisModel) -> str:
+def design_report(sets, timings: dict, spec: DesignSpec, model: AvisModel) -> str:
     """Markdown summary of a design run (what ``design.md`` holds)."""
     r = spec.region
     lines = [
         "# Controller design report", "",
-        f"Design time (noninteracting + ITS LMIs, with their certification): "
-        f"**{elapsed:.2f} s**.", "",
+        f"Design time, both LMI designs and the certification of all four gain sets: "
+        f"**{timings['total']:.2f} s** (noninteracting LMI {timings['noninteracting']:.2f} s, "
+        f"ITS LMI {timings['its']:.2f} s, certification {timings['certification']:.2f} s).",
+        "",
         "## Specification", "",
         f"- pole region: Re s <= -{r.alpha:g} rad/s, |s| <= {r.omega_max:g} rad/s, "
         f"damping >= {r.zeta_min:g}",
@@ -72,9 +73,9 @@ def run_design(out_dir, spec: DesignSpec = DesignSpec(),
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     model = AvisModel(params)
-    sets, elapsed = design_all(model, spec)
+    sets, timings = design_all(model, spec)
     save_gains(out / "gains.json", sets, model.params.to_dict())
-    (out / "design.md").write_text(design_report(sets, elapsed, spec, model))
+    (out / "design.md").write_text(design_report(sets, timings, spec, model))
     return {g.name: g for g in sets}
 
 
@@ -104,7 +105,6 @@ def run_figures(out_dir, gains: dict[str, GainSet] | str | Path | None = None,
              bode_grid(f, {k: positioning(v, f) for k, v in cls.items() if k != "uncontrolled"},
                        out / "fig5_positioning.png",
                        "Fig. 5: positioning, reference r to pose Y", ref_names)]
-    t0 = time.perf_counter()
     resp = {}
     for k, v in cls.items():
         t, qb, resp[k] = ground_step_response(v, h=step)
@@ -112,5 +112,4 @@ def run_figures(out_dir, gains: dict[str, GainSet] | str | Path | None = None,
         t, qb, resp, out / "fig4_ground_steps_continuous.png",
         "Fig. 4 (continuous closed loop): ideal ground steps of 0.01 m / 0.01 rad at "
         "t = 1..6 s"))
-    del t0
     return paths
