@@ -1,0 +1,128 @@
+"""Build the FMUs: stage each pythonfmu script with its own copy of the numerical core."""
+
+from __future__ import annotations
+
+import importlib
+import json
+import shutil
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+
+from .errors import CosimError
+from .fmu_slave import BAKED_FILE
+from .gains import GainSet, load_gains, save_gains
+from .parameters import AvisParameters
+
+__all__ = ["build_all", "build_fmu", "CORE_MODULES", "FMU_NAMES", "FmuBuildError"]
+
+ROOT = Path(__file__).resolve().parent.parent
+FMU_SRC = ROOT / "fmu_src"
+#: Modules of ``cosim`` bundled into every FMU: numpy/scipy only, no cvxpy or plotting.
+CORE_MODULES = ("errors", "parameters", "model", "discretize", "gains", "control_law",
+                "ground", "fmu_slave")
+#: The four FMUs: model identifier -> (template script, module name)
+FMU_NAMES = {
+    "AvisPlant": ("avis_plant.py", "avis_plant"),
+    "GroundVibration": ("ground_vibration.py", "ground_vibration"),
+    "NoninteractingController": ("avis_controller.py", "noninteracting_controller"),
+    "ItsController": ("avis_controller.py", "its_controller"),
+}
+
+
+class FmuBuildError(CosimError, RuntimeError):
+    """An FMU could not be built or does not validate."""
+
+
+def _stage(identifier: str, baked: dict, stage: Path) -> tuple[Path, Path, Path]:
+    template, module = FMU_NAMES[identifier]
+    src = (FMU_SRC / template).read_text()
+    cls = template[:-3].title().replace("_", "")
+    if cls != identifier:   # a controller: same shell, its own class and module name
+        src = src.replace(f"class {cls}(Fmi2Slave):", f"class {identifier}(Fmi2Slave):")
+    script = stage / f"{module}.py"
+    script.write_text(src)
+    core = stage / f"{module}_core"
+    core.mkdir()
+    (core / "__init__.py").write_text(f'"""Numerical core of {identifier} (from cosim)."""\n')
+    for name in CORE_MODULES:
+        shutil.copy2(ROOT / "cosim" / f"{name}.py", core / f"{name}.py")
+    baked_path = stage / BAKED_FILE
+    baked_path.write_text(json.dumps(baked, indent=1))
+    return script, core, baked_path
+
+
+def _forget(module: str) -> None:
+    # the builder imports the script; drop it so a later load reads the FMU's own copy
+    for name in list(sys.modules):
+        if name == module or name.startswith(module + "_core"):
+            del sys.modules[name]
+
+
+def build_fmu(identifier: str, out_dir, baked: dict, gateway: bool = True) -> Path:
+    """Build one FMU into ``out_dir`` and return its path."""
+    from pythonfmu import FmuBuilder
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    module = FMU_NAMES[identifier][1]
+    with tempfile.TemporaryDirectory(prefix=f"avis_{module}_") as tmp:
+        stage = Path(tmp)
+        script, core, baked_path = _stage(identifier, baked, stage)
+        try:
+            path = FmuBuilder.build_FMU(script, dest=out_dir, project_files=[core, baked_path],
+                                        canGetAndSetFMUstate=True, canSerializeFMUstate=True)
+        finally:
+            _forget(module)
+            importlib.invalidate_caches()
+    path = Path(path)
+    if gateway:
+        from .fmu_gateway import install_gateway
+        install_gateway(path, identifier)
+    return path
+
+
+def _controller_baked(g: GainSet, params: dict, feedforward: bool) -> dict:
+    return {"F": g.F.tolist(), "G": g.G.tolist(), "Kff": g.Kff.tolist(),
+            "ground_feedforward": feedforward, "params": params, "gain_set": g.name}
+
+
+def build_all(out_dir, gains_path=None, gateway: bool = True) -> list[Path]:
+    """Build the four FMUs, validate them, and return their paths."""
+    from fmpy.validation import validate_fmu
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if gains_path is None:
+        from .design import design_all
+        sets, _ = design_all()
+        gains = {g.name: g for g in sets}
+        params = AvisParameters().to_dict()
+        gains_path = save_gains(out_dir / "gains.json", sets, params)
+    else:
+        gains = load_gains(gains_path)
+        entry = json.loads(Path(gains_path).read_text())
+        params = next(iter(entry.values())).get("model", AvisParameters().to_dict())
+    for name in ("noninteracting", "its"):
+        if name not in gains:
+            raise FmuBuildError(f"gain set {name!r} missing from {str(gains_path)!r}")
+    baked = {
+        "AvisPlant": {"params": params},
+        "GroundVibration": {},
+        "NoninteractingController": _controller_baked(gains["noninteracting"], params, True),
+        "ItsController": _controller_baked(gains["its"], params, False),
+    }
+    paths = []
+    for identifier in FMU_NAMES:
+        path = build_fmu(identifier, out_dir, baked[identifier], gateway=gateway)
+        problems = validate_fmu(str(path))
+        if problems:
+            raise FmuBuildError(f"{path.name} does not validate: " + "; ".join(problems))
+        paths.append(path)
+    return paths
+
+
+def read_model_description(path) -> str:
+    with zipfile.ZipFile(path) as z:
+        return z.read("modelDescription.xml").decode()

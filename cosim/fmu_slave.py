@@ -1,0 +1,340 @@
+"""FMI plumbing shared by the pythonfmu slaves: array-backed variables, units, structure, errors.
+
+Nothing here knows the physics; the slaves in ``fmu_src/`` combine this with
+the numerical core (model, discretisation, control law, ground signals).
+"""
+
+from __future__ import annotations
+
+import json
+import pickle
+from pathlib import Path
+from xml.etree.ElementTree import Element, SubElement
+
+import numpy as np
+from pythonfmu import (
+    Boolean,
+    Fmi2Causality,
+    Fmi2Initial,
+    Fmi2Slave,
+    Fmi2Variability,
+    Integer,
+    Real,
+    String,
+)
+from pythonfmu.enums import Fmi2Status
+
+__all__ = ["ArraySlave", "UNIT_DEFINITIONS", "BAKED_FILE", "unit_ratio"]
+
+#: Name of the baked-parameter file in an FMU's resources folder.
+BAKED_FILE = "baked.json"
+
+#: SI base-unit exponents of every unit the FMUs use (FMI 2.0 UnitDefinitions).
+UNIT_DEFINITIONS = {
+    "m": {"m": 1}, "rad": {"rad": 1}, "m/s": {"m": 1, "s": -1},
+    "rad/s": {"rad": 1, "s": -1}, "N": {"kg": 1, "m": 1, "s": -2},
+    "kg": {"kg": 1}, "kg.m2": {"kg": 1, "m": 2}, "N/m": {"kg": 1, "s": -2},
+    "N.s/m": {"kg": 1, "s": -1}, "s": {"s": 1}, "Hz": {"s": -1}, "1": {},
+    "m.s": {"m": 1, "s": 1}, "rad.s": {"rad": 1, "s": 1},
+    "N.s": {"kg": 1, "m": 1, "s": -1}, "N/rad": {"kg": 1, "m": 1, "s": -2, "rad": -1},
+    "N.s/rad": {"kg": 1, "m": 1, "s": -1, "rad": -1},
+    "N/(m.s)": {"kg": 1, "s": -3},
+}
+
+
+
+def _parse_unit(name: str) -> dict:
+    return dict(UNIT_DEFINITIONS[name]) if name in UNIT_DEFINITIONS else _derived[name]
+
+
+_derived: dict[str, dict] = {"N.m": {"kg": 1, "m": 2, "s": -2}}
+
+
+def unit_ratio(num: str, den: str) -> str:
+    """Name of the unit ``num / den`` (e.g. ``"N/m"``), registered for UnitDefinitions."""
+    if den == "1":
+        return num
+    name = f"{num}/{den}" if "/" not in den and "." not in den else f"{num}/({den})"
+    if name not in UNIT_DEFINITIONS and name not in _derived:
+        a, b = _parse_unit(num), _parse_unit(den)
+        exps = {k: a.get(k, 0) - b.get(k, 0) for k in set(a) | set(b)}
+        _derived[name] = {k: v for k, v in exps.items() if v}
+    return name
+
+
+_C = Fmi2Causality
+_V = Fmi2Variability
+
+
+class ArraySlave(Fmi2Slave):
+    """A pythonfmu slave whose Real variables live in one numpy array.
+
+    Subclasses declare variables with :meth:`add_real` & co. in ``__init__``
+    and call :meth:`finalize`; they implement :meth:`update_outputs`,
+    :meth:`step` and, for FMU state, :meth:`internal_state` /
+    :meth:`set_internal_state`.
+
+    Errors. pythonfmu turns a Python exception into ``fmi2Fatal`` and drops
+    the instance, so bad input is never raised: :meth:`fail` logs it at
+    ``fmi2Error`` and refuses the value, and every later ``doStep`` returns
+    ``False`` with the message. The status gateway that ``build_fmus.py``
+    compiles into the FMU turns a call that logged an error into
+    ``fmi2Error``.
+    """
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self._real_list: list[float] = []
+        self._ridx_list: list[int] = []          # per value reference: index in _real or -1
+        self._names: list[str] = []
+        self._units: dict[int, str] = {}
+        self._depends: dict[int, list[str]] = {}
+        self._settable_run: list[bool] = []     # settable after initialisation
+        self._settable_init: list[bool] = []    # settable before initialisation ends
+        self._lower: list[float] = []
+        self._lower_open: list[bool] = []
+        self._param: list[bool] = []
+        self._other_attrs: dict[str, str] = {}
+        self.error_message: str | None = None
+        self.initialised = False
+        self._stale = True
+        self._params_dirty = True
+
+    # --- declaration ----------------------------------------------------------------
+    def _register(self, var, name, settable_init, settable_run, unit=None, depends=None):
+        self.register_variable(var, nested=False)
+        vr = var.value_reference
+        self._names.append(name)
+        self._settable_init.append(settable_init)
+        self._settable_run.append(settable_run)
+        if unit is not None:
+            self._units[vr] = unit
+        if depends is not None:
+            self._depends[vr] = list(depends)
+        return vr
+
+    def add_real(self, name, start, causality, unit, description, variability=None,
+                 lower=None, lower_open=False, depends=None) -> int:
+        """Declare a Real; return its index in the value array ``self.real``."""
+        i = len(self._real_list)
+        self._real_list.append(float(start))
+        param = causality == _C.parameter
+        if variability is None:
+            variability = _V.continuous if causality in (_C.input, _C.output) else _V.fixed
+        initial = Fmi2Initial.exact if causality == _C.parameter else None
+        var = Real(name, causality=causality, variability=variability, initial=initial,
+                   description=description,
+                   getter=lambda: float(self.real[i]), setter=lambda v: None)
+        settable_init = causality in (_C.input, _C.parameter)
+        settable_run = causality == _C.input or variability == _V.tunable
+        vr = self._register(var, name, settable_init, settable_run, unit, depends)
+        self._ridx_list.extend([-1] * (vr + 1 - len(self._ridx_list)))
+        self._ridx_list[vr] = i
+        self._lower.append(-np.inf if lower is None else float(lower))
+        self._lower_open.append(bool(lower_open))
+        self._param.append(param)
+        return i
+
+    def add_other(self, kind, name, attr, causality, description, variability=_V.fixed):
+        """Declare an Integer, Boolean or String parameter stored in ``self.<attr>``."""
+        cls = {"integer": Integer, "boolean": Boolean, "string": String}[kind]
+        var = cls(name, causality=causality, variability=variability,
+                  initial=Fmi2Initial.exact, description=description,
+                  getter=lambda: getattr(self, attr),
+                  setter=lambda v: self._set_other(name, attr, kind, v))
+        vr = self._register(var, name, True, variability == _V.tunable)
+        self._other_attrs[name] = attr
+        self._ridx_list.extend([-1] * (vr + 1 - len(self._ridx_list)))
+        return vr
+
+    def finalize(self):
+        """Freeze the declarations into arrays (call at the end of ``__init__``)."""
+        self.real = np.array(self._real_list, dtype=float)
+        self._ridx = np.array(self._ridx_list, dtype=np.int64)
+        self._vr_of_real = np.flatnonzero(self._ridx >= 0)
+        n = len(self._names)
+        self._sett_init = np.array(self._settable_init, bool)[:n]
+        self._sett_run = np.array(self._settable_run, bool)[:n]
+        self._lo = np.array(self._lower)
+        self._lo_open = np.array(self._lower_open, bool)
+        self._is_param = np.array(self._param, bool)
+
+    def name_of_real(self, i) -> str:
+        return self._names[self._vr_of_real[i]]
+
+    # --- baked values ---------------------------------------------------------------
+    def load_baked(self) -> dict:
+        """Values baked by ``build_fmus.py`` into ``resources/baked.json`` (``{}`` if none)."""
+        if self.resources is None:
+            return {}
+        path = Path(self.resources) / BAKED_FILE
+        if not path.exists():
+            return {}
+        return json.loads(path.read_text())
+
+    # --- errors ---------------------------------------------------------------------
+    def fail(self, message: str) -> None:
+        """Log ``message`` at fmi2Error and put the instance in the error state."""
+        self.error_message = message
+        self.log(message, Fmi2Status.error)
+
+    # --- FMI callbacks --------------------------------------------------------------
+    def get_real(self, vrs):
+        if self._stale:
+            self._refresh()
+        idx = self._ridx[vrs]
+        if idx.min(initial=0) < 0:
+            raise TypeError(f"value references {vrs} include a non-Real variable")
+        return self.real[idx].tolist()
+
+    def set_real(self, vrs, values):
+        vrs = np.asarray(vrs, dtype=np.int64)
+        vals = np.asarray(values, dtype=float)
+        idx = self._ridx[vrs]
+        if idx.min(initial=0) < 0:
+            return self.fail(f"setReal: value references {vrs.tolist()} include a "
+                             "non-Real variable")
+        allowed = self._sett_run[vrs] if self.initialised else self._sett_init[vrs]
+        if not allowed.all():
+            name = self._names[vrs[~allowed][0]]
+            return self.fail(f"setReal: variable {name!r} cannot be set "
+                             f"{'after initialisation' if self.initialised else 'at all'}")
+        bad = ~np.isfinite(vals)
+        if bad.any():
+            k = int(np.argmax(bad))
+            name, v = self._names[vrs[k]], float(vals[k])
+            return self.fail(f"setReal: {name} = {v!r} is not finite; expected a finite number")
+        lo, lo_open = self._lo[idx], self._lo_open[idx]
+        below = np.where(lo_open, vals <= lo, vals < lo)
+        if below.any():
+            k = int(np.argmax(below))
+            need = f"> {lo[k]:g}" if lo_open[k] else f">= {lo[k]:g}"
+            name, v = self._names[vrs[k]], float(vals[k])
+            return self.fail(f"setReal: {name} = {v!r} is out of range; expected {need}")
+        self.real[idx] = vals
+        self._stale = True
+        if self._is_param[idx].any():
+            self._params_dirty = True
+
+    def _set_other(self, name, attr, kind, value):
+        if self.initialised and not self._sett_run[self._names.index(name)]:
+            return self.fail(f"set: variable {name!r} cannot be set after initialisation")
+        msg = self.check_other(name, value)
+        if msg is not None:
+            return self.fail(msg)
+        setattr(self, attr, value)
+        self._stale = True
+        self._params_dirty = True
+
+    def check_other(self, name, value) -> str | None:
+        """Validate a non-Real parameter; return an error message or ``None``."""
+        return None
+
+    def exit_initialization_mode(self):
+        self.initialised = True
+        self._refresh()
+
+    def _refresh(self):
+        if self._params_dirty:
+            self._params_dirty = False
+            msg = self.apply_parameters()
+            if msg is not None:
+                self.fail(msg)
+        if self.error_message is None:
+            self.update_outputs()
+        self._stale = False
+
+    def do_step(self, current_time, step_size):
+        if self.error_message is not None:
+            self.log(f"doStep refused at t = {current_time!r}: {self.error_message}",
+                     Fmi2Status.error)
+            return False
+        if not (np.isfinite(step_size) and step_size > 0):
+            self.fail(f"doStep: communicationStepSize = {step_size!r} at t = "
+                      f"{current_time!r}; expected a positive step")
+            return False
+        if self._stale:
+            self._refresh()
+            if self.error_message is not None:
+                return False
+        msg = self.step(current_time, step_size)
+        if msg is not None:
+            self.fail(msg)
+            return False
+        self._stale = True
+        return True
+
+    # --- hooks ----------------------------------------------------------------------
+    def apply_parameters(self) -> str | None:
+        """Rebuild whatever depends on parameters; return an error message or None."""
+        return None
+
+    def update_outputs(self) -> None:
+        raise NotImplementedError
+
+    def step(self, t, h) -> str | None:
+        raise NotImplementedError
+
+    def internal_state(self) -> dict:
+        return {}
+
+    def set_internal_state(self, state: dict) -> None:
+        pass
+
+    # --- FMU state: registered values and the internal numpy state -----------------
+    def _get_fmu_state(self):
+        others = {attr: getattr(self, attr) for attr in self._other_attrs.values()}
+        return {"real": self.real.copy(), "others": others,
+                "internal": pickle.loads(pickle.dumps(self.internal_state())),
+                "flags": (self.error_message, self.initialised)}
+
+    def _set_fmu_state(self, state):
+        self.real[:] = state["real"]
+        for attr, value in state["others"].items():
+            setattr(self, attr, value)      # valid when the state was taken
+        self.error_message, self.initialised = state["flags"]
+        self._params_dirty = False
+        msg = self.apply_parameters()
+        if msg is not None:
+            self.fail(msg)
+        self.set_internal_state(pickle.loads(pickle.dumps(state["internal"])))
+        self._stale = True
+
+    @staticmethod
+    def _fmu_state_to_bytes(state) -> bytes:
+        return pickle.dumps(state)
+
+    @staticmethod
+    def _fmu_state_from_bytes(state: bytes):
+        return pickle.loads(state)
+
+    # --- model description ----------------------------------------------------------
+    def to_xml(self, model_options=None):
+        root = super().to_xml(model_options or {})
+        cs = root.find("CoSimulation")
+        units = sorted(set(self._units.values()))
+        ud = Element("UnitDefinitions")
+        for u in units:
+            unit = SubElement(ud, "Unit", name=u)
+            SubElement(unit, "BaseUnit", {k: str(v) for k, v in _parse_unit(u).items()})
+        children = list(root)
+        root.insert(children.index(cs) + 1, ud)
+        index_of = {}
+        for pos, sv in enumerate(root.find("ModelVariables"), start=1):
+            index_of[sv.get("name")] = pos
+            vr = int(sv.get("valueReference"))
+            if vr in self._units:
+                sv[0].set("unit", self._units[vr])
+        ms = root.find("ModelStructure")
+        for child in list(ms):
+            ms.remove(child)
+        outs = [v for v in self.vars.values() if v.causality == _C.output]
+        if outs:
+            o = SubElement(ms, "Outputs")
+            iu = SubElement(ms, "InitialUnknowns")
+            for v in outs:
+                deps = " ".join(str(index_of[d]) for d in self._depends.get(v.value_reference, []))
+                for parent in (o, iu):
+                    SubElement(parent, "Unknown", index=str(index_of[v.name]),
+                               dependencies=deps)
+        return root

@@ -1,0 +1,136 @@
+"""AvisController: the sampled-data servo controller as a co-simulation FMU (thin FMI shell).
+
+build_fmus.py copies this file under the name of each controller FMU
+(NoninteractingController, ItsController), so that every FMU has a module
+name of its own (pythonfmu issue 228).
+"""
+
+import importlib
+
+import numpy as np
+from pythonfmu import Fmi2Causality, Fmi2Variability
+
+try:  # the FMU bundles the numerical core as a package named after this module
+    _BASE = importlib.import_module(__name__ + "_core").__name__
+except ModuleNotFoundError:  # running from a source checkout
+    _BASE = "cosim"
+_slave = importlib.import_module(_BASE + ".fmu_slave")
+_par = importlib.import_module(_BASE + ".parameters")
+_model = importlib.import_module(_BASE + ".model")
+_law = importlib.import_module(_BASE + ".control_law")
+_err = importlib.import_module(_BASE + ".errors")
+
+Fmi2Slave = _slave.ArraySlave
+C, V = Fmi2Causality, Fmi2Variability
+GROUND = ("x_b", "y_b", "z_b", "phi_xb", "phi_yb", "phi_zb")
+GROUND_RATE = ("v_xb", "v_yb", "v_zb", "omega_xb", "omega_yb", "omega_zb")
+REFS = ("r_x", "r_y", "r_z", "r_phi_x", "r_phi_y", "r_phi_z")
+LIN = ("m", "m", "m", "rad", "rad", "rad")
+VEL = ("m/s", "m/s", "m/s", "rad/s", "rad/s", "rad/s")
+U_UNIT = ("N", "N", "N", "N.m", "N.m", "N.m")
+X_UNIT = LIN + VEL
+V_UNIT = ("m.s", "m.s", "m.s", "rad.s", "rad.s", "rad.s")
+GEOMETRY = ("c", "l_xy", "l_xz", "l_yx", "l_yz", "l_zx", "l_zy",
+            "L_xy", "L_xz", "L_yx", "L_yz", "L_zx", "L_zy")
+
+
+class AvisController(Fmi2Slave):
+    """U = -F [R⁺d; R⁺s] + G v + Kff [q_b; v_b], f = Ba⁺ U, v+ = v + h (r - R⁺d)."""
+
+    description = ("Integral-type servo controller of the 6-DoF isolation table, sampled "
+                   "at the communication points (noninteracting or ITS gains)")
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.baked_error = None
+        baked = self.load_baked()
+        p = _par.AvisParameters.from_dict(baked.get("params", {})).to_dict()
+        gains = {}
+        for key, shape in (("F", (6, 12)), ("G", (6, 6)), ("Kff", (6, 12))):
+            try:
+                gains[key] = _law.check_shape(key, baked.get(key, np.zeros(shape)), shape)
+            except _err.ParameterError as exc:
+                self.baked_error = f"baked gains in resources are invalid: {exc}"
+                gains[key] = np.zeros(shape)
+        A = self.add_real
+        self.i_d = [A(n, 0.0, C.input, "m", f"displacement sensor {n[2:]}")
+                    for n in _par.SENSORS_D]
+        self.i_s = [A(n, 0.0, C.input, "m/s", f"velocity sensor {n[2:]}")
+                    for n in _par.SENSORS_S]
+        self.i_qb = [A(n, 0.0, C.input, u, "ground pose (bottom-plate sensors), feedforward")
+                     for n, u in zip(GROUND, LIN, strict=True)]
+        self.i_vb = [A(n, 0.0, C.input, u, "ground rate (bottom-plate sensors), feedforward")
+                     for n, u in zip(GROUND_RATE, VEL, strict=True)]
+        self.i_r = [A(n, 0.0, C.input, u, "pose reference") for n, u in zip(REFS, LIN,
+                                                                         strict=True)]
+        deps = list(_par.SENSORS_D + _par.SENSORS_S + GROUND + GROUND_RATE)
+        self.o_f = [A(n, 0.0, C.output, "N", f"force command of actuator {n[2:]}",
+                      depends=deps) for n in _par.ACTUATORS]
+        tun = V.tunable
+        ur = _slave.unit_ratio
+        self.p_F = [A(f"F[{i + 1},{j + 1}]", gains["F"][i, j], C.parameter,
+                      ur(U_UNIT[i], X_UNIT[j]), "state feedback gain, U = -F X + ...",
+                      variability=tun) for i in range(6) for j in range(12)]
+        self.p_G = [A(f"G[{i + 1},{j + 1}]", gains["G"][i, j], C.parameter,
+                      ur(U_UNIT[i], V_UNIT[j]), "integral gain on v = int (r - Y) dt",
+                      variability=tun) for i in range(6) for j in range(6)]
+        self.p_K = [A(f"Kff[{i + 1},{j + 1}]", gains["Kff"][i, j], C.parameter,
+                      ur(U_UNIT[i], X_UNIT[j]), "ground feedforward gain on [q_b; v_b]",
+                      variability=tun) for i in range(6) for j in range(12)]
+        self.p_flim = A("force_limit", baked.get("force_limit", 0.0), C.parameter, "N",
+                        "saturate each force command at this magnitude, with anti-windup "
+                        "(0 = off)", variability=tun, lower=0)
+        self.p_geo = {n: A(n, p[n], C.parameter, "m",
+                           "actuator/sensor lever arm, for Ba⁺ and R⁺ (as the plant)",
+                           lower=0) for n in GEOMETRY}
+        self.ground_feedforward = bool(baked.get("ground_feedforward", False))
+        self.add_other("boolean", "ground_feedforward", "ground_feedforward", C.parameter,
+                       "apply Kff (cross-axis ground-force cancellation)", variability=tun)
+        self.finalize()
+        self.sl_d = slice(self.i_d[0], self.i_d[-1] + 1)
+        self.sl_s = slice(self.i_s[0], self.i_s[-1] + 1)
+        self.sl_qb = slice(self.i_qb[0], self.i_qb[-1] + 1)
+        self.sl_vb = slice(self.i_vb[0], self.i_vb[-1] + 1)
+        self.sl_r = slice(self.i_r[0], self.i_r[-1] + 1)
+        self.sl_f = slice(self.o_f[0], self.o_f[-1] + 1)
+        self.law = None
+        if self.baked_error is not None:
+            self.fail(self.baked_error)
+
+    def apply_parameters(self):
+        r = self.real
+        try:
+            model = _model.AvisModel(_par.AvisParameters(**{n: r[i] for n, i in
+                                                            self.p_geo.items()}))
+            F = r[self.p_F].reshape(6, 12)
+            G = r[self.p_G].reshape(6, 6)
+            K = r[self.p_K].reshape(6, 12)
+            if self.law is None or self.law.Ba_pinv.shape != (8, 6) or not self.initialised:
+                v = None if self.law is None else self.law.v
+                self.law = _law.SampledController(model, F, G, K)
+                if v is not None:
+                    self.law.v = v
+            else:
+                self.law.set_gains(F, G, K)
+        except _err.ParameterError as exc:
+            return f"parameters rejected: {exc}"
+        self.law.ground_feedforward = bool(self.ground_feedforward)
+        self.law.force_limit = float(r[self.p_flim])
+        return None
+
+    def update_outputs(self):
+        r = self.real
+        r[self.sl_f] = self.law.forces(r[self.sl_d], r[self.sl_s], r[self.sl_qb],
+                                       r[self.sl_vb])
+
+    def step(self, t, h):
+        r = self.real
+        self.law.advance(h, r[self.sl_d], r[self.sl_r])
+        return None
+
+    def internal_state(self):
+        return {"v": self.law.v.copy(), "saturated": self.law.saturated}
+
+    def set_internal_state(self, state):
+        self.law.v = state["v"]
+        self.law.saturated = state["saturated"]

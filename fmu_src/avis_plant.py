@@ -1,0 +1,151 @@
+"""AvisPlant: the 6-DoF isolation table as a co-simulation FMU (thin FMI shell)."""
+
+import importlib
+
+import numpy as np
+from pythonfmu import Fmi2Causality, Fmi2Variability
+
+try:  # the FMU bundles the numerical core as a package named after this module
+    _BASE = importlib.import_module(__name__ + "_core").__name__
+except ModuleNotFoundError:  # running from a source checkout
+    _BASE = "cosim"
+_slave = importlib.import_module(_BASE + ".fmu_slave")
+_par = importlib.import_module(_BASE + ".parameters")
+_model = importlib.import_module(_BASE + ".model")
+_disc = importlib.import_module(_BASE + ".discretize")
+_err = importlib.import_module(_BASE + ".errors")
+
+# pythonfmu's loader finds the model class by the text "class X(Fmi2Slave):"
+Fmi2Slave = _slave.ArraySlave
+C, V = Fmi2Causality, Fmi2Variability
+POSE = ("x", "y", "z", "phi_x", "phi_y", "phi_z")
+RATE = ("v_x", "v_y", "v_z", "omega_x", "omega_y", "omega_z")
+GROUND = ("x_b", "y_b", "z_b", "phi_xb", "phi_yb", "phi_zb")
+GROUND_RATE = ("v_xb", "v_yb", "v_zb", "omega_xb", "omega_yb", "omega_zb")
+LIN = ("m", "m", "m", "rad", "rad", "rad")
+VEL = ("m/s", "m/s", "m/s", "rad/s", "rad/s", "rad/s")
+AXIS_WORDS = ("x", "y", "z", "rotation about x", "rotation about y", "rotation about z")
+GEOMETRY = {
+    "a": "spring offset along x", "b": "spring offset along y",
+    "c": "spring offset below the centre of mass",
+    "l_xy": "x actuators at y = -/+ l_xy", "l_xz": "x actuators at z = -(c + l_xz)",
+    "l_yx": "y actuators at x = +/- l_yx", "l_yz": "y actuators at z = -(c + l_yz)",
+    "l_zx": "z actuators at x = +/- l_zx", "l_zy": "z actuators at y = -/+ l_zy",
+    "L_xy": "x sensors at y = -/+ L_xy", "L_xz": "x sensors at z = -L_xz",
+    "L_yx": "y sensors at x = +/- L_yx", "L_yz": "y sensors at z = -L_yz",
+    "L_zx": "z sensors at x = +/- L_zx", "L_zy": "z sensors at y = -/+ L_zy",
+}
+
+
+class AvisPlant(Fmi2Slave):
+    """Top plate on four springs, eight voice-coil actuators, eight sensors.
+
+    Exact discretisation over each communication step: forces held, ground
+    ramped from its pose and rate at t_k (cosim.discretize).
+    """
+
+    description = ("6-DoF active vibration isolation table (noninteracting LMI paper, "
+                   "2021): exact discretisation of the linear rigid-body model")
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        baked = self.load_baked()
+        p = _par.AvisParameters.from_dict(baked.get("params", {})).to_dict()
+        A = self.add_real
+        self.i_f = [A(n, 0.0, C.input, "N", f"force of actuator {n[2:]} along its axis")
+                    for n in _par.ACTUATORS]
+        self.i_qb = [A(n, 0.0, C.input, u, f"ground (bottom plate) pose, {w}")
+                     for n, u, w in zip(GROUND, LIN, AXIS_WORDS, strict=True)]
+        self.i_vb = [A(n, 0.0, C.input, u, f"ground (bottom plate) rate, {w}")
+                     for n, u, w in zip(GROUND_RATE, VEL, AXIS_WORDS, strict=True)]
+        self.o = [A(n, 0.0, C.output, u, f"top-plate pose, {w}", depends=[])
+                  for n, u, w in zip(POSE, LIN, AXIS_WORDS, strict=True)]
+        self.o += [A(n, 0.0, C.output, u, f"top-plate rate, {w} (jumps with a ground step)",
+                     depends=GROUND)
+                   for n, u, w in zip(RATE, VEL, AXIS_WORDS, strict=True)]
+        self.o += [A(n, 0.0, C.output, "m", f"displacement sensor {n[2:]} along its axis",
+                     depends=[]) for n in _par.SENSORS_D]
+        self.o += [A(n, 0.0, C.output, "m/s", f"velocity sensor {n[2:]} along its axis",
+                     depends=GROUND) for n in _par.SENSORS_S]
+        self.p_m = A("m", p["m"], C.parameter, "kg", "sprung mass", lower=0, lower_open=True)
+        self.p_J = [A(n, p[n], C.parameter, "kg.m2", f"moment of inertia {n[1:]}",
+                      lower=0, lower_open=True) for n in ("Jxx", "Jyy", "Jzz")]
+        self.p_geo = {n: A(n, p[n], C.parameter, "m", d, lower=0)
+                      for n, d in GEOMETRY.items()}
+        ax = "xyz"
+        self.p_k = [A(f"spring_stiffness[{i + 1},{j + 1}]", p["spring_stiffness"][i][j],
+                      C.parameter, "N/m", f"stiffness of spring {i + 1} along {ax[j]}",
+                      lower=0, lower_open=True) for i in range(4) for j in range(3)]
+        self.p_c = [A(f"spring_damping[{i + 1},{j + 1}]", p["spring_damping"][i][j],
+                      C.parameter, "N.s/m", f"damping of spring {i + 1} along {ax[j]}",
+                      lower=0) for i in range(4) for j in range(3)]
+        self.p_noise_d = A("sensor_noise_d", 0.0, C.parameter, "m",
+                           "standard deviation of white noise on each displacement sensor "
+                           "(0 = off)", lower=0)
+        self.p_noise_s = A("sensor_noise_s", 0.0, C.parameter, "m/s",
+                           "standard deviation of white noise on each velocity sensor "
+                           "(0 = off)", lower=0)
+        self.p_flim = A("force_limit", 0.0, C.parameter, "N",
+                        "actuator force saturation |f_i| <= force_limit (0 = off)", lower=0)
+        self.noise_seed = 0
+        self.add_other("integer", "noise_seed", "noise_seed", C.parameter,
+                       "seed of the sensor-noise generator")
+        self.finalize()
+        self.sl_f = slice(self.i_f[0], self.i_vb[-1] + 1)        # [f, q_b, v_b] contiguous
+        self.sl_qb = slice(self.i_qb[0], self.i_qb[-1] + 1)
+        self.sl_o = slice(self.o[0], self.o[-1] + 1)
+        self.stepper = None
+        self.noise = np.zeros(16)
+
+    # parameters -> model
+    def apply_parameters(self):
+        r = self.real
+        try:
+            params = _par.AvisParameters(
+                m=r[self.p_m], Jxx=r[self.p_J[0]], Jyy=r[self.p_J[1]], Jzz=r[self.p_J[2]],
+                spring_stiffness=r[self.p_k].reshape(4, 3),
+                spring_damping=r[self.p_c].reshape(4, 3),
+                **{n: r[i] for n, i in self.p_geo.items()})
+            model = _model.AvisModel(params)
+        except _err.ParameterError as exc:
+            return f"parameters rejected: {exc}"
+        old = None if self.stepper is None else self.stepper.z
+        self.stepper = _disc.PlantStepper(model)
+        if old is not None:
+            self.stepper.z = old
+        R, Lw = np.array(model.R), np.array(self.stepper.Lw)
+        Z, I = np.zeros((6, 6)), np.eye(6)
+        Z8 = np.zeros((8, 6))
+        # outputs = Cout [z; q_b]: pose, rate = w + Lw q_b, sensors R q and R dq
+        self.Cout = np.block([[I, Z, Z], [Z, I, Lw], [R, Z8, Z8], [Z8, R, R @ Lw]])
+        self.flim = float(r[self.p_flim])
+        self.sig = np.concatenate([np.full(8, r[self.p_noise_d]), np.full(8, r[self.p_noise_s])])
+        self.rng = np.random.default_rng(int(self.noise_seed))
+        self.noise = self.sig * self.rng.standard_normal(16) if self.sig.any() else np.zeros(16)
+        return None
+
+    def update_outputs(self):
+        r = self.real
+        out = self.Cout @ np.concatenate([self.stepper.z, r[self.sl_qb]])
+        out[12:] += self.noise
+        r[self.sl_o] = out
+
+    def step(self, t, h):
+        r = self.real
+        inputs = r[self.sl_f]
+        f, qb, vb = inputs[:8], inputs[8:14], inputs[14:]
+        if self.flim > 0.0:
+            f = np.clip(f, -self.flim, self.flim)
+        self.stepper.step(h, f, qb, vb)
+        if self.sig.any():
+            self.noise = self.sig * self.rng.standard_normal(16)
+        return None
+
+    def internal_state(self):
+        return {"z": self.stepper.z.copy(), "noise": self.noise.copy(),
+                "rng": self.rng.bit_generator.state}
+
+    def set_internal_state(self, state):
+        self.stepper.z = state["z"]
+        self.noise = state["noise"]
+        self.rng.bit_generator.state = state["rng"]

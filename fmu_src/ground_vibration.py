@@ -1,0 +1,113 @@
+"""GroundVibration: ground (bottom-plate) motion source as a co-simulation FMU (thin FMI shell)."""
+
+import importlib
+
+import numpy as np
+from pythonfmu import Fmi2Causality, Fmi2Variability
+
+try:  # the FMU bundles the numerical core as a package named after this module
+    _BASE = importlib.import_module(__name__ + "_core").__name__
+except ModuleNotFoundError:  # running from a source checkout
+    _BASE = "cosim"
+_slave = importlib.import_module(_BASE + ".fmu_slave")
+_ground = importlib.import_module(_BASE + ".ground")
+_err = importlib.import_module(_BASE + ".errors")
+
+Fmi2Slave = _slave.ArraySlave
+C, V = Fmi2Causality, Fmi2Variability
+LIN = ("m", "m", "m", "rad", "rad", "rad")
+VEL = ("m/s", "m/s", "m/s", "rad/s", "rad/s", "rad/s")
+AXES = ("x", "y", "z", "phi_x", "phi_y", "phi_z")
+
+
+class GroundVibration(Fmi2Slave):
+    """Ground pose and rate; the rate is the exact derivative of the pose signal.
+
+    mode: steps (Fig. 4 schedule, raised-cosine rise), sine, chirp, vc
+    (floor vibration to a vibration-criterion class), table (CSV file).
+    """
+
+    description = ("Ground-vibration source for the 6-DoF isolation table: steps, sine, "
+                   "chirp, VC-class floor vibration or a recorded table")
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        A = self.add_real
+        self.o = [A(n, 0.0, C.output, u, f"ground pose, {a}", depends=[])
+                  for n, u, a in zip(_ground.GROUND_NAMES[:6], LIN, AXES, strict=True)]
+        self.o += [A(n, 0.0, C.output, u, f"ground rate, {a} (exact derivative of the pose)",
+                     depends=[])
+                   for n, u, a in zip(_ground.GROUND_NAMES[6:], VEL, AXES, strict=True)]
+        self.mode = "steps"
+        self.add_other("string", "mode", "mode", C.parameter,
+                       "signal: steps | sine | chirp | vc | table")
+        self.p_rise = A("rise_time", 0.0, C.parameter, "s",
+                        "steps: raised-cosine rise time (0 = ideal step)", lower=0)
+        self.p_st = [A(f"step_time[{i + 1}]", float(i + 1), C.parameter, "s",
+                       f"steps: time of the step along {a}") for i, a in enumerate(AXES)]
+        self.p_sa = [A(f"step_amplitude[{i + 1}]", 0.01, C.parameter, u,
+                       f"steps: size of the step along {a}")
+                     for i, (a, u) in enumerate(zip(AXES, LIN, strict=True))]
+        self.p_amp = [A(f"amplitude[{i + 1}]", 0.0, C.parameter, u,
+                        f"sine/chirp: amplitude along {a}")
+                      for i, (a, u) in enumerate(zip(AXES, LIN, strict=True))]
+        self.p_freq = [A(f"frequency[{i + 1}]", 1.0, C.parameter, "Hz",
+                         f"sine: frequency along {a}", lower=0) for i, a in enumerate(AXES)]
+        self.p_ph = [A(f"phase[{i + 1}]", 0.0, C.parameter, "rad", f"sine: phase along {a}")
+                     for i, a in enumerate(AXES)]
+        self.p_f0 = A("chirp_f0", 0.5, C.parameter, "Hz", "chirp: start frequency", lower=0)
+        self.p_f1 = A("chirp_f1", 100.0, C.parameter, "Hz", "chirp: end frequency", lower=0)
+        self.p_T = A("chirp_duration", 10.0, C.parameter, "s", "chirp: sweep duration",
+                     lower=0, lower_open=True)
+        self.vc_class = "VC-A"
+        self.add_other("string", "vc_class", "vc_class", C.parameter,
+                       "vc: class, one of " + ", ".join(_ground.VC_CLASSES))
+        self.p_hf = A("horizontal_fraction", 0.3, C.parameter, "1",
+                      "vc: horizontal floor level as a fraction of the vertical", lower=0)
+        self.seed = 0
+        self.add_other("integer", "seed", "seed", C.parameter, "vc: random seed")
+        self.table_file = ""
+        self.add_other("string", "table_file", "table_file", C.parameter,
+                       "table: path of a CSV file with 'time' and any ground columns")
+        self.finalize()
+        self.sl_o = slice(self.o[0], self.o[-1] + 1)
+        self.signal = None
+        self.t = 0.0
+
+    def check_other(self, name, value):
+        if name == "mode" and value not in _ground.MODES:
+            return f"mode = {value!r} is unknown; expected one of {list(_ground.MODES)}"
+        if name == "vc_class" and value not in _ground.VC_CLASSES:
+            return (f"vc_class = {value!r} is unknown; expected one of "
+                    f"{list(_ground.VC_CLASSES)}")
+        return None
+
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self.t = float(start_time)
+
+    def apply_parameters(self):
+        r = self.real
+        try:
+            self.signal = _ground.make_ground_signal(
+                self.mode, step_time=r[self.p_st], step_amplitude=r[self.p_sa],
+                rise_time=r[self.p_rise], amplitude=r[self.p_amp], frequency=r[self.p_freq],
+                phase=r[self.p_ph], chirp_f0=r[self.p_f0], chirp_f1=r[self.p_f1],
+                chirp_duration=r[self.p_T], vc_class=self.vc_class,
+                horizontal_fraction=r[self.p_hf], seed=self.seed, table_file=self.table_file)
+        except _err.ParameterError as exc:
+            return f"parameters rejected ({self.mode} mode): {exc}"
+        return None
+
+    def update_outputs(self):
+        q, dq = self.signal(self.t)
+        self.real[self.sl_o] = np.concatenate([q, dq])
+
+    def step(self, t, h):
+        self.t = t + h
+        return None
+
+    def internal_state(self):
+        return {"t": self.t}
+
+    def set_internal_state(self, state):
+        self.t = state["t"]
