@@ -325,6 +325,9 @@ class ArraySlave(Fmi2Slave):
             vr = int(sv.get("valueReference"))
             if vr in self._units:
                 sv[0].set("unit", self._units[vr])
+            if sv[0].tag == "Real" and sv[0].get("start") is not None:
+                # pythonfmu writes 16 digits; 17 (repr) are needed to round-trip a double
+                sv[0].set("start", repr(float(self.real[self._ridx[vr]])))
         ms = root.find("ModelStructure")
         for child in list(ms):
             ms.remove(child)

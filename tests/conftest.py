@@ -20,3 +20,15 @@ def designed(model, spec):
     """``{name: GainSet}`` for the four gain sets, designed and certified once."""
     sets, _ = design_all(model, spec)
     return {g.name: g for g in sets}
+
+
+@pytest.fixture(scope="session")
+def fmu_dir(tmp_path_factory, designed, model):
+    """The four FMUs built once from the session's designed gains."""
+    from cosim.fmu_build import build_all
+    from cosim.gains import save_gains
+
+    out = tmp_path_factory.mktemp("fmus")
+    gains = save_gains(out / "gains.json", list(designed.values()), model.params.to_dict())
+    build_all(out, gains)
+    return out

@@ -2,25 +2,11 @@
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
 from cosim import ParameterError, PlantDiscretizer, PlantStepper
 
-
-def _reference(model, q, dq, qb, vb, f, h):
-    """Integrate M ddq = -K (q - q_b) - D (dq - dq_b) + Ba f over one step, q_b ramped."""
-    M, K, D, Ba = (np.array(x) for x in (model.M, model.K, model.D, model.Ba))
-    Minv = np.linalg.inv(M)
-
-    def rhs(t, s):
-        qb_t = qb + vb * t
-        return np.concatenate([s[6:], Minv @ (-K @ (s[:6] - qb_t) - D @ (s[6:] - vb)
-                                              + Ba @ f)])
-
-    sol = solve_ivp(rhs, (0.0, h), np.concatenate([q, dq]), method="DOP853",
-                    rtol=1e-13, atol=1e-16)
-    return sol.y[:6, -1], sol.y[6:, -1]
+from .reference import ode_step
 
 
 def test_step_sequence_matches_independent_ode(model):
@@ -45,7 +31,7 @@ def test_step_sequence_matches_independent_ode(model):
         q_out, dq_out = stepper.outputs(qb)
         np.testing.assert_allclose(q_out, q, rtol=0, atol=1e-10 * max(scale, 1e-6))
         np.testing.assert_allclose(dq_out, dq, rtol=0, atol=1e-10 * max(np.abs(dq).max(), 1e-6))
-        q, dq = _reference(model, q, dq, qb, vb, f, h)
+        q, dq = ode_step(model, q, dq, qb, vb, f, h)
         stepper.step(h, f, qb, vb)
         qb_prev_end = qb + vb * h
         scale = max(scale, np.abs(q).max())

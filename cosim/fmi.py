@@ -1,0 +1,128 @@
+"""A small fmpy wrapper: one FMU instance with name lookup, captured log and safe shutdown."""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass, field
+from pathlib import Path
+
+__all__ = ["FmuInstance", "extracted", "LogRecord"]
+
+
+@functools.lru_cache(maxsize=32)
+def _extract(path: str, mtime: float):
+    from fmpy import extract, read_model_description
+    return read_model_description(path), extract(path)
+
+
+def extracted(path):
+    """``(model_description, unzip_dir)``, extracted once per file version and process."""
+    path = Path(path).resolve()
+    return _extract(str(path), path.stat().st_mtime)
+
+
+@dataclass
+class LogRecord:
+    instance: str
+    status: int
+    category: str
+    message: str
+
+
+@dataclass
+class FmuInstance:
+    """An instantiated co-simulation FMU (FMI 2.0) with its log captured.
+
+    Use as a context manager: ``terminate`` and ``freeInstance`` run on exit,
+    whatever happened. ``start_values`` are set in initialisation mode.
+    """
+
+    path: Path
+    name: str = "instance"
+    start_values: dict = field(default_factory=dict)
+    start_time: float = 0.0
+    echo: bool = False
+
+    def __post_init__(self):
+        from ctypes import byref
+
+        from fmpy.fmi1 import calloc, free
+        from fmpy.fmi2 import (
+            FMU2Slave,
+            fmi2CallbackAllocateMemoryTYPE,
+            fmi2CallbackFreeMemoryTYPE,
+            fmi2CallbackFunctions,
+            fmi2CallbackLoggerTYPE,
+        )
+        self.md, unzip = extracted(self.path)
+        self.vars = {v.name: v for v in self.md.modelVariables}
+        self.log: list[LogRecord] = []
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=unzip,
+                             modelIdentifier=self.md.coSimulation.modelIdentifier,
+                             instanceName=self.name)
+
+        def logger(env, instance, status, category, message):
+            rec = LogRecord(instance.decode(), status, (category or b"").decode(),
+                            message.decode(errors="replace"))
+            self.log.append(rec)
+            if self.echo:
+                print(f"[{rec.instance}] {rec.message}")
+
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(logger)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        try:
+            from fmpy.logging import addLoggerProxy
+            addLoggerProxy(byref(cb))
+        except ImportError:
+            pass
+        self._callbacks = cb        # keep alive as long as the instance
+        self._logger = logger
+        self.fmu.instantiate(callbacks=cb, loggingOn=True)
+        self._alive = True
+
+    # --- lifecycle ------------------------------------------------------------------
+    def initialize(self):
+        self.fmu.setupExperiment(startTime=self.start_time)
+        self.fmu.enterInitializationMode()
+        for name, value in self.start_values.items():
+            self.set(name, value)
+        self.fmu.exitInitializationMode()
+        return self
+
+    def close(self):
+        if self._alive:
+            self._alive = False
+            try:
+                self.fmu.terminate()
+            except Exception:   # noqa: BLE001 - an instance in error may refuse; free anyway
+                pass
+            self.fmu.freeInstance()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    # --- values by name ---------------------------------------------------------------
+    def vr(self, names):
+        return [self.vars[n].valueReference for n in names]
+
+    def set(self, name, value):
+        v = self.vars[name]
+        if v.type == "Real":
+            self.fmu.setReal([v.valueReference], [float(value)])
+        elif v.type == "Integer":
+            self.fmu.setInteger([v.valueReference], [int(value)])
+        elif v.type == "Boolean":
+            self.fmu.setBoolean([v.valueReference], [bool(value)])
+        else:
+            self.fmu.setString([v.valueReference], [str(value)])
+
+    def get(self, names):
+        return self.fmu.getReal(self.vr(names))
+
+    def messages(self, min_status: int = 0) -> list[str]:
+        return [r.message for r in self.log if r.status >= min_status]

@@ -1,0 +1,382 @@
+"""The FMUs: model description, baked gains, numerics against references, errors, state."""
+
+import json
+import re
+import xml.etree.ElementTree as ET
+import zipfile
+
+import numpy as np
+import pytest
+from fmpy.fmi1 import FMICallException
+from fmpy.validation import validate_fmu
+
+from cosim import PlantStepper
+from cosim.control_law import SampledController
+from cosim.fmi import FmuInstance
+from cosim.ground import GROUND_NAMES, VCFloor
+from cosim.parameters import ACTUATORS, AXES, SENSORS_D, SENSORS_S
+
+from .reference import ode_step
+
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+
+FMUS = ("AvisPlant", "GroundVibration", "NoninteractingController", "ItsController")
+POSE = list(AXES)
+RATE = ["v_x", "v_y", "v_z", "omega_x", "omega_y", "omega_z"]
+GROUND = list(GROUND_NAMES[:6])
+GROUND_RATE = list(GROUND_NAMES[6:])
+REFS = ["r_x", "r_y", "r_z", "r_phi_x", "r_phi_y", "r_phi_z"]
+
+
+def _md(path):
+    with zipfile.ZipFile(path) as z:
+        return ET.fromstring(z.read("modelDescription.xml"))
+
+
+def _open(fmu_dir, name, instance="i", **start):
+    return FmuInstance(fmu_dir / f"{name}.fmu", instance, start).initialize()
+
+
+@pytest.mark.parametrize("name", FMUS)
+def test_validates_clean(fmu_dir, name):
+    assert validate_fmu(str(fmu_dir / f"{name}.fmu")) == []
+
+
+@pytest.mark.parametrize("name", FMUS)
+def test_every_variable_has_unit_and_description(fmu_dir, name):
+    root = _md(fmu_dir / f"{name}.fmu")
+    units = {u.get("name") for u in root.find("UnitDefinitions")}
+    for sv in root.find("ModelVariables"):
+        assert sv.get("description"), sv.get("name")
+        if sv[0].tag == "Real":
+            assert sv[0].get("unit") in units, sv.get("name")
+    outputs = root.find("ModelStructure/Outputs")
+    assert all(u.get("dependencies") is not None for u in outputs)
+
+
+def test_interface_contract_names(fmu_dir):
+    """NOTES §4: identical names connect the FMUs."""
+    def names(name, causality):
+        return {sv.get("name") for sv in _md(fmu_dir / f"{name}.fmu").find("ModelVariables")
+                if sv.get("causality") == causality}
+    plant_out = names("AvisPlant", "output")
+    assert plant_out == set(POSE + RATE + list(SENSORS_D + SENSORS_S))
+    assert names("AvisPlant", "input") == set(ACTUATORS) | set(GROUND_NAMES)
+    assert names("GroundVibration", "output") == set(GROUND_NAMES)
+    for ctrl in ("NoninteractingController", "ItsController"):
+        assert names(ctrl, "output") == set(ACTUATORS)
+        assert names(ctrl, "input") == set(SENSORS_D + SENSORS_S) | set(GROUND_NAMES) | set(REFS)
+
+
+def test_declared_dependencies(fmu_dir):
+    root = _md(fmu_dir / "AvisPlant.fmu")
+    svs = list(root.find("ModelVariables"))
+    by_index = {i + 1: sv.get("name") for i, sv in enumerate(svs)}
+    deps = {by_index[int(u.get("index"))]: {by_index[int(d)] for d in u.get("dependencies").split()}
+            for u in root.find("ModelStructure/Outputs")}
+    assert deps["x"] == set() and deps["d_z4"] == set()       # no feedthrough of position
+    assert deps["v_x"] == set(GROUND) and deps["s_x1"] == set(GROUND)  # damper impulse
+    root = _md(fmu_dir / "NoninteractingController.fmu")
+    svs = list(root.find("ModelVariables"))
+    by_index = {i + 1: sv.get("name") for i, sv in enumerate(svs)}
+    u = root.find("ModelStructure/Outputs")[0]
+    got = {by_index[int(d)] for d in u.get("dependencies").split()}
+    assert got == set(SENSORS_D + SENSORS_S) | set(GROUND_NAMES)   # r only through v
+
+
+@pytest.mark.parametrize("name, gain_set, ff", [("NoninteractingController", "noninteracting",
+                                                 "true"),
+                                                ("ItsController", "its", "false")])
+def test_baked_start_values_equal_gains_json(fmu_dir, name, gain_set, ff):
+    gains = json.loads((fmu_dir / "gains.json").read_text())[gain_set]
+    start = {sv.get("name"): sv[0].get("start")
+             for sv in _md(fmu_dir / f"{name}.fmu").find("ModelVariables")}
+    for key, shape in (("F", (6, 12)), ("G", (6, 6)), ("Kff", (6, 12))):
+        want = np.array(gains[key])
+        got = np.array([[float(start[f"{key}[{i + 1},{j + 1}]"]) for j in range(shape[1])]
+                        for i in range(shape[0])])
+        np.testing.assert_array_equal(got, want)
+    assert start["ground_feedforward"] == ff
+    # and __init__ reads the same values from the FMU's resources at run time
+    with _open(fmu_dir, name) as c:
+        F = np.array(c.get([f"F[{i + 1},{j + 1}]" for i in range(6) for j in range(12)]))
+        np.testing.assert_array_equal(F.reshape(6, 12), np.array(gains["F"]))
+
+
+def test_plant_matches_reference_for_any_step_sequence(fmu_dir, model):
+    """Forces, ground ramps, ground jumps and changing step sizes.
+
+    Against PlantStepper (the same algebra): round-off, rtol 1e-13. Against
+    the independent (q, dq) ODE integration: 1e-10 of the signal (DOP853).
+    """
+    rng = np.random.default_rng(11)
+    ref = PlantStepper(model)
+    q, dq = np.zeros(6), np.zeros(6)
+    qb_end = np.zeros(6)
+    Lw = np.linalg.solve(model.M, model.D)
+    t = 0.0
+    with _open(fmu_dir, "AvisPlant") as p:
+        vr_in = p.vr(list(ACTUATORS) + GROUND + GROUND_RATE)
+        vr_out = p.vr(POSE + RATE + list(SENSORS_D + SENSORS_S))
+        for k, h in enumerate([1e-3, 1e-3, 5e-4, 2e-3, 1e-3 * (1 + 3e-16), 3e-4, 1e-3, 1e-3]):
+            qb = qb_end + (rng.normal(size=6) * 1e-3 if k in (1, 4) else 0.0)
+            vb = rng.normal(size=6) * 1e-2
+            f = rng.normal(size=8) * 50.0
+            p.fmu.setReal(vr_in, np.concatenate([f, qb, vb]).tolist())
+            out = np.array(p.fmu.getReal(vr_out))
+            qr, dqr = ref.outputs(qb)
+            np.testing.assert_allclose(out[:6], qr, rtol=1e-13, atol=1e-18)
+            np.testing.assert_allclose(out[6:12], dqr, rtol=1e-13, atol=1e-18)
+            np.testing.assert_allclose(out[12:20], model.R @ qr, rtol=1e-13, atol=1e-18)
+            np.testing.assert_allclose(out[20:], model.R @ dqr, rtol=1e-13, atol=1e-18)
+            dq = dq + Lw @ (qb - qb_end)
+            scale = max(np.abs(dq).max(), 1e-9)
+            np.testing.assert_allclose(out[6:12], dq, rtol=0, atol=1e-10 * scale)
+            p.fmu.doStep(t, h)
+            ref.step(h, f, qb, vb)
+            q, dq = ode_step(model, q, dq, qb, vb, f, h)
+            t += h
+            qb_end = qb + vb * h
+        out = np.array(p.fmu.getReal(vr_out[:6]))
+        np.testing.assert_allclose(out, q, rtol=0, atol=1e-10 * np.abs(q).max())
+
+
+def test_velocity_feedthrough_of_ground_step(fmu_dir, model):
+    with _open(fmu_dir, "AvisPlant") as p:
+        p.set("x_b", 0.01)                      # no doStep: the rate reflects the jump
+        got = np.array(p.get(RATE))
+        np.testing.assert_allclose(got, np.linalg.solve(model.M, model.D)[:, 0] * 0.01,
+                                   rtol=1e-14)
+
+
+def test_controller_law(fmu_dir, model, designed):
+    g = designed["noninteracting"]
+    rng = np.random.default_rng(5)
+    law = SampledController(model, g.F, g.G, g.Kff, ground_feedforward=True)
+    with _open(fmu_dir, "NoninteractingController") as c:
+        vr_in = c.vr(list(SENSORS_D + SENSORS_S) + list(GROUND_NAMES) + REFS)
+        vr_f = c.vr(list(ACTUATORS))
+        t = 0.0
+        for _ in range(4):
+            d, s = rng.normal(size=8) * 1e-4, rng.normal(size=8) * 1e-3
+            qb, vb = rng.normal(size=6) * 1e-4, rng.normal(size=6) * 1e-3
+            r = rng.normal(size=6) * 1e-3
+            c.fmu.setReal(vr_in, np.concatenate([d, s, qb, vb, r]).tolist())
+            f = np.array(c.fmu.getReal(vr_f))
+            # the law written out: f = Ba+ (-F [R+ d; R+ s] + G v + Kff [q_b; v_b])
+            Y, V = model.R_pinv @ d, model.R_pinv @ s
+            U = -g.F @ np.concatenate([Y, V]) + g.G @ law.v + g.Kff @ np.concatenate([qb, vb])
+            np.testing.assert_allclose(f, model.Ba_pinv @ U, rtol=1e-12,
+                                       atol=1e-12 * np.abs(f).max())
+            c.fmu.doStep(t, 1e-3)
+            law.v = law.v + 1e-3 * (r - Y)
+            t += 1e-3
+
+
+def test_controller_saturation_and_anti_windup(fmu_dir):
+    with _open(fmu_dir, "ItsController", force_limit=5.0) as c:
+        c.set("r_x", 1.0)                       # a huge reference error
+        for k in range(3):
+            f = np.array(c.get(list(ACTUATORS)))
+            assert np.abs(f).max() <= 5.0
+            c.fmu.doStep(k * 1e-3, 1e-3)
+        # the integrator moved once (at t=0, unsaturated), then held
+        f_held = np.array(c.get(list(ACTUATORS)))
+        c.fmu.doStep(3e-3, 1e-3)
+        np.testing.assert_array_equal(np.array(c.get(list(ACTUATORS))), f_held)
+
+
+def test_ground_source_modes(fmu_dir, tmp_path):
+    h, n = 1e-3, 50
+    with _open(fmu_dir, "GroundVibration", rise_time=0.02) as src:
+        seen = []
+        for k in range(1200):
+            if k in (990, 1000, 1010, 1020, 1100):
+                seen.append((k * h, src.get(list(GROUND_NAMES))))
+            src.fmu.doStep(k * h, h)
+        t, vals = seen[2]
+        assert vals[0] == pytest.approx(0.01 * 0.5 * (1 - np.cos(np.pi * 0.5)), rel=1e-9)
+        assert vals[6] == pytest.approx(0.01 * 0.5 * np.pi / 0.02, rel=1e-9)   # peak rate
+        assert seen[0][1][0] == 0.0 and seen[4][1][0] == pytest.approx(0.01)
+    with _open(fmu_dir, "GroundVibration", mode="sine", **{"amplitude[3]": 1e-3,
+                                                             "frequency[3]": 7.0}) as src:
+        for k in range(n):
+            src.fmu.doStep(k * h, h)
+        z, vz = src.get(["z_b", "v_zb"])
+        w = 2 * np.pi * 7.0
+        assert z == pytest.approx(1e-3 * np.sin(w * n * h), rel=1e-12)
+        assert vz == pytest.approx(1e-3 * w * np.cos(w * n * h), rel=1e-12)
+    with _open(fmu_dir, "GroundVibration", mode="vc", vc_class="VC-C", seed=3) as src:
+        for k in range(n):
+            src.fmu.doStep(k * h, h)
+        q, dq = VCFloor("VC-C", 0.3, 3)(n * h)
+        np.testing.assert_allclose(src.get(list(GROUND_NAMES)), np.concatenate([q, dq]),
+                                   rtol=1e-12, atol=1e-20)
+    csv = tmp_path / "floor.csv"
+    csv.write_text("time,z_b,v_xb\n0,0,0\n1,0.002,0.01\n2,0.0,0.0\n")
+    with _open(fmu_dir, "GroundVibration", mode="table", table_file=str(csv)) as src:
+        for k in range(500):
+            src.fmu.doStep(k * h, h)
+        z, vz, x, vx = src.get(["z_b", "v_zb", "x_b", "v_xb"])
+        assert z == pytest.approx(0.001, rel=1e-12) and vz == pytest.approx(0.002, rel=1e-12)
+        # rate-only column: pose is the exact integral of the interpolated rate
+        assert vx == pytest.approx(0.005, rel=1e-12) and x == pytest.approx(0.00125, rel=1e-12)
+
+
+def _error_case(fmu_dir, name, action, **start):
+    inst = FmuInstance(fmu_dir / f"{name}.fmu", "bad", start)
+    try:
+        with pytest.raises(FMICallException) as exc:
+            action(inst)
+        return exc.value, " | ".join(inst.messages(min_status=3))
+    finally:
+        inst.close()
+
+
+def _init(inst):
+    inst.initialize()
+
+
+@pytest.mark.parametrize("name, action, start, function, match", [
+    ("AvisPlant", lambda i: (_init(i), i.set("f_x1", float("nan"))), {}, "fmi2SetReal",
+     r"setReal: f_x1 = nan is not finite; expected a finite number"),
+    ("AvisPlant", lambda i: (_init(i), i.set("x_b", float("inf"))), {}, "fmi2SetReal",
+     r"setReal: x_b = inf is not finite"),
+    ("AvisPlant", _init, {"m": -288.0}, "fmi2SetReal",
+     r"setReal: m = -288.0 is out of range; expected > 0"),
+    ("AvisPlant", _init, {"Jyy": 0.0}, "fmi2SetReal",
+     r"setReal: Jyy = 0.0 is out of range; expected > 0"),
+    ("AvisPlant", _init, {"l_xy": 0.0, "l_yx": 0.0}, "fmi2ExitInitializationMode",
+     r"parameters rejected: Ba has rank 5, expected 6"),
+    ("AvisPlant", lambda i: (_init(i), i.fmu.doStep(0.0, 0.0)), {}, "fmi2DoStep",
+     r"doStep: communicationStepSize = 0.0 at t = 0.0; expected a positive step"),
+    ("AvisPlant", lambda i: (_init(i), i.fmu.doStep(0.0, -1e-3)), {}, "fmi2DoStep",
+     r"communicationStepSize = -0.001"),
+    ("NoninteractingController", lambda i: (_init(i), i.set("F[1,1]", float("inf"))), {},
+     "fmi2SetReal", r"setReal: F\[1,1\] = inf is not finite"),
+    ("NoninteractingController", lambda i: (_init(i), i.set("s_z3", float("nan"))), {},
+     "fmi2SetReal", r"setReal: s_z3 = nan is not finite"),
+    ("GroundVibration", _init, {"mode": "earthquake"}, "fmi2SetString",
+     r"mode = 'earthquake' is unknown; expected one of \['steps', 'sine', 'chirp', 'vc', "
+     r"'table'\]"),
+    ("GroundVibration", _init, {"mode": "table", "table_file": "/nonexistent/floor.csv"},
+     "fmi2ExitInitializationMode",
+     r"table_file '/nonexistent/floor.csv' cannot be read"),
+    ("GroundVibration", _init, {"vc_class": "VC-Z"}, "fmi2SetString",
+     r"vc_class = 'VC-Z' is unknown"),
+])
+def test_bad_input_gives_fmi2error_with_message(fmu_dir, name, action, start, function, match):
+    err, messages = _error_case(fmu_dir, name, action, **start)
+    assert err.function == function
+    assert err.status == 3                       # fmi2Error, not fatal
+    assert re.search(match, messages), messages
+
+
+def test_error_state_refuses_later_steps(fmu_dir):
+    inst = FmuInstance(fmu_dir / "AvisPlant.fmu", "bad").initialize()
+    try:
+        with pytest.raises(FMICallException):
+            inst.set("f_x1", float("nan"))
+        with pytest.raises(FMICallException) as exc:
+            inst.fmu.doStep(0.0, 1e-3)
+        assert exc.value.status == 3
+        assert "doStep refused at t = 0.0: setReal: f_x1 = nan" in inst.messages(3)[-1]
+    finally:
+        inst.close()
+
+
+def test_wrong_matrix_size_in_baked_gains(fmu_dir, tmp_path):
+    """A gains file with a 5x12 F: fmi2Error at the first call, message naming F."""
+    src = fmu_dir / "ItsController.fmu"
+    bad = tmp_path / "ItsController.fmu"
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(bad, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == "resources/baked.json":
+                baked = json.loads(data)
+                baked["F"] = baked["F"][:5]
+                data = json.dumps(baked).encode()
+            zout.writestr(item, data)
+    err, messages = _error_case(tmp_path, "ItsController", _init)
+    assert err.status == 3
+    assert "baked gains in resources are invalid: F must have shape (6, 12), got (5, 12)" \
+        in messages
+
+
+def _loop_step(src, plant, ctrl, t, h, vrs):
+    g = src.fmu.getReal(vrs["src_out"])
+    y = plant.fmu.getReal(vrs["plant_sens"])
+    ctrl.fmu.setReal(vrs["ctrl_in"], y + g)
+    f = ctrl.fmu.getReal(vrs["ctrl_f"])
+    plant.fmu.setReal(vrs["plant_in"], f + g)
+    for inst in (src, plant, ctrl):
+        inst.fmu.doStep(t, h)
+    return np.array(plant.fmu.getReal(vrs["plant_pose"]))
+
+
+def test_rollback_with_fmu_state(fmu_dir):
+    """Save all three at t1, run to t2, restore, rerun: identical outputs (bit for bit)."""
+    h = 1e-3
+    with _open(fmu_dir, "GroundVibration", "src", rise_time=0.02) as src, \
+            _open(fmu_dir, "AvisPlant", "plant", sensor_noise_d=1e-7, noise_seed=4) as plant, \
+            _open(fmu_dir, "NoninteractingController", "ctrl") as ctrl:
+        sens = list(SENSORS_D + SENSORS_S)
+        vrs = {"src_out": src.vr(list(GROUND_NAMES)), "plant_sens": plant.vr(sens),
+               "ctrl_in": ctrl.vr(sens + list(GROUND_NAMES)), "ctrl_f": ctrl.vr(list(ACTUATORS)),
+               "plant_in": plant.vr(list(ACTUATORS) + list(GROUND_NAMES)),
+               "plant_pose": plant.vr(POSE)}
+        k = 0
+        while k < 995:
+            _loop_step(src, plant, ctrl, k * h, h, vrs)
+            k += 1
+        states = [i.fmu.getFMUstate() for i in (src, plant, ctrl)]
+        first = [_loop_step(src, plant, ctrl, (k + j) * h, h, vrs) for j in range(30)]
+        for inst, s in zip((src, plant, ctrl), states, strict=True):
+            inst.fmu.setFMUstate(s)
+        second = [_loop_step(src, plant, ctrl, (k + j) * h, h, vrs) for j in range(30)]
+        np.testing.assert_array_equal(np.array(first), np.array(second))
+        assert np.abs(np.array(first)).max() > 0
+        # serialised state round-trips too
+        ser = plant.fmu.serializeFMUstate(plant.fmu.getFMUstate())
+        plant.fmu.setFMUstate(plant.fmu.deSerializeFMUstate(ser))
+        for inst, s in zip((src, plant, ctrl), states, strict=True):
+            inst.fmu.freeFMUstate(s)
+
+
+def test_instances_independent(fmu_dir):
+    with _open(fmu_dir, "AvisPlant", "a") as a, _open(fmu_dir, "AvisPlant", "b", m=400.0) as b:
+        a.set("f_z1", 100.0)
+        for k in range(100):
+            a.fmu.doStep(k * 1e-3, 1e-3)
+            b.fmu.doStep(k * 1e-3, 1e-3)
+        assert a.get(["z"])[0] > 0 and b.get(["z"])[0] == 0.0
+        c = _open(fmu_dir, "AvisPlant", "c")
+        try:
+            assert c.get(["z"])[0] == 0.0
+        finally:
+            c.close()
+
+
+def test_two_controllers_each_with_own_gains(fmu_dir, designed):
+    """pythonfmu issue 228: same shell, two FMUs, one process; each keeps its gains."""
+    with _open(fmu_dir, "NoninteractingController", "ni") as ni, \
+            _open(fmu_dir, "ItsController", "its") as its:
+        for inst, name in ((ni, "noninteracting"), (its, "its")):
+            F = np.array(inst.get([f"F[{i + 1},{j + 1}]" for i in range(6) for j in range(12)]))
+            np.testing.assert_array_equal(F.reshape(6, 12), designed[name].F)
+        ni.set("d_x1", 1e-3)
+        its.set("d_x1", 1e-3)
+        assert ni.get(["f_x1"]) != its.get(["f_x1"])
+
+
+def test_paper_gains_through_start_values(fmu_dir):
+    """The README example: load paper-noninteracting into the controller FMU."""
+    from cosim.presets import paper_noninteracting
+    g = paper_noninteracting()
+    start = {f"{k}[{i + 1},{j + 1}]": float(M[i, j]) for k, M in (("F", g.F), ("G", g.G),
+                                                                  ("Kff", g.Kff))
+             for i in range(M.shape[0]) for j in range(M.shape[1])}
+    start["ground_feedforward"] = False
+    with _open(fmu_dir, "NoninteractingController", "paper", **start) as c:
+        assert c.get(["F[1,1]"])[0] == 44984006.525
+        assert c.get(["G[4,4]"])[0] == 81818216.496
