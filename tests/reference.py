@@ -20,3 +20,25 @@ def ode_step(model, q, dq, qb, vb, f, h):
     sol = solve_ivp(rhs, (0.0, h), np.concatenate([q, dq]), method="DOP853",
                     rtol=1e-13, atol=1e-16)
     return sol.y[:6, -1], sol.y[6:, -1]
+
+
+def quad_step(model, x, qb, vb, f, h):
+    """Variation of constants by adaptive quadrature, in (q, dq) coordinates:
+
+    ``x+ = e^{Ah} x + int_0^h e^{A(h-s)} (Bf f + Bq (qb + vb s) + Bv vb) ds``.
+    Independent of the plant's augmented-exponential algebra; quad_vec at
+    1e-15 makes it agree to round-off (about 1e-13 relative).
+    """
+    from scipy.integrate import quad_vec
+    from scipy.linalg import expm
+
+    A = np.array(model.A)
+    Bf = np.array(model.Ba_state)
+    Bg = np.array(model.Bg)
+    Bq, Bv = Bg[:, :6], Bg[:, 6:]
+
+    def integrand(s):
+        return expm(A * (h - s)) @ (Bf @ f + Bq @ (qb + vb * s) + Bv @ vb)
+
+    forced, _ = quad_vec(integrand, 0.0, h, epsabs=0.0, epsrel=1e-15, limit=200)
+    return expm(A * h) @ x + forced

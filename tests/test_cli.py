@@ -136,3 +136,19 @@ def test_bad_gains_file_clear_error(tmp_path, capsys):
     bad.write_text("[1, 2]")
     assert main(["figures", "--out", str(tmp_path), "--gains", str(bad)]) == 2
     assert "must hold a JSON object keyed by gain-set name" in capsys.readouterr().err
+
+
+def test_build_fmus_script(design_dir, tmp_path):
+    """``python build_fmus.py --out DIR --gains FILE`` writes four validated FMUs."""
+    from fmpy.validation import validate_fmu
+
+    proc = subprocess.run([sys.executable, "build_fmus.py", "--out", str(tmp_path),
+                           "--gains", str(design_dir / "gains.json")],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    for name in ("AvisPlant", "GroundVibration", "NoninteractingController", "ItsController"):
+        assert validate_fmu(str(tmp_path / f"{name}.fmu")) == []
+    helptext = subprocess.run([sys.executable, "build_fmus.py", "--help"], capture_output=True,
+                              text=True).stdout
+    for opt in ("--out", "--gains", "--no-gateway"):
+        assert opt in helptext

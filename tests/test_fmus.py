@@ -16,7 +16,7 @@ from cosim.fmi import FmuInstance
 from cosim.ground import GROUND_NAMES, VCFloor
 from cosim.parameters import ACTUATORS, AXES, SENSORS_D, SENSORS_S
 
-from .reference import ode_step
+from .reference import ode_step, quad_step
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -380,3 +380,90 @@ def test_paper_gains_through_start_values(fmu_dir):
     with _open(fmu_dir, "NoninteractingController", "paper", **start) as c:
         assert c.get(["F[1,1]"])[0] == 44984006.525
         assert c.get(["G[4,4]"])[0] == 81818216.496
+
+
+def test_plant_matches_variation_of_constants_to_round_off(fmu_dir, model):
+    """Arbitrary forces and ground steps against an independent exact solution.
+
+    The reference works in (q, dq): a ground jump adds the damper impulse
+    M^-1 D Δq_b to dq, each step is the variation-of-constants integral by
+    adaptive quadrature. Tolerance 1e-12 relative: quadrature at 1e-15 plus
+    the round-off of a few hundred flops.
+    """
+    rng = np.random.default_rng(21)
+    x = np.zeros(12)
+    qb_end = np.zeros(6)
+    Lw = np.linalg.solve(model.M, model.D)
+    with _open(fmu_dir, "AvisPlant") as p:
+        vr_in = p.vr(list(ACTUATORS) + GROUND + GROUND_RATE)
+        vr_out = p.vr(POSE + RATE)
+        for k in range(12):
+            h = [1e-3, 2e-3, 5e-4][k % 3]
+            qb = qb_end + (rng.normal(size=6) * 1e-3 if k % 4 == 1 else 0.0)
+            vb = rng.normal(size=6) * 1e-3 if k % 2 else np.zeros(6)
+            f = rng.normal(size=8) * 20.0
+            x[6:] += Lw @ (qb - qb_end)
+            p.fmu.setReal(vr_in, np.concatenate([f, qb, vb]).tolist())
+            np.testing.assert_allclose(p.fmu.getReal(vr_out), x, rtol=1e-12,
+                                       atol=1e-12 * np.abs(x).max())
+            p.fmu.doStep(k * 1e-3, h)
+            x = quad_step(model, x, qb, vb, f, h)
+            qb_end = qb + vb * h
+
+
+def test_step_size_jitter_is_harmless(fmu_dir):
+    """Steps computed as differences of times jitter in the last digits."""
+    h = 1e-3
+    with _open(fmu_dir, "AvisPlant", "a") as a, _open(fmu_dir, "AvisPlant", "b") as b:
+        for inst in (a, b):
+            inst.set("f_z1", 50.0)
+            inst.set("f_x1", 20.0)
+        for k in range(200):
+            a.fmu.doStep(k * h, h)
+            b.fmu.doStep(k * h, (k + 1) * h - k * h)      # jittered by up to an ulp
+        np.testing.assert_allclose(a.get(POSE), b.get(POSE), rtol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["GroundVibration", "NoninteractingController"])
+def test_other_fmus_instances_independent(fmu_dir, name):
+    h = 1e-3
+    with _open(fmu_dir, name, "a", mode="sine", **{"amplitude[1]": 1e-3}) if name == \
+            "GroundVibration" else _open(fmu_dir, name, "a") as a, \
+            _open(fmu_dir, name, "b") as b:
+        if name == "NoninteractingController":
+            a.set("r_z", 1e-3)                 # integrates only in a
+        for k in range(20):
+            a.fmu.doStep(k * h, h)
+        b.fmu.doStep(0.0, h)
+        out = list(GROUND_NAMES) if name == "GroundVibration" else list(ACTUATORS)
+        assert np.abs(a.get(out)).max() > 0
+        if name == "GroundVibration":
+            assert b.get(["x_b"])[0] == 0.0     # b: steps mode, before its first step
+        else:
+            assert np.abs(b.get(out)).max() == 0.0
+
+
+def test_runs_in_libcosim(fmu_dir, model):
+    """A C++ master (libcosim through libcosimpy) runs the plant FMU; same numbers."""
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+    from libcosimpy.CosimSlave import CosimLocalSlave
+
+    log_output_level(CosimLogLevel.ERROR)
+    ex = CosimExecution.from_step_size(step_size=1_000_000)          # 1 ms in ns
+    idx = ex.add_local_slave(CosimLocalSlave(str(fmu_dir / "AvisPlant.fmu"), "plant"))
+    refs = {(v.name.decode() if isinstance(v.name, bytes) else v.name): v.reference
+            for v in ex.slave_variables(idx)}
+    obs = CosimObserver.create_last_value()
+    ex.add_observer(obs)
+    ex.real_initial_value(idx, refs["f_z1"], 100.0)
+    ex.real_initial_value(idx, refs["f_x2"], -30.0)
+    assert ex.simulate_until(100_000_000)                            # 0.1 s
+    got = obs.last_real_values(idx, [refs[n] for n in POSE])
+    ref = PlantStepper(model)
+    f = np.zeros(8)
+    f[4], f[1] = 100.0, -30.0
+    for _ in range(100):
+        ref.step(1e-3, f, np.zeros(6), np.zeros(6))
+    np.testing.assert_allclose(got, ref.outputs(np.zeros(6))[0], rtol=1e-12, atol=1e-18)
