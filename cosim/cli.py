@@ -59,9 +59,10 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--gains", type=Path, default=None, metavar="FILE",
                    help="gains.json to plot; by default the design is run first into DIR")
 
-    m = sub.add_parser("demo", help="the main job: design, then figures",
-                       description="Design and certify the gains, then write the figures. "
-                                   "Later stages add the FMUs and co-simulation.")
+    m = sub.add_parser("demo", help="the main job: design, FMUs, figures",
+                       description="Design and certify the gains, build the four FMUs into "
+                                   "DIR/fmus (as build_fmus.py does), and write the figures. "
+                                   "The co-simulated scenarios come with the master.")
     m.add_argument("--out", type=Path, default=Path("demo-output"), metavar="DIR",
                    help="output folder (default ./demo-output)")
     _add_design_options(m)
@@ -82,15 +83,19 @@ def main(argv=None) -> int:
                 print(f"wrote {path}")
         elif args.command == "demo":
             from tqdm import tqdm
-            with tqdm(total=2, desc="demo", unit="job") as bar:
+            from .fmu_build import build_all
+            with tqdm(total=3, desc="demo", unit="job") as bar:
                 bar.set_postfix_str("design")
                 sets = run_design(args.out, _spec(args))
+                bar.update()
+                bar.set_postfix_str("FMUs")
+                fmus = build_all(args.out / "fmus", args.out / "gains.json")
                 bar.update()
                 bar.set_postfix_str("figures")
                 paths = run_figures(args.out, sets)
                 bar.update()
             print(f"wrote {args.out / 'gains.json'}, {args.out / 'design.md'}")
-            for path in paths:
+            for path in fmus + paths:
                 print(f"wrote {path}")
     except CosimError as exc:
         print(f"error: {exc}", file=sys.stderr)
