@@ -83,6 +83,7 @@ def main(argv=None) -> int:
                 print(f"wrote {path}")
         elif args.command == "demo":
             from tqdm import tqdm
+
             from .fmu_build import build_all
             with tqdm(total=3, desc="demo", unit="job") as bar:
                 bar.set_postfix_str("design")
