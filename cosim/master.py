@@ -1,0 +1,359 @@
+"""Fixed-step co-simulation master on fmpy: Gauss-Seidel (or Jacobi) over FMI 2.0 FMUs."""
+
+from __future__ import annotations
+
+import ctypes
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import CosimError
+from .fmi import FmuInstance, extracted
+from .system import SystemSpec
+
+__all__ = ["Master", "MasterError", "Result", "simulate", "connections", "step_order"]
+
+
+class MasterError(CosimError, RuntimeError):
+    """A co-simulation failed; names where and when, and carries the results so far.
+
+    Attributes ``instance``, ``function``, ``time``, ``step`` and ``status``
+    locate the failing call (``None`` where not applicable); ``result`` holds
+    the recorded rows up to the failure.
+    """
+
+    def __init__(self, message, instance=None, function=None, time=None, step=None,
+                 status=None, result=None):
+        super().__init__(message)
+        self.instance, self.function, self.time = instance, function, time
+        self.step, self.status, self.result = step, status, result
+
+
+@dataclass
+class Result:
+    """Recorded values: a structured array with ``time`` and ``instance.variable`` fields."""
+
+    data: np.ndarray
+
+    @property
+    def time(self) -> np.ndarray:
+        return self.data["time"]
+
+    def __getitem__(self, name):
+        return self.data[name]
+
+    @property
+    def columns(self) -> list[str]:
+        return list(self.data.dtype.names)
+
+    def to_csv(self, path) -> Path:
+        """Write ``time, instance.variable, ...`` with full double precision."""
+        path = Path(path)
+        cols = self.columns
+        arr = np.column_stack([self.data[c] for c in cols]) if len(self.data) else \
+            np.zeros((0, len(cols)))
+        np.savetxt(path, arr, delimiter=",", header=",".join(cols), comments="", fmt="%.17g")
+        return path
+
+
+def _outputs(md):
+    return [v for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
+
+
+def _inputs(md):
+    return [v for v in md.modelVariables if v.causality == "input" and v.type == "Real"]
+
+
+def connections(spec: SystemSpec, mds: dict) -> list[tuple[str, str, str, str]]:
+    """``(src, src_var, dst, dst_var)`` for every connected input.
+
+    An input connects to the output of the same name in another instance;
+    ``spec.connections`` overrides (``"dst.var": "src.var"`` or ``None``).
+    Two candidate sources for one input is an error: say which one to use.
+    """
+    outs = {}
+    for inst in spec.instances:
+        for v in _outputs(mds[inst.name]):
+            outs.setdefault(v.name, []).append(inst.name)
+    result = []
+    for key in spec.connections:
+        dst, _, var = key.partition(".")
+        if dst not in mds or var not in {v.name for v in _inputs(mds[dst])}:
+            raise MasterError(f"connection override {key!r}: no Real input {var!r} in "
+                              f"instance {dst!r}")
+    for inst in spec.instances:
+        for v in _inputs(mds[inst.name]):
+            key = f"{inst.name}.{v.name}"
+            if key in spec.connections:
+                src = spec.connections[key]
+                if src is None:
+                    continue
+                s_inst, _, s_var = src.partition(".")
+                if s_inst not in mds or s_var not in {o.name for o in _outputs(mds[s_inst])}:
+                    raise MasterError(f"connection {key!r} <- {src!r}: no Real output "
+                                      f"{s_var!r} in instance {s_inst!r}")
+                result.append((s_inst, s_var, inst.name, v.name))
+                continue
+            cands = [s for s in outs.get(v.name, []) if s != inst.name]
+            if len(cands) > 1:
+                raise MasterError(f"input {key!r} matches outputs of {cands}; add "
+                                  f"connections={{{key!r}: '<instance>.{v.name}'}} to choose")
+            if cands:
+                result.append((cands[0], v.name, inst.name, v.name))
+    return result
+
+
+def _feedthrough(md) -> set[str]:
+    """Inputs on which some output depends (no ``dependencies`` attribute: all inputs)."""
+    ins = {v.name for v in _inputs(md)}
+    dep = set()
+    for u in md.outputs:
+        if u.dependencies is None:
+            return ins
+        dep |= {d.name for d in u.dependencies if d.name in ins}
+    return dep
+
+
+def step_order(spec: SystemSpec, mds: dict, conns) -> list[str]:
+    """Instances in an order where each one's outputs are read after its feedthrough inputs.
+
+    Raises :class:`MasterError` for an algebraic loop.
+    """
+    names = [i.name for i in spec.instances]
+    ft = {n: _feedthrough(mds[n]) for n in names}
+    edges = {n: set() for n in names}
+    for src, _, dst, dvar in conns:
+        if dvar in ft[dst] and src != dst:
+            edges[src].add(dst)
+    indeg = {n: 0 for n in names}
+    for s in names:
+        for d in edges[s]:
+            indeg[d] += 1
+    order, ready = [], [n for n in names if indeg[n] == 0]
+    while ready:
+        n = ready.pop(0)
+        order.append(n)
+        for d in sorted(edges[n], key=names.index):
+            indeg[d] -= 1
+            if indeg[d] == 0:
+                ready.append(d)
+        ready.sort(key=names.index)
+    if len(order) != len(names):
+        loop = [n for n in names if n not in order]
+        raise MasterError(f"algebraic loop through instances {loop}: their outputs depend on "
+                          "each other's inputs at the same time; break it with a "
+                          "connection override or use algorithm='jacobi'")
+    return order
+
+
+class _Slot:
+    """Per-instance preallocated ctypes buffers and raw FMI functions."""
+
+    def __init__(self, inst: FmuInstance):
+        self.inst = inst
+        self.name = inst.name
+        self.comp = inst.fmu.component
+        funcs = getattr(inst.fmu, "_functions", {})
+        self.getReal = funcs.get("fmi2GetReal") or inst.fmu.fmi2GetReal
+        self.setReal = funcs.get("fmi2SetReal") or inst.fmu.fmi2SetReal
+        self.doStep = funcs.get("fmi2DoStep") or inst.fmu.fmi2DoStep
+
+
+class Master:
+    """Run a :class:`SystemSpec`.
+
+    Lifecycle per instance: load (extracted once per file), instantiate, set
+    start values in initialisation mode, initialise; then a fixed step on the
+    grid ``t_k = start + k*step``; terminate and free in ``finally``.
+    Gauss-Seidel order follows the declared output dependencies, so the
+    plant's outputs are read before the controller's, which see the sensors of
+    the same ``t_k`` (no extra delay). Jacobi reads every output first and so
+    delays each feedthrough path by one step.
+    """
+
+    def __init__(self, spec: SystemSpec):
+        self.spec = spec
+        self.mds = {}
+        for inst in spec.instances:
+            try:
+                self.mds[inst.name] = extracted(inst.fmu)[0]
+            except Exception as exc:   # noqa: BLE001 - any load failure, with its cause
+                raise MasterError(f"instance {inst.name!r}: cannot load FMU {inst.fmu!r}: "
+                                  f"{exc}", instance=inst.name) from exc
+        self.connections = connections(spec, self.mds)
+        self.order = (step_order(spec, self.mds, self.connections)
+                      if spec.algorithm == "gauss-seidel" else [i.name for i in spec.instances])
+
+    # --- the loop -------------------------------------------------------------------
+    def run(self, progress: bool = False) -> Result:
+        spec = self.spec
+        n_steps, every = spec.n_steps, spec.output_every
+        names = [i.name for i in spec.instances]
+        out_names = {n: [v.name for v in _outputs(self.mds[n])] for n in names}
+        out_vrs = {n: [v.valueReference for v in _outputs(self.mds[n])] for n in names}
+        offset, total = {}, 0
+        for n in names:
+            offset[n] = total
+            total += len(out_names[n])
+        index = {f"{n}.{v}": offset[n] + j for n in names for j, v in enumerate(out_names[n])}
+        record = list(index) if spec.record is None else list(spec.record)
+        missing = [r for r in record if r not in index]
+        if missing:
+            raise MasterError(f"cannot record {missing}: not Real outputs of the instances")
+        rec_idx = np.array([index[r] for r in record], dtype=np.intp)
+        n_rows = n_steps // every + 1
+        buf = np.zeros((n_rows, 1 + len(record)))
+        vals = np.zeros(max(total, 1))
+        position = {n: k for k, n in enumerate(self.order)}
+        in_vr = {n: self.mds[n] for n in names}
+        vr_of_input = {n: {v.name: v.valueReference for v in _inputs(in_vr[n])} for n in names}
+        early = {n: [] for n in names}
+        late = {n: [] for n in names}
+        for s, svar, d, dvar in self.connections:
+            if spec.algorithm == "gauss-seidel" and position[s] < position[d]:
+                early[d].append((index[f"{s}.{svar}"], vr_of_input[d][dvar]))
+            else:
+                late[d].append((index[f"{s}.{svar}"], vr_of_input[d][dvar]))
+        events = sorted(spec.events, key=lambda e: e.time)
+        for e in events:
+            inst, _, var = e.target.partition(".")
+            if inst not in vr_of_input or var not in vr_of_input[inst]:
+                raise MasterError(f"event target {e.target!r} is not a Real input")
+
+        opened: list[FmuInstance] = []
+        j = 0
+        k = 0
+        t = spec.start
+        cur = None
+        try:
+            for ispec in spec.instances:
+                try:
+                    inst = FmuInstance(Path(ispec.fmu), ispec.name, dict(ispec.start_values),
+                                       spec.start)
+                    opened.append(inst)
+                    inst.initialize()
+                except Exception as exc:   # noqa: BLE001 - report with the FMU's own log
+                    raise self._error(ispec.name, getattr(exc, "function", "initialise"),
+                                      getattr(exc, "status", None), 0, spec.start, exc,
+                                      opened) from exc
+            slots = {s.name: s for s in (_Slot(i) for i in opened)}
+
+            def plan(groups):
+                out = []
+                for n in self.order:
+                    pairs = groups[n]
+                    if not pairs:
+                        out.append(None)
+                        continue
+                    src = np.array([p[0] for p in pairs], dtype=np.intp)
+                    vr = (ctypes.c_uint * len(pairs))(*[p[1] for p in pairs])
+                    c_vals = (ctypes.c_double * len(pairs))()
+                    np_vals = np.ctypeslib.as_array(c_vals)
+                    out.append((src, vr, len(pairs), c_vals, np_vals))
+                return out
+
+            early_plan, late_plan = plan(early), plan(late)
+            seq = []
+            for pos, n in enumerate(self.order):
+                s = slots[n]
+                vr = (ctypes.c_uint * len(out_vrs[n]))(*out_vrs[n])
+                c_out = (ctypes.c_double * len(out_vrs[n])).from_buffer(vals, offset[n] * 8) \
+                    if out_vrs[n] else None
+                seq.append((s, early_plan[pos], late_plan[pos], vr, len(out_vrs[n]), c_out))
+            h = spec.step
+            t0 = spec.start
+            ev_i = 0
+            bar = None
+            if progress:
+                from tqdm import tqdm
+                bar = tqdm(total=n_steps, unit="step", desc="co-simulation", leave=False)
+            chunk = max(1, n_steps // 100)
+            jacobi = spec.algorithm == "jacobi"
+            fname = ""
+            for k in range(n_steps + 1):
+                t = t0 + k * h
+                while ev_i < len(events) and events[ev_i].time <= t + 1e-9 * h:
+                    e = events[ev_i]
+                    inst, _, var = e.target.partition(".")
+                    slots[inst].inst.set(var, e.value)
+                    ev_i += 1
+                for s, ep, _lp, vr, n_out, c_out in seq:
+                    cur = s
+                    if ep is not None and not jacobi:
+                        np.take(vals, ep[0], out=ep[4])
+                        fname = "fmi2SetReal"
+                        st = s.setReal(s.comp, ep[1], ep[2], ep[3])
+                        if st > 1:
+                            raise _Fail(fname, st)
+                    if n_out:
+                        fname = "fmi2GetReal"
+                        st = s.getReal(s.comp, vr, n_out, c_out)
+                        if st > 1:
+                            raise _Fail(fname, st)
+                for s, ep, lp, _vr, _n, _c in seq:
+                    cur = s
+                    for p in ((ep, lp) if jacobi else (lp,)):
+                        if p is not None:
+                            np.take(vals, p[0], out=p[4])
+                            fname = "fmi2SetReal"
+                            st = s.setReal(s.comp, p[1], p[2], p[3])
+                            if st > 1:
+                                raise _Fail(fname, st)
+                if k % every == 0:
+                    row = buf[j]
+                    row[0] = t
+                    np.take(vals, rec_idx, out=row[1:])
+                    j += 1
+                if k == n_steps:
+                    break
+                for s, *_ in seq:
+                    cur = s
+                    fname = "fmi2DoStep"
+                    st = s.doStep(s.comp, t, h, 1)
+                    if st > 1:
+                        raise _Fail(fname, st)
+                if bar is not None and k % chunk == 0:
+                    bar.update(chunk if k + chunk <= n_steps else n_steps - k)
+            if bar is not None:
+                bar.close()
+            return self._result(buf[:j], record)
+        except _Fail as f:
+            raise self._error(cur.name, f.function, f.status, k, t, None, opened,
+                              self._result(buf[:j], record)) from None
+        except MasterError:
+            raise
+        except Exception as exc:
+            name = None if cur is None else cur.name
+            raise self._error(name, getattr(exc, "function", None), getattr(exc, "status", None),
+                              k, t, exc, opened, self._result(buf[:j], record)) from exc
+        finally:
+            for inst in opened:
+                inst.close()
+
+    @staticmethod
+    def _result(rows, record) -> Result:
+        dtype = np.dtype([("time", "f8")] + [(r, "f8") for r in record])
+        return Result(np.ascontiguousarray(rows).view(dtype).reshape(-1))
+
+    def _error(self, name, function, status, k, t, exc, opened, result=None):
+        log = ""
+        for inst in opened:
+            if inst.name == name:
+                msgs = inst.messages(min_status=2)
+                if msgs:
+                    log = f"; the FMU said: {msgs[-1]}"
+        what = f"{function} returned status {status}" if status is not None else str(exc)
+        return MasterError(f"instance {name!r}, {what}, at t = {t!r} (step {k}){log}",
+                           instance=name, function=function, time=t, step=k, status=status,
+                           result=result)
+
+
+class _Fail(Exception):
+    def __init__(self, function, status):
+        self.function, self.status = function, status
+
+
+def simulate(spec: SystemSpec, progress: bool = False) -> Result:
+    """Run ``spec`` and return the :class:`Result` (see :class:`Master`)."""
+    return Master(spec).run(progress=progress)

@@ -1,0 +1,98 @@
+"""The paper's scenarios as system definitions over the built FMUs (NOTES §5)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .errors import ParameterError
+from .gains import GainSet
+from .system import InputEvent, InstanceSpec, SystemSpec
+
+__all__ = ["SCENARIOS", "CONTROLLERS", "scenario", "controller_fmu", "gain_start_values"]
+
+SCENARIOS = ("paper-steps", "positioning", "sine", "vc", "table")
+CONTROLLERS = ("noninteracting", "its", "paper-noninteracting", "paper-its", "none")
+REF_NAMES = ("r_x", "r_y", "r_z", "r_phi_x", "r_phi_y", "r_phi_z")
+AXIS_INDEX = {"x": 0, "y": 1, "z": 2, "phi_x": 3, "phi_y": 4, "phi_z": 5}
+
+
+def gain_start_values(g: GainSet, feedforward: bool) -> dict:
+    """Start values that load gain set ``g`` into a controller FMU."""
+    out = {f"{k}[{i + 1},{j + 1}]": float(M[i, j])
+           for k, M in (("F", g.F), ("G", g.G), ("Kff", g.Kff))
+           for i in range(M.shape[0]) for j in range(M.shape[1])}
+    out["ground_feedforward"] = bool(feedforward)
+    return out
+
+
+def controller_fmu(controller: str, fmu_dir, presets: dict | None = None):
+    """``(fmu path, start values)`` of the controller instance, or ``None`` for ``none``."""
+    fmu_dir = Path(fmu_dir)
+    if controller not in CONTROLLERS:
+        raise ParameterError(f"controller must be one of {list(CONTROLLERS)}, "
+                             f"got {controller!r}")
+    if controller == "none":
+        return None
+    if controller == "noninteracting":
+        return fmu_dir / "NoninteractingController.fmu", {}
+    if controller == "its":
+        return fmu_dir / "ItsController.fmu", {}
+    from .presets import paper_its, paper_noninteracting
+    g = (presets or {}).get(controller) or (paper_noninteracting() if controller ==
+                                            "paper-noninteracting" else paper_its())
+    return fmu_dir / "ItsController.fmu", gain_start_values(g, feedforward=False)
+
+
+def scenario(name: str, fmu_dir, controller: str = "noninteracting", step: float = 1e-3,
+             stop: float | None = None, rise_time: float = 0.0, freq: float = 5.0,
+             amplitude: float = 1e-4, axis: str = "z", vc_class: str = "VC-A",
+             file: str | None = None, seed: int = 0, record=None,
+             output_interval: float | None = None, plant_start: dict | None = None,
+             controller_start: dict | None = None) -> SystemSpec:
+    """Build the :class:`SystemSpec` of a scenario.
+
+    ``paper-steps``: Fig. 4, ground steps of 0.01 m / 0.01 rad at t = 1..6 s
+    (``rise_time`` 0: ideal). ``positioning``: reference steps of the same
+    size and times, still ground. ``sine``: ground sine of ``amplitude``
+    along ``axis`` at ``freq`` Hz. ``vc``: floor vibration of ``vc_class``.
+    ``table``: recorded motion from ``file``.
+    """
+    if name not in SCENARIOS:
+        raise ParameterError(f"scenario must be one of {list(SCENARIOS)}, got {name!r}")
+    if axis not in AXIS_INDEX:
+        raise ParameterError(f"axis must be one of {list(AXIS_INDEX)}, got {axis!r}")
+    fmu_dir = Path(fmu_dir)
+    src: dict = {}
+    events = []
+    if name == "paper-steps":
+        src = {"mode": "steps", "rise_time": rise_time}
+        stop = 7.0 if stop is None else stop
+    elif name == "positioning":
+        if controller == "none":
+            raise ParameterError("the positioning scenario needs a controller "
+                                 "(--controller none has no reference input)")
+        src = {"mode": "steps", **{f"step_amplitude[{i + 1}]": 0.0 for i in range(6)}}
+        events = [InputEvent(float(i + 1), f"controller.{REF_NAMES[i]}", 0.01)
+                  for i in range(6)]
+        stop = 7.0 if stop is None else stop
+    elif name == "sine":
+        i = AXIS_INDEX[axis] + 1
+        src = {"mode": "sine", f"amplitude[{i}]": amplitude, f"frequency[{i}]": freq}
+        stop = 3.0 if stop is None else stop
+    elif name == "vc":
+        src = {"mode": "vc", "vc_class": vc_class, "seed": seed}
+        stop = 10.0 if stop is None else stop
+    elif name == "table":
+        if not file:
+            raise ParameterError("the table scenario needs a file (--file motion.csv)")
+        src = {"mode": "table", "table_file": str(Path(file).resolve())}
+        stop = 10.0 if stop is None else stop
+    instances = [InstanceSpec("ground", str(fmu_dir / "GroundVibration.fmu"), src),
+                 InstanceSpec("plant", str(fmu_dir / "AvisPlant.fmu"), dict(plant_start or {}))]
+    ctrl = controller_fmu(controller, fmu_dir)
+    if ctrl is not None:
+        start = dict(ctrl[1])
+        start.update(controller_start or {})
+        instances.append(InstanceSpec("controller", str(ctrl[0]), start))
+    return SystemSpec(instances, step=step, stop=stop, events=events, record=record,
+                      output_interval=output_interval)

@@ -1,0 +1,180 @@
+"""The co-simulation master against monolithic references (NOTES §3)."""
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from cosim import closed_loop
+from cosim.ground import Steps
+from cosim.master import Master, MasterError, simulate
+from cosim.monolithic import sampled_loop
+from cosim.scenarios import scenario
+from cosim.system import InputEvent, SystemSpec
+
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+POSE = ["x", "y", "z", "phi_x", "phi_y", "phi_z"]
+
+
+def _pose(res, inst="plant"):
+    return np.column_stack([res[f"{inst}.{n}"] for n in POSE])
+
+
+@pytest.mark.parametrize("controller", ["noninteracting", "its", "paper-its", "none"])
+def test_paper_steps_equal_monolithic(fmu_dir, designed, model, controller):
+    """Same matrices, same timing: equal to round-off (1e-12 of the peak), grid exact."""
+    spec = scenario("paper-steps", fmu_dir, controller, step=1e-3, stop=7.0)
+    res = simulate(spec)
+    t_ref = 0.0 + np.arange(7001) * 1e-3
+    np.testing.assert_array_equal(res.time, t_ref)
+    g = None if controller == "none" else designed[controller]
+    _, pose, _, _ = sampled_loop(model, g, Steps(), 1e-3, 7000)
+    P = _pose(res)
+    np.testing.assert_allclose(P, pose, rtol=0, atol=1e-12 * np.abs(pose).max())
+
+
+def _continuous(model, g, rise, stop, t_eval):
+    """Continuous closed loop driven by the raised-cosine (q_b, dq_b), DOP853 at 1e-12.
+
+    ``max_step`` below the rise time so the integrator cannot step over a rise.
+    """
+    cl = closed_loop(model, g)
+    sig = Steps(rise_time=rise)
+
+    def rhs(t, x):
+        qb, dqb = sig(t)
+        return cl.A @ x + cl.Bq @ qb + cl.Bv @ dqb
+
+    sol = solve_ivp(rhs, (0.0, stop), np.zeros(cl.A.shape[0]), method="DOP853", rtol=1e-12,
+                    atol=1e-16, t_eval=t_eval, max_step=rise / 10)
+    return sol.y.T @ cl.Cy.T
+
+
+def test_converges_first_order_to_continuous_loop(fmu_dir, designed, model):
+    """Raised-cosine ground steps (20 ms): error vs the continuous loop halves with h.
+
+    ZOH forces and a forward-Euler integrator make the sampled loop first order;
+    the ratio of successive errors tends to 2 and is within 15 % of it here.
+    """
+    g = designed["noninteracting"]
+    stop = 1.5
+    t_cmp = np.arange(0, 1.5 + 1e-12, 0.01)
+    Yc = _continuous(model, g, 0.02, stop, t_cmp)
+    errs = []
+    for h in (5e-4, 2.5e-4, 1.25e-4):
+        res = simulate(scenario("paper-steps", fmu_dir, "noninteracting", step=h, stop=stop,
+                                rise_time=0.02, output_interval=0.01))
+        np.testing.assert_allclose(res.time, t_cmp, rtol=0, atol=1e-12)
+        errs.append(np.abs(_pose(res) - Yc).max())
+    ratios = np.array(errs[:-1]) / np.array(errs[1:])
+    assert np.all((ratios > 1.7) & (ratios < 2.3)), (errs, ratios)
+
+
+@pytest.mark.parametrize("freq", [2.0, 10.0, 50.0])
+def test_sine_amplitude_matches_transmissibility(fmu_dir, designed, model, freq):
+    """h = 1e-4: steady-state amplitude of z within 1 % of |T_zz(j 2 pi f)|."""
+    from cosim.analysis import transmissibility
+    amp = 1e-4
+    period = 1.0 / freq
+    n_per = max(1, int(round(0.2 / period)))
+    stop = 1.0 + n_per * period
+    stop = round(stop / 1e-4) * 1e-4
+    res = simulate(scenario("sine", fmu_dir, "noninteracting", step=1e-4, stop=stop,
+                            freq=freq, amplitude=amp, axis="z", record=["plant.z"]))
+    t, z = res.time, res["plant.z"]
+    sel = t >= stop - n_per * period - 1e-12
+    w = 2 * np.pi * freq
+    X = np.column_stack([np.sin(w * t[sel]), np.cos(w * t[sel])])
+    coef, *_ = np.linalg.lstsq(X, z[sel], rcond=None)
+    measured = np.hypot(*coef) / amp
+    T = abs(transmissibility(closed_loop(model, designed["noninteracting"]), [freq])[0, 2, 2])
+    assert measured == pytest.approx(T, rel=0.01)
+
+
+def _cross_ratio(fmu_dir, controller, h, rise):
+    res = simulate(scenario("paper-steps", fmu_dir, controller, step=h, stop=1.6,
+                            rise_time=rise, record=["plant.x", "plant.phi_y"]))
+    return np.abs(res["plant.phi_y"]).max() / np.abs(res["plant.x"]).max()
+
+
+def test_cross_axis_noninteracting_below_its(fmu_dir):
+    for rise in (0.0, 0.02):
+        assert _cross_ratio(fmu_dir, "noninteracting", 1e-3, rise) < \
+            _cross_ratio(fmu_dir, "its", 1e-3, rise)
+
+
+def test_cross_axis_residue_shrinks_with_step(fmu_dir):
+    """With a 20 ms rise the feedforward's residue is a sampling effect: proportional to h."""
+    r = [_cross_ratio(fmu_dir, "noninteracting", h, 0.02) for h in (1e-3, 5e-4, 2.5e-4)]
+    q = np.array(r[:-1]) / np.array(r[1:])
+    assert np.all((q > 1.6) & (q < 2.5)), r
+    # with ideal steps the damper impulse moves the tilt under any sampled controller
+    assert _cross_ratio(fmu_dir, "noninteracting", 1e-3, 0.0) > 10 * r[0]
+
+
+def test_failure_names_where_and_keeps_results(fmu_dir):
+    spec = scenario("paper-steps", fmu_dir, "noninteracting", step=1e-3, stop=1.0)
+    spec.events.append(InputEvent(0.5, "controller.r_x", float("nan")))
+    with pytest.raises(MasterError) as exc:
+        simulate(spec)
+    e = exc.value
+    assert e.instance == "controller" and e.function == "fmi2SetReal" and e.status == 3
+    assert e.step == 500 and e.time == 0.5
+    assert "r_x = nan is not finite" in str(e)
+    assert len(e.result.data) == 500 and e.result.time[-1] == 0.499
+
+
+def test_algebraic_loop_refused(fmu_dir):
+    spec = scenario("paper-steps", fmu_dir, "noninteracting")
+    spec.connections["plant.x_b"] = "controller.f_x1"
+    with pytest.raises(MasterError, match=r"algebraic loop through instances \['plant', "
+                                          r"'controller'\]"):
+        Master(spec)
+
+
+def test_order_from_dependencies(fmu_dir):
+    spec = scenario("paper-steps", fmu_dir, "noninteracting")
+    spec.instances.reverse()                        # the order must not depend on the listing
+    assert Master(spec).order == ["ground", "plant", "controller"]
+
+
+def test_jacobi_adds_one_step_delay(fmu_dir):
+    """Jacobi reads every output before setting any input: the controller acts on the
+    sensors of t_{k-1}. The extra delay vanishes as h -> 0, at first order."""
+    diffs = []
+    for h in (2e-4, 1e-4):
+        spec = scenario("paper-steps", fmu_dir, "noninteracting", step=h, stop=1.2,
+                        rise_time=0.02, record=["plant.x"])
+        gs = simulate(spec)["plant.x"]
+        spec.algorithm = "jacobi"
+        jac = simulate(spec)["plant.x"]
+        diffs.append(np.abs(jac - gs).max() / np.abs(gs).max())
+    assert 0 < diffs[1] < diffs[0]
+    assert 1.6 < diffs[0] / diffs[1] < 2.5, diffs
+
+
+def test_ambiguous_and_bad_connections(fmu_dir):
+    two = SystemSpec([{"name": "g1", "fmu": str(fmu_dir / "GroundVibration.fmu")},
+                      {"name": "g2", "fmu": str(fmu_dir / "GroundVibration.fmu")},
+                      {"name": "plant", "fmu": str(fmu_dir / "AvisPlant.fmu")}], stop=0.01)
+    with pytest.raises(MasterError, match=r"input 'plant.x_b' matches outputs of \['g1', 'g2'\]"):
+        Master(two)
+    two.connections = {f"plant.{n}": f"g1.{n}" for n in
+                       ["x_b", "y_b", "z_b", "phi_xb", "phi_yb", "phi_zb", "v_xb", "v_yb",
+                        "v_zb", "omega_xb", "omega_yb", "omega_zb"]}
+    assert len(simulate(two).data) == 11
+    two.connections["plant.nope"] = "g1.x_b"
+    with pytest.raises(MasterError, match=r"no Real input 'nope' in instance 'plant'"):
+        Master(two)
+
+
+def test_record_subset_interval_and_csv(fmu_dir, tmp_path):
+    spec = scenario("paper-steps", fmu_dir, "its", step=1e-3, stop=1.5,
+                    record=["plant.x", "controller.f_x1"], output_interval=0.01)
+    res = simulate(spec)
+    assert res.columns == ["time", "plant.x", "controller.f_x1"]
+    # recorded every 10th point of the integer grid t_k = 0 + k*h
+    np.testing.assert_array_equal(res.time, 0.0 + np.arange(0, 1501, 10) * 1e-3)
+    path = res.to_csv(tmp_path / "r.csv")
+    back = np.genfromtxt(path, delimiter=",", names=True)
+    np.testing.assert_array_equal(back["plantx"], res["plant.x"])
+    assert path.read_text().splitlines()[0] == "time,plant.x,controller.f_x1"
