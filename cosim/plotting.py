@@ -95,8 +95,9 @@ def step_figure(t, ground, responses: dict, path, title: str, zoom=("its", "noni
             if name in responses:
                 right.plot(t, responses[name][:, i], **STYLES[name])
                 lim = max(lim, float(np.max(np.abs(responses[name][~own, i]), initial=0.0)))
-        if lim > 0:
-            right.set_ylim(-1.3 * lim, 1.3 * lim)
+        # below 1 nm / 1 nrad there is only round-off to see
+        lim = max(lim, 1e-9)
+        right.set_ylim(-1.3 * lim, 1.3 * lim)
         right.set_ylabel(f"${_TEX[axis]}$ [{unit}] (zoom)")
         for ax in (left, right):
             ax.grid(True, lw=0.3)
@@ -114,6 +115,28 @@ def step_figure(t, ground, responses: dict, path, title: str, zoom=("its", "noni
                bbox_to_anchor=(0.5, 0.985))
     fig.suptitle(title, y=0.998, fontsize=12)
     fig.tight_layout(rect=(0, 0, 1, 0.965))
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def time_response(result, path, title: str, instance: str = "plant"):
+    """Pose of ``instance`` against time from a co-simulation result, one row per axis."""
+    fig, axes = plt.subplots(6, 1, figsize=(10, 12), sharex=True)
+    for i, axis in enumerate(AXES):
+        ax = axes[i]
+        key = f"{instance}.{axis}"
+        if key in result.columns:
+            ax.plot(result.time, result[key], color="tab:blue", lw=1.2)
+        gkey = f"ground.{axis}b" if axis.startswith("phi") else f"ground.{axis}_b"
+        if gkey in result.columns:
+            ax.plot(result.time, result[gkey], **STYLES["ground"])
+        ax.set_ylabel(f"${_TEX[axis]}$ [{_UNIT[axis]}]")
+        ax.grid(True, lw=0.3)
+    axes[-1].set_xlabel("time [s]")
+    fig.suptitle(title)
+    fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=110)
     plt.close(fig)

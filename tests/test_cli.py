@@ -152,3 +152,38 @@ def test_build_fmus_script(design_dir, tmp_path):
                               text=True).stdout
     for opt in ("--out", "--gains", "--no-gateway"):
         assert opt in helptext
+
+
+def test_simulate_paper_steps_csv_matches_independent_loop(fmu_dir, tmp_path):
+    """Acceptance of the master issue: the CSV's pose columns against a sampled-data loop
+    written here with python-control's ZOH discretisation (ideal steps: the ground is
+    constant within a step, and each jump adds the damper impulse M^-1 D Δq_b to dq)."""
+    out = tmp_path / "r.csv"
+    assert main(["simulate", "paper-steps", "--controller", "noninteracting", "--step", "1e-3",
+                 "--stop", "7", "--out", str(out), "--fmus", str(fmu_dir)]) == 0
+    header = out.read_text().splitlines()[0].split(",")
+    arr = np.loadtxt(out, delimiter=",", skiprows=1)
+    data = {name: arr[:, i] for i, name in enumerate(header)}
+    g = load_gains(fmu_dir / "gains.json")["noninteracting"]
+    m = AvisModel()
+    h, n = 1e-3, 7000
+    Bin = np.hstack([m.B, m.Bg[:, :6]])              # inputs [U; q_b], dq_b = 0 in a step
+    sysd = control.c2d(control.ss(m.A, Bin, np.eye(12), 0), h, method="zoh")
+    Phi, Gam = sysd.A, sysd.B
+    Lw = np.linalg.solve(m.M, m.D)
+    X, v, qb_prev = np.zeros(12), np.zeros(6), np.zeros(6)
+    poses = np.empty((n + 1, 6))
+    for k in range(n + 1):
+        qb = np.zeros(6)
+        for i in range(6):
+            qb[i] = 0.01 if k >= (i + 1) * 1000 else 0.0
+        X[6:] += Lw @ (qb - qb_prev)
+        qb_prev = qb
+        poses[k] = X[:6]
+        U = -g.F @ X + g.G @ v + g.Kff @ np.concatenate([qb, np.zeros(6)])
+        X = Phi @ X + Gam @ np.concatenate([U, qb])
+        v = v + h * (0.0 - poses[k])
+    got = np.column_stack([data[f"plant.{a}"] for a in
+                           ("x", "y", "z", "phi_x", "phi_y", "phi_z")])
+    np.testing.assert_array_equal(data["time"], np.arange(n + 1) * h)
+    np.testing.assert_allclose(got, poses, rtol=0, atol=1e-10 * np.abs(poses).max())

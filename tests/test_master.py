@@ -175,6 +175,6 @@ def test_record_subset_interval_and_csv(fmu_dir, tmp_path):
     # recorded every 10th point of the integer grid t_k = 0 + k*h
     np.testing.assert_array_equal(res.time, 0.0 + np.arange(0, 1501, 10) * 1e-3)
     path = res.to_csv(tmp_path / "r.csv")
-    back = np.genfromtxt(path, delimiter=",", names=True)
-    np.testing.assert_array_equal(back["plantx"], res["plant.x"])
+    back = np.loadtxt(path, delimiter=",", skiprows=1)
+    np.testing.assert_array_equal(back[:, 1], res["plant.x"])     # %.17g round-trips
     assert path.read_text().splitlines()[0] == "time,plant.x,controller.f_x1"
