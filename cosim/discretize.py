@@ -56,16 +56,22 @@ class PlantDiscretizer:
         self.maxsize = int(maxsize)
         self.A, self.Bf, self.E, self.Lw = ground_state_matrices(model)
         self._cache: OrderedDict[float, DiscretePlant] = OrderedDict()
+        self._last: DiscretePlant | None = None
 
     def __call__(self, h: float) -> DiscretePlant:
+        last = self._last
+        if last is not None and h == last.h:       # the common case: the same step again
+            return last
         h = float(h)
         if not np.isfinite(h) or h <= 0.0:
             raise ParameterError(f"step size h must be positive and finite, got {h!r}")
         for key, value in self._cache.items():
             if abs(h - key) <= self.rtol * key:
                 self._cache.move_to_end(key)
+                self._last = value
                 return value
         value = self._compute(h)
+        self._last = value
         self._cache[h] = value
         if len(self._cache) > self.maxsize:
             self._cache.popitem(last=False)

@@ -104,6 +104,9 @@ def build_all(out_dir, gains_path=None, gateway: bool = True) -> list[Path]:
         gains = load_gains(gains_path)
         entry = json.loads(Path(gains_path).read_text())
         params = next(iter(entry.values())).get("model", AvisParameters().to_dict())
+        # the FMU folder carries the gains it was built from
+        if Path(gains_path).resolve() != (out_dir / "gains.json").resolve():
+            shutil.copy2(gains_path, out_dir / "gains.json")
     for name in ("noninteracting", "its"):
         if name not in gains:
             raise FmuBuildError(f"gain set {name!r} missing from {str(gains_path)!r}")

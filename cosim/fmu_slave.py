@@ -95,6 +95,7 @@ class ArraySlave(Fmi2Slave):
         self._lower_open: list[bool] = []
         self._param: list[bool] = []
         self._other_attrs: dict[str, str] = {}
+        self._plans: dict[tuple, tuple] = {}
         self.error_message: str | None = None
         self.initialised = False
         self._stale = True
@@ -179,41 +180,56 @@ class ArraySlave(Fmi2Slave):
         self.log(message, Fmi2Status.error)
 
     # --- FMI callbacks --------------------------------------------------------------
+    def _plan(self, vrs):
+        """Per value-reference tuple: indices and checks, computed once (hot path)."""
+        key = tuple(vrs)
+        plan = self._plans.get(key)
+        if plan is None:
+            v = np.asarray(vrs, dtype=np.int64)
+            idx = self._ridx[v]
+            real = bool(idx.min(initial=0) >= 0)
+            plan = (v, idx, real)
+            if real:
+                lo = self._lo[idx]
+                plan += (self._sett_init[v], self._sett_run[v], lo, self._lo_open[idx],
+                         bool(np.isfinite(lo).any()), bool(self._is_param[idx].any()))
+            self._plans[key] = plan
+        return plan
+
     def get_real(self, vrs):
         if self._stale:
             self._refresh()
-        idx = self._ridx[vrs]
-        if idx.min(initial=0) < 0:
-            raise TypeError(f"value references {vrs} include a non-Real variable")
-        return self.real[idx].tolist()
+        plan = self._plan(vrs)
+        if not plan[2]:
+            raise TypeError(f"value references {list(vrs)} include a non-Real variable")
+        return self.real[plan[1]].tolist()
 
     def set_real(self, vrs, values):
-        vrs = np.asarray(vrs, dtype=np.int64)
-        vals = np.asarray(values, dtype=float)
-        idx = self._ridx[vrs]
-        if idx.min(initial=0) < 0:
-            return self.fail(f"setReal: value references {vrs.tolist()} include a "
+        plan = self._plan(vrs)
+        if not plan[2]:
+            return self.fail(f"setReal: value references {list(vrs)} include a "
                              "non-Real variable")
-        allowed = self._sett_run[vrs] if self.initialised else self._sett_init[vrs]
+        v, idx, _, ok_init, ok_run, lo, lo_open, has_lo, is_param = plan
+        vals = np.array(values, dtype=float)
+        allowed = ok_run if self.initialised else ok_init
         if not allowed.all():
-            name = self._names[vrs[~allowed][0]]
+            name = self._names[v[~allowed][0]]
             return self.fail(f"setReal: variable {name!r} cannot be set "
                              f"{'after initialisation' if self.initialised else 'at all'}")
-        bad = ~np.isfinite(vals)
-        if bad.any():
-            k = int(np.argmax(bad))
-            name, v = self._names[vrs[k]], float(vals[k])
-            return self.fail(f"setReal: {name} = {v!r} is not finite; expected a finite number")
-        lo, lo_open = self._lo[idx], self._lo_open[idx]
-        below = np.where(lo_open, vals <= lo, vals < lo)
-        if below.any():
-            k = int(np.argmax(below))
-            need = f"> {lo[k]:g}" if lo_open[k] else f">= {lo[k]:g}"
-            name, v = self._names[vrs[k]], float(vals[k])
-            return self.fail(f"setReal: {name} = {v!r} is out of range; expected {need}")
+        if not np.isfinite(vals).all():
+            k = int(np.argmax(~np.isfinite(vals)))
+            name, x = self._names[v[k]], float(vals[k])
+            return self.fail(f"setReal: {name} = {x!r} is not finite; expected a finite number")
+        if has_lo:
+            below = np.where(lo_open, vals <= lo, vals < lo)
+            if below.any():
+                k = int(np.argmax(below))
+                need = f"> {lo[k]:g}" if lo_open[k] else f">= {lo[k]:g}"
+                name, x = self._names[v[k]], float(vals[k])
+                return self.fail(f"setReal: {name} = {x!r} is out of range; expected {need}")
         self.real[idx] = vals
         self._stale = True
-        if self._is_param[idx].any():
+        if is_param:
             self._params_dirty = True
 
     def _set_other(self, name, attr, kind, value):
@@ -253,7 +269,7 @@ class ArraySlave(Fmi2Slave):
             self.fail(f"doStep: communicationStepSize = {step_size!r} at t = "
                       f"{current_time!r}; expected a positive step")
             return False
-        if self._stale:
+        if self._params_dirty or (self._stale and self.outputs_before_step):
             self._refresh()
             if self.error_message is not None:
                 return False
@@ -265,6 +281,10 @@ class ArraySlave(Fmi2Slave):
         return True
 
     # --- hooks ----------------------------------------------------------------------
+    #: Whether :meth:`step` needs the outputs of the current point (a controller's
+    #: saturation state); the plant and the source do not, and skip the work.
+    outputs_before_step = True
+
     def apply_parameters(self) -> str | None:
         """Rebuild whatever depends on parameters; return an error message or None."""
         return None

@@ -87,6 +87,8 @@ class Steps(GroundSignal):
         self.rise_time = float(rise_time)
 
     def __call__(self, t):
+        if self.rise_time == 0.0:      # the common, ideal case without temporaries
+            return self.amplitude * (t >= self.time - STEP_TIME_TOL), np.zeros(6)
         u, du = _raised_cosine(np.full(6, float(t)), self.time, self.rise_time)
         return self.amplitude * u, self.amplitude * du
 

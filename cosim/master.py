@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ctypes
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -182,6 +183,7 @@ class Master:
                 raise MasterError(f"instance {inst.name!r}: cannot load FMU {inst.fmu!r}: "
                                   f"{exc}", instance=inst.name) from exc
         self.connections = connections(spec, self.mds)
+        self.loop_seconds: float | None = None   # wall time of the last run's step loop
         self.order = (step_order(spec, self.mds, self.connections)
                       if spec.algorithm == "gauss-seidel" else [i.name for i in spec.instances])
 
@@ -271,6 +273,7 @@ class Master:
             chunk = max(1, n_steps // 100)
             jacobi = spec.algorithm == "jacobi"
             fname = ""
+            t_loop = time.perf_counter()
             for k in range(n_steps + 1):
                 t = t0 + k * h
                 while ev_i < len(events) and events[ev_i].time <= t + 1e-9 * h:
@@ -315,6 +318,7 @@ class Master:
                         raise _Fail(fname, st)
                 if bar is not None and k % chunk == 0:
                     bar.update(chunk if k + chunk <= n_steps else n_steps - k)
+            self.loop_seconds = time.perf_counter() - t_loop
             if bar is not None:
                 bar.close()
             return self._result(buf[:j], record)

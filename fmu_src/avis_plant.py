@@ -47,6 +47,8 @@ class AvisPlant(Fmi2Slave):
     description = ("6-DoF active vibration isolation table (noninteracting LMI paper, "
                    "2021): exact discretisation of the linear rigid-body model")
 
+    outputs_before_step = False
+
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         baked = self.load_baked()
@@ -96,6 +98,7 @@ class AvisPlant(Fmi2Slave):
         self.sl_o = slice(self.o[0], self.o[-1] + 1)
         self.stepper = None
         self.noise = np.zeros(16)
+        self._zq = np.zeros(18)
 
     # parameters -> model
     def apply_parameters(self):
@@ -126,8 +129,12 @@ class AvisPlant(Fmi2Slave):
 
     def update_outputs(self):
         r = self.real
-        out = self.Cout @ np.concatenate([self.stepper.z, r[self.sl_qb]])
-        out[12:] += self.noise
+        zq = self._zq
+        zq[:12] = self.stepper.z
+        zq[12:] = r[self.sl_qb]
+        out = self.Cout @ zq
+        if self.sig.any():
+            out[12:] += self.noise
         r[self.sl_o] = out
 
     def step(self, t, h):

@@ -30,6 +30,8 @@ class GroundVibration(Fmi2Slave):
     description = ("Ground-vibration source for the 6-DoF isolation table: steps, sine, "
                    "chirp, VC-class floor vibration or a recorded table")
 
+    outputs_before_step = False
+
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         A = self.add_real

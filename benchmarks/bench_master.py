@@ -1,0 +1,149 @@
+"""Benchmark of the master loop against the same FMI calls made by hand (ratios in one run).
+
+Run: ``python benchmarks/bench_master.py [--fmus DIR] [--steps N]``. Prints the
+wall time per macro step and the real-time factor at h = 1 ms for
+
+* the master (``cosim.master.Master``), per step from two run lengths, so that
+  loading and initialisation cancel;
+* (a) the floor: a bare loop of exactly the master's FMI calls through fmpy's
+  low-level ctypes functions, with preallocated arrays;
+* (b) a loop of fmpy's documented high-level calls (``getReal``/``setReal``
+  with Python lists);
+* (d) the monolithic numpy loop (``cosim.monolithic.sampled_loop``);
+
+and the ratios between them. (c), fmpy's ``simulate_ssp``, needs the SSP
+export, which is not there yet.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from cosim import AvisModel, load_gains  # noqa: E402
+from cosim.fmi import FmuInstance  # noqa: E402
+from cosim.ground import Steps  # noqa: E402
+from cosim.master import Master, connections, step_order  # noqa: E402
+from cosim.monolithic import sampled_loop  # noqa: E402
+from cosim.scenarios import scenario  # noqa: E402
+
+H = 1e-3
+
+
+def master_per_step(fmu_dir, n):
+    """Wall time of the master's step loop (loading and initialisation excluded)."""
+    spec = scenario("paper-steps", fmu_dir, "noninteracting", step=H, stop=n * H,
+                    record=["plant.x"])
+    m = Master(spec)
+    m.run()
+    return m.loop_seconds / n
+
+
+def _open_three(fmu_dir):
+    spec = scenario("paper-steps", fmu_dir, "noninteracting", step=H, stop=1.0)
+    insts = [FmuInstance(Path(i.fmu), i.name, i.start_values).initialize()
+             for i in spec.instances]
+    m = Master(spec)
+    return spec, m, {i.name: i for i in insts}
+
+
+def floor_per_step(fmu_dir, n, high_level=False):
+    """The master's calls, in its order, by hand: (a) low level or (b) high level."""
+    spec, m, insts = _open_three(fmu_dir)
+    try:
+        order = step_order(spec, m.mds, connections(spec, m.mds))
+        outs = {k: [v.valueReference for v in i.md.modelVariables if v.causality == "output"]
+                for k, i in insts.items()}
+        conns = connections(spec, m.mds)
+        ins = {k: [insts[d].vars[dv].valueReference for s, sv, d, dv in conns if d == k]
+               for k in insts}
+        srcs = {k: [(s, outs[s].index(insts[s].vars[sv].valueReference))
+                    for s, sv, d, dv in conns if d == k] for k in insts}
+        if high_level:
+            vals = {}
+            t = time.perf_counter()
+            for k in range(n):
+                for name in order:
+                    inst = insts[name]
+                    if ins[name] and name != "plant":
+                        inst.fmu.setReal(ins[name], [vals[s][j] for s, j in srcs[name]])
+                    vals[name] = inst.fmu.getReal(outs[name])
+                insts["plant"].fmu.setReal(ins["plant"], [vals[s][j] for s, j in srcs["plant"]])
+                for name in order:
+                    insts[name].fmu.doStep(k * H, H)
+            return (time.perf_counter() - t) / n
+        c_out = {k: (ctypes.c_double * len(v))() for k, v in outs.items()}
+        vr_out = {k: (ctypes.c_uint * len(v))(*v) for k, v in outs.items()}
+        c_in = {k: (ctypes.c_double * len(v))() for k, v in ins.items()}
+        vr_in = {k: (ctypes.c_uint * len(v))(*v) for k, v in ins.items()}
+        t = time.perf_counter()
+        for k in range(n):
+            for name in order:
+                f = insts[name].fmu
+                if ins[name] and name != "plant":
+                    buf = c_in[name]
+                    for j, (s, idx) in enumerate(srcs[name]):
+                        buf[j] = c_out[s][idx]
+                    f.fmi2SetReal(f.component, vr_in[name], len(ins[name]), buf)
+                f.fmi2GetReal(f.component, vr_out[name], len(outs[name]), c_out[name])
+            f = insts["plant"].fmu
+            buf = c_in["plant"]
+            for j, (s, idx) in enumerate(srcs["plant"]):
+                buf[j] = c_out[s][idx]
+            f.fmi2SetReal(f.component, vr_in["plant"], len(ins["plant"]), buf)
+            for name in order:
+                f = insts[name].fmu
+                f.fmi2DoStep(f.component, k * H, H, 1)
+        return (time.perf_counter() - t) / n
+    finally:
+        for i in insts.values():
+            i.close()
+
+
+def monolithic_per_step(fmu_dir, n):
+    g = load_gains(Path(fmu_dir) / "gains.json")["noninteracting"]
+    t = time.perf_counter()
+    sampled_loop(AvisModel(), g, Steps(), H, n)
+    return (time.perf_counter() - t) / n
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--fmus", type=Path, default=Path("build/fmus"),
+                   help="folder with the four FMUs and gains.json (default build/fmus; "
+                        "built if missing)")
+    p.add_argument("--steps", type=int, default=4000, help="macro steps per run")
+    p.add_argument("--repeat", type=int, default=3, help="repeats; the best is reported")
+    a = p.parse_args(argv)
+    if not (a.fmus / "AvisPlant.fmu").exists():
+        from cosim.fmu_build import build_all
+        build_all(a.fmus)
+    n = a.steps
+    cases = {"master": lambda: master_per_step(a.fmus, n),
+             "(a) floor, fmpy low-level calls": lambda: floor_per_step(a.fmus, n),
+             "(b) fmpy high-level getReal/setReal":
+                 lambda: floor_per_step(a.fmus, n, high_level=True),
+             "(d) monolithic numpy loop": lambda: monolithic_per_step(a.fmus, n)}
+    # interleaved repeats, best of each: the least disturbed measurement
+    res = {k: float("inf") for k in cases}
+    for _ in range(a.repeat):
+        for k, f in cases.items():
+            res[k] = min(res[k], f())
+    print(f"three-FMU loop (ground, plant, noninteracting controller), h = {H:g} s, "
+          f"{n} steps, best of {a.repeat}")
+    for name, sec in res.items():
+        print(f"  {name:40s} {sec * 1e6:8.1f} us/step   {H / sec:7.1f} x real time")
+    m = res["master"]
+    print(f"  master / floor (a)          = {m / res['(a) floor, fmpy low-level calls']:.3f}")
+    print(f"  master / high-level (b)     = {m / res['(b) fmpy high-level getReal/setReal']:.3f}")
+    print(f"  master / monolithic (d)     = {m / res['(d) monolithic numpy loop']:.1f}")
+    print("  (c) fmpy simulate_ssp: not measured, the SSP export is not implemented yet")
+
+
+if __name__ == "__main__":
+    main()
