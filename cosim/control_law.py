@@ -40,12 +40,25 @@ class SampledController:
         self._Kv = self.Ba_pinv @ self.G
         self._Kq = self.Ba_pinv @ self.Kff[:, :6]
         self._Kvb = self.Ba_pinv @ self.Kff[:, 6:]
+        # stacked gains on [d; s; q_b; v_b] (28), with and without the feedforward
+        self._Kin = np.hstack([self._Kd, self._Ks, self._Kq, self._Kvb])
+        self._Kin_noff = np.hstack([self._Kd, self._Ks, np.zeros((8, 12))])
 
     def forces(self, d, s, qb, vb):
         """Actuator forces ``f`` (8) at the current point."""
         f = self._Kd @ d + self._Ks @ s + self._Kv @ self.v
         if self.ground_feedforward:
             f = f + self._Kq @ qb + self._Kvb @ vb
+        if self.force_limit > 0.0:
+            lim = self.force_limit
+            self.saturated = bool(np.any(np.abs(f) > lim))
+            f = np.clip(f, -lim, lim)
+        return f
+
+    def forces_stacked(self, x):
+        """:meth:`forces` with ``x = [d; s; q_b; v_b]`` (28) stacked, as the FMU holds it."""
+        K = self._Kin if self.ground_feedforward else self._Kin_noff
+        f = K @ x + self._Kv @ self.v
         if self.force_limit > 0.0:
             lim = self.force_limit
             self.saturated = bool(np.any(np.abs(f) > lim))

@@ -29,13 +29,17 @@ def ground_state_matrices(model: AvisModel):
 
 @dataclass(frozen=True)
 class DiscretePlant:
-    """One step of length ``h``: ``z+ = Phi z + Gf f + Gq q_b + Gv v_b``."""
+    """One step of length ``h``: ``z+ = Phi z + Gf f + Gq q_b + Gv v_b``.
+
+    ``Gu = [Gf Gq Gv]`` acts on the stacked input ``u = [f; q_b; v_b]``.
+    """
 
     h: float
     Phi: np.ndarray
     Gf: np.ndarray
     Gq: np.ndarray
     Gv: np.ndarray
+    Gu: np.ndarray
 
 
 class PlantDiscretizer:
@@ -86,7 +90,8 @@ class PlantDiscretizer:
         S[:n, n + nf:n + nf + 6] = self.E
         S[n + nf:n + nf + 6, n + nf + 6:] = np.eye(6)
         T = expm(S * h)
-        blocks = [T[:n, :n], T[:n, n:n + nf], T[:n, n + nf:n + nf + 6], T[:n, n + nf + 6:]]
+        blocks = [T[:n, :n], T[:n, n:n + nf], T[:n, n + nf:n + nf + 6], T[:n, n + nf + 6:],
+                  np.ascontiguousarray(T[:n, n:])]
         for b in blocks:
             b.setflags(write=False)
         return DiscretePlant(h, *blocks)
@@ -123,4 +128,10 @@ class PlantStepper:
         """Advance by ``h`` with forces ``f`` held and ground ramp ``qb + vb t``."""
         d = self.disc(h)
         self.z = d.Phi @ self.z + d.Gf @ f + d.Gq @ qb + d.Gv @ vb
+        return self.z
+
+    def step_stacked(self, h, u):
+        """:meth:`step` with ``u = [f; q_b; v_b]`` (20) stacked, as the plant FMU holds it."""
+        d = self.disc(h)
+        self.z = d.Phi @ self.z + d.Gu @ u
         return self.z

@@ -7,6 +7,7 @@ the numerical core (model, discretisation, control law, ground signals).
 from __future__ import annotations
 
 import json
+import math
 import pickle
 from pathlib import Path
 from xml.etree.ElementTree import Element, SubElement
@@ -188,6 +189,8 @@ class ArraySlave(Fmi2Slave):
             v = np.asarray(vrs, dtype=np.int64)
             idx = self._ridx[v]
             real = bool(idx.min(initial=0) >= 0)
+            if real and idx.size and np.array_equal(idx, np.arange(idx[0], idx[0] + idx.size)):
+                idx = slice(int(idx[0]), int(idx[0]) + idx.size)   # contiguous: no gather
             plan = (v, idx, real)
             if real:
                 lo = self._lo[idx]
@@ -210,12 +213,20 @@ class ArraySlave(Fmi2Slave):
             return self.fail(f"setReal: value references {list(vrs)} include a "
                              "non-Real variable")
         v, idx, _, ok_init, ok_run, lo, lo_open, has_lo, is_param = plan
-        vals = np.array(values, dtype=float)
         allowed = ok_run if self.initialised else ok_init
         if not allowed.all():
             name = self._names[v[~allowed][0]]
             return self.fail(f"setReal: variable {name!r} cannot be set "
                              f"{'after initialisation' if self.initialised else 'at all'}")
+        # a finite sum means every value is finite (NaN and Inf both poison it); only
+        # an overflowing sum of huge values takes the slow path, which then accepts them
+        if math.isfinite(math.fsum(values)) and not has_lo:
+            self.real[idx] = values
+            self._stale = True
+            if is_param:
+                self._params_dirty = True
+            return None
+        vals = np.array(values, dtype=float)
         if not np.isfinite(vals).all():
             k = int(np.argmax(~np.isfinite(vals)))
             name, x = self._names[v[k]], float(vals[k])

@@ -256,65 +256,62 @@ class Master:
                 return out
 
             early_plan, late_plan = plan(early), plan(late)
-            seq = []
+            jacobi = spec.algorithm == "jacobi"
+            # Flat operation lists: (fmi function, component, vrs, n, ctypes buffer,
+            # source indices in vals or None, numpy view of the buffer, slot, name).
+            reads, writes, steps = [], [], []
             for pos, n in enumerate(self.order):
                 s = slots[n]
-                vr = (ctypes.c_uint * len(out_vrs[n]))(*out_vrs[n])
-                c_out = (ctypes.c_double * len(out_vrs[n])).from_buffer(vals, offset[n] * 8) \
-                    if out_vrs[n] else None
-                seq.append((s, early_plan[pos], late_plan[pos], vr, len(out_vrs[n]), c_out))
+                groups = ((early_plan[pos], writes if jacobi else reads),
+                          (late_plan[pos], writes))
+                for p, target in groups:
+                    if p is not None:
+                        target.append((s.setReal, s.comp, p[1], p[2], p[3], p[0], p[4], s,
+                                       "fmi2SetReal"))
+                if out_vrs[n]:
+                    vr = (ctypes.c_uint * len(out_vrs[n]))(*out_vrs[n])
+                    c_out = (ctypes.c_double * len(out_vrs[n])).from_buffer(vals, offset[n] * 8)
+                    reads.append((s.getReal, s.comp, vr, len(out_vrs[n]), c_out, None, None, s,
+                                  "fmi2GetReal"))
+                steps.append((s.doStep, s.comp, s))
             h = spec.step
             t0 = spec.start
-            ev_i = 0
+            ev_i, n_ev = 0, len(events)
             bar = None
             if progress:
                 from tqdm import tqdm
                 bar = tqdm(total=n_steps, unit="step", desc="co-simulation", leave=False)
             chunk = max(1, n_steps // 100)
-            jacobi = spec.algorithm == "jacobi"
+            take = np.take
             fname = ""
             t_loop = time.perf_counter()
             for k in range(n_steps + 1):
                 t = t0 + k * h
-                while ev_i < len(events) and events[ev_i].time <= t + 1e-9 * h:
+                while ev_i < n_ev and events[ev_i].time <= t + 1e-9 * h:
                     e = events[ev_i]
                     inst, _, var = e.target.partition(".")
-                    slots[inst].inst.set(var, e.value)
+                    cur = slots[inst]
+                    cur.inst.set(var, e.value)
                     ev_i += 1
-                for s, ep, _lp, vr, n_out, c_out in seq:
-                    cur = s
-                    if ep is not None and not jacobi:
-                        np.take(vals, ep[0], out=ep[4])
-                        fname = "fmi2SetReal"
-                        st = s.setReal(s.comp, ep[1], ep[2], ep[3])
+                for ops in (reads, writes):
+                    for fn, comp, vr, n, cbuf, src, dst, slot, fname in ops:
+                        if src is not None:
+                            take(vals, src, out=dst)
+                        st = fn(comp, vr, n, cbuf)
                         if st > 1:
+                            cur = slot
                             raise _Fail(fname, st)
-                    if n_out:
-                        fname = "fmi2GetReal"
-                        st = s.getReal(s.comp, vr, n_out, c_out)
-                        if st > 1:
-                            raise _Fail(fname, st)
-                for s, ep, lp, _vr, _n, _c in seq:
-                    cur = s
-                    for p in ((ep, lp) if jacobi else (lp,)):
-                        if p is not None:
-                            np.take(vals, p[0], out=p[4])
-                            fname = "fmi2SetReal"
-                            st = s.setReal(s.comp, p[1], p[2], p[3])
-                            if st > 1:
-                                raise _Fail(fname, st)
                 if k % every == 0:
                     row = buf[j]
                     row[0] = t
-                    np.take(vals, rec_idx, out=row[1:])
+                    take(vals, rec_idx, out=row[1:])
                     j += 1
                 if k == n_steps:
                     break
-                for s, *_ in seq:
-                    cur = s
-                    fname = "fmi2DoStep"
-                    st = s.doStep(s.comp, t, h, 1)
+                for fn, comp, slot in steps:
+                    st = fn(comp, t, h, 1)
                     if st > 1:
+                        cur, fname = slot, "fmi2DoStep"
                         raise _Fail(fname, st)
                 if bar is not None and k % chunk == 0:
                     bar.update(chunk if k + chunk <= n_steps else n_steps - k)

@@ -88,11 +88,9 @@ class AvisController(Fmi2Slave):
                        "apply Kff (cross-axis ground-force cancellation)", variability=tun)
         self.finalize()
         self.sl_d = slice(self.i_d[0], self.i_d[-1] + 1)
-        self.sl_s = slice(self.i_s[0], self.i_s[-1] + 1)
-        self.sl_qb = slice(self.i_qb[0], self.i_qb[-1] + 1)
-        self.sl_vb = slice(self.i_vb[0], self.i_vb[-1] + 1)
         self.sl_r = slice(self.i_r[0], self.i_r[-1] + 1)
         self.sl_f = slice(self.o_f[0], self.o_f[-1] + 1)
+        self.sl_x = slice(self.i_d[0], self.i_vb[-1] + 1)     # [d; s; q_b; v_b] contiguous
         self.law = None
         if self.baked_error is not None:
             self.fail(self.baked_error)
@@ -120,8 +118,7 @@ class AvisController(Fmi2Slave):
 
     def update_outputs(self):
         r = self.real
-        r[self.sl_f] = self.law.forces(r[self.sl_d], r[self.sl_s], r[self.sl_qb],
-                                       r[self.sl_vb])
+        r[self.sl_f] = self.law.forces_stacked(r[self.sl_x])
 
     def step(self, t, h):
         r = self.real

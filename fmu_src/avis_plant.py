@@ -138,12 +138,11 @@ class AvisPlant(Fmi2Slave):
         r[self.sl_o] = out
 
     def step(self, t, h):
-        r = self.real
-        inputs = r[self.sl_f]
-        f, qb, vb = inputs[:8], inputs[8:14], inputs[14:]
+        u = self.real[self.sl_f]                     # [f; q_b; v_b], contiguous
         if self.flim > 0.0:
-            f = np.clip(f, -self.flim, self.flim)
-        self.stepper.step(h, f, qb, vb)
+            u = u.copy()
+            np.clip(u[:8], -self.flim, self.flim, out=u[:8])
+        self.stepper.step_stacked(h, u)
         if self.sig.any():
             self.noise = self.sig * self.rng.standard_normal(16)
         return None
