@@ -3,16 +3,17 @@
 Run: ``python benchmarks/bench_master.py [--fmus DIR] [--steps N]``. Prints the
 wall time per macro step and the real-time factor at h = 1 ms for
 
-* the master (``cosim.master.Master``), per step from two run lengths, so that
-  loading and initialisation cancel;
+* the master (``cosim.master.Master``): its step loop, timed inside ``run``
+  (loading and initialisation excluded);
 * (a) the floor: a bare loop of exactly the master's FMI calls through fmpy's
   low-level ctypes functions, with preallocated arrays;
 * (b) a loop of fmpy's documented high-level calls (``getReal``/``setReal``
   with Python lists);
+* (c) fmpy's ``simulate_ssp`` on the exported SSP, per step from two run
+  lengths (it loads and initialises inside);
 * (d) the monolithic numpy loop (``cosim.monolithic.sampled_loop``);
 
-and the ratios between them. (c), fmpy's ``simulate_ssp``, needs the SSP
-export, which is not there yet.
+and the ratios between them.
 """
 
 from __future__ import annotations
@@ -105,6 +106,26 @@ def floor_per_step(fmu_dir, n, high_level=False):
             i.close()
 
 
+def ssp_per_step(fmu_dir, n):
+    """(c) fmpy's own SSP master on the exported system (loading excluded by two lengths)."""
+    import tempfile
+
+    from fmpy.ssp.simulation import simulate_ssp
+
+    from cosim.ssp import export_ssp, fmpy_parameter_set
+    spec = scenario("paper-steps", fmu_dir, "noninteracting", step=H, stop=n * H)
+    with tempfile.TemporaryDirectory() as tmp:
+        ssp = export_ssp(spec, Path(tmp) / "avis.ssp")
+        ps = fmpy_parameter_set(ssp)
+
+        def run(steps):
+            t = time.perf_counter()
+            simulate_ssp(str(ssp), stop_time=steps * H, step_size=H, parameter_set=ps)
+            return time.perf_counter() - t
+        t1, t2 = run(n // 4), run(n)
+    return (t2 - t1) / (n - n // 4)
+
+
 def monolithic_per_step(fmu_dir, n):
     g = load_gains(Path(fmu_dir) / "gains.json")["noninteracting"]
     t = time.perf_counter()
@@ -128,6 +149,7 @@ def main(argv=None):
              "(a) floor, fmpy low-level calls": lambda: floor_per_step(a.fmus, n),
              "(b) fmpy high-level getReal/setReal":
                  lambda: floor_per_step(a.fmus, n, high_level=True),
+             "(c) fmpy simulate_ssp": lambda: ssp_per_step(a.fmus, n),
              "(d) monolithic numpy loop": lambda: monolithic_per_step(a.fmus, n)}
     # interleaved repeats, best of each: the least disturbed measurement
     res = {k: float("inf") for k in cases}
@@ -141,8 +163,8 @@ def main(argv=None):
     m = res["master"]
     print(f"  master / floor (a)          = {m / res['(a) floor, fmpy low-level calls']:.3f}")
     print(f"  master / high-level (b)     = {m / res['(b) fmpy high-level getReal/setReal']:.3f}")
+    print(f"  master / simulate_ssp (c)   = {m / res['(c) fmpy simulate_ssp']:.3f}")
     print(f"  master / monolithic (d)     = {m / res['(d) monolithic numpy loop']:.1f}")
-    print("  (c) fmpy simulate_ssp: not measured, the SSP export is not implemented yet")
 
 
 if __name__ == "__main__":

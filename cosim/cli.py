@@ -106,6 +106,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="results file (default results.csv)")
     s.add_argument("--plot", type=Path, default=None, metavar="PNG",
                    help="also plot the top-plate pose against time")
+    s.add_argument("--ssp", type=Path, default=None, metavar="SSP",
+                   help="also export the system as SSP 1.0 (SystemStructure.ssd and the "
+                        "FMUs), for fmpy.ssp, libcosim and other SSP importers")
 
     m = sub.add_parser("demo", help="the main job: design, FMUs, figures",
                        description="Design and certify the gains, build the four FMUs into "
@@ -133,6 +136,9 @@ def _simulate(args) -> int:
                     axis=args.axis, vc_class=args.vc_class, file=args.file, seed=args.seed,
                     output_interval=args.output_interval)
     spec.algorithm = args.algorithm
+    if args.ssp is not None:
+        from .ssp import export_ssp
+        print(f"wrote {export_ssp(spec, args.ssp)}")
     try:
         res = simulate(spec, progress=True)
     except MasterError as exc:
