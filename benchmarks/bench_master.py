@@ -24,6 +24,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from cosim import AvisModel, load_gains  # noqa: E402
@@ -54,49 +56,85 @@ def _open_three(fmu_dir):
 
 
 def floor_per_step(fmu_dir, n, high_level=False):
-    """The master's calls, in its order, by hand: (a) low level or (b) high level."""
+    """The master's FMI calls, in its order, by hand: (a) low level or (b) high level.
+
+    Per step, in the dependency order: set the inputs whose sources come earlier
+    (the plant's ground inputs, the controller's sensors and ground), get the
+    outputs; then set the remaining inputs (the plant's forces); then doStep.
+    """
     spec, m, insts = _open_three(fmu_dir)
     try:
-        order = step_order(spec, m.mds, connections(spec, m.mds))
+        conns = connections(spec, m.mds)
+        order = step_order(spec, m.mds, conns)
+        pos = {name: i for i, name in enumerate(order)}
         outs = {k: [v.valueReference for v in i.md.modelVariables if v.causality == "output"]
                 for k, i in insts.items()}
-        conns = connections(spec, m.mds)
-        ins = {k: [insts[d].vars[dv].valueReference for s, sv, d, dv in conns if d == k]
-               for k in insts}
-        srcs = {k: [(s, outs[s].index(insts[s].vars[sv].valueReference))
-                    for s, sv, d, dv in conns if d == k] for k in insts}
+
+        def group(early):
+            g = {k: [] for k in insts}
+            for s, sv, d, dv in conns:
+                if (pos[s] < pos[d]) == early:
+                    g[d].append((s, outs[s].index(insts[s].vars[sv].valueReference),
+                                 insts[d].vars[dv].valueReference))
+            return g
+
+        early, late = group(True), group(False)
         if high_level:
             vals = {}
             t = time.perf_counter()
             for k in range(n):
                 for name in order:
-                    inst = insts[name]
-                    if ins[name] and name != "plant":
-                        inst.fmu.setReal(ins[name], [vals[s][j] for s, j in srcs[name]])
-                    vals[name] = inst.fmu.getReal(outs[name])
-                insts["plant"].fmu.setReal(ins["plant"], [vals[s][j] for s, j in srcs["plant"]])
+                    f = insts[name].fmu
+                    if early[name]:
+                        f.setReal([c[2] for c in early[name]],
+                                  [vals[c[0]][c[1]] for c in early[name]])
+                    vals[name] = f.getReal(outs[name])
+                for name in order:
+                    if late[name]:
+                        insts[name].fmu.setReal([c[2] for c in late[name]],
+                                                [vals[c[0]][c[1]] for c in late[name]])
                 for name in order:
                     insts[name].fmu.doStep(k * H, H)
             return (time.perf_counter() - t) / n
-        c_out = {k: (ctypes.c_double * len(v))() for k, v in outs.items()}
+        # one value array for all outputs, as the master has; inputs gathered with take
+        offset, total = {}, 0
+        for k in order:
+            offset[k] = total
+            total += len(outs[k])
+        vals = np.zeros(total)
+        c_out = {k: (ctypes.c_double * len(outs[k])).from_buffer(vals, offset[k] * 8)
+                 for k in order}
         vr_out = {k: (ctypes.c_uint * len(v))(*v) for k, v in outs.items()}
-        c_in = {k: (ctypes.c_double * len(v))() for k, v in ins.items()}
-        vr_in = {k: (ctypes.c_uint * len(v))(*v) for k, v in ins.items()}
+
+        def buffers(g):
+            out = {}
+            for k, cs in g.items():
+                if cs:
+                    buf = (ctypes.c_double * len(cs))()
+                    src = np.array([offset[c[0]] + c[1] for c in cs], dtype=np.intp)
+                    out[k] = ((ctypes.c_uint * len(cs))(*[c[2] for c in cs]), len(cs), buf,
+                              np.ctypeslib.as_array(buf), src)
+            return out
+
+        eb, lb = buffers(early), buffers(late)
+
+        def fill(b):
+            np.take(vals, b[4], out=b[3])
+
         t = time.perf_counter()
         for k in range(n):
             for name in order:
                 f = insts[name].fmu
-                if ins[name] and name != "plant":
-                    buf = c_in[name]
-                    for j, (s, idx) in enumerate(srcs[name]):
-                        buf[j] = c_out[s][idx]
-                    f.fmi2SetReal(f.component, vr_in[name], len(ins[name]), buf)
+                if name in eb:
+                    b = eb[name]
+                    fill(b)
+                    f.fmi2SetReal(f.component, b[0], b[1], b[2])
                 f.fmi2GetReal(f.component, vr_out[name], len(outs[name]), c_out[name])
-            f = insts["plant"].fmu
-            buf = c_in["plant"]
-            for j, (s, idx) in enumerate(srcs["plant"]):
-                buf[j] = c_out[s][idx]
-            f.fmi2SetReal(f.component, vr_in["plant"], len(ins["plant"]), buf)
+            for name in order:
+                if name in lb:
+                    f, b = insts[name].fmu, lb[name]
+                    fill(b)
+                    f.fmi2SetReal(f.component, b[0], b[1], b[2])
             for name in order:
                 f = insts[name].fmu
                 f.fmi2DoStep(f.component, k * H, H, 1)

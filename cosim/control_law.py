@@ -40,9 +40,10 @@ class SampledController:
         self._Kv = self.Ba_pinv @ self.G
         self._Kq = self.Ba_pinv @ self.Kff[:, :6]
         self._Kvb = self.Ba_pinv @ self.Kff[:, 6:]
-        # stacked gains on [d; s; q_b; v_b] (28), with and without the feedforward
-        self._Kin = np.hstack([self._Kd, self._Ks, self._Kq, self._Kvb])
-        self._Kin_noff = np.hstack([self._Kd, self._Ks, np.zeros((8, 12))])
+        # stacked gains on [d; s; q_b; v_b; v] (34), with and without the feedforward
+        self._Kin = np.hstack([self._Kd, self._Ks, self._Kq, self._Kvb, self._Kv])
+        self._Kin_noff = np.hstack([self._Kd, self._Ks, np.zeros((8, 12)), self._Kv])
+        self._xv = np.zeros(34)
 
     def forces(self, d, s, qb, vb):
         """Actuator forces ``f`` (8) at the current point."""
@@ -58,7 +59,10 @@ class SampledController:
     def forces_stacked(self, x):
         """:meth:`forces` with ``x = [d; s; q_b; v_b]`` (28) stacked, as the FMU holds it."""
         K = self._Kin if self.ground_feedforward else self._Kin_noff
-        f = K @ x + self._Kv @ self.v
+        xv = self._xv
+        xv[:28] = x
+        xv[28:] = self.v
+        f = K @ xv
         if self.force_limit > 0.0:
             lim = self.force_limit
             self.saturated = bool(np.any(np.abs(f) > lim))

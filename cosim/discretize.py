@@ -31,7 +31,8 @@ def ground_state_matrices(model: AvisModel):
 class DiscretePlant:
     """One step of length ``h``: ``z+ = Phi z + Gf f + Gq q_b + Gv v_b``.
 
-    ``Gu = [Gf Gq Gv]`` acts on the stacked input ``u = [f; q_b; v_b]``.
+    ``Gu = [Gf Gq Gv]`` acts on the stacked input ``u = [f; q_b; v_b]`` and
+    ``PhiGu = [Phi Gu]`` on ``[z; u]``.
     """
 
     h: float
@@ -40,6 +41,7 @@ class DiscretePlant:
     Gq: np.ndarray
     Gv: np.ndarray
     Gu: np.ndarray
+    PhiGu: np.ndarray
 
 
 class PlantDiscretizer:
@@ -91,7 +93,7 @@ class PlantDiscretizer:
         S[n + nf:n + nf + 6, n + nf + 6:] = np.eye(6)
         T = expm(S * h)
         blocks = [T[:n, :n], T[:n, n:n + nf], T[:n, n + nf:n + nf + 6], T[:n, n + nf + 6:],
-                  np.ascontiguousarray(T[:n, n:])]
+                  np.ascontiguousarray(T[:n, n:]), np.ascontiguousarray(T[:n, :])]
         for b in blocks:
             b.setflags(write=False)
         return DiscretePlant(h, *blocks)
@@ -111,6 +113,7 @@ class PlantStepper:
         self.Lw = self.disc.Lw
         self.R = np.array(model.R)
         self.z = np.zeros(12)
+        self._zu = np.zeros(32)
 
     def reset(self, q0=None, dq0=None, qb0=None):
         """Set the initial pose, rate and ground pose (all default to zero)."""
@@ -131,7 +134,14 @@ class PlantStepper:
         return self.z
 
     def step_stacked(self, h, u):
-        """:meth:`step` with ``u = [f; q_b; v_b]`` (20) stacked, as the plant FMU holds it."""
+        """:meth:`step` with ``u = [f; q_b; v_b]`` (20) stacked, as the plant FMU holds it.
+
+        One product with ``[Phi Gu]`` on ``[z; u]``: for matrices this small the
+        per-call overhead of numpy, not the flops, is the cost.
+        """
         d = self.disc(h)
-        self.z = d.Phi @ self.z + d.Gu @ u
+        zu = self._zu
+        zu[:12] = self.z
+        zu[12:] = u
+        self.z = d.PhiGu @ zu
         return self.z

@@ -194,8 +194,10 @@ class ArraySlave(Fmi2Slave):
             plan = (v, idx, real)
             if real:
                 lo = self._lo[idx]
-                plan += (self._sett_init[v], self._sett_run[v], lo, self._lo_open[idx],
-                         bool(np.isfinite(lo).any()), bool(self._is_param[idx].any()))
+                ok_init, ok_run = self._sett_init[v], self._sett_run[v]
+                plan += (ok_init, ok_run, lo, self._lo_open[idx],
+                         bool(np.isfinite(lo).any()), bool(self._is_param[idx].any()),
+                         bool(ok_init.all()), bool(ok_run.all()))
             self._plans[key] = plan
         return plan
 
@@ -212,9 +214,9 @@ class ArraySlave(Fmi2Slave):
         if not plan[2]:
             return self.fail(f"setReal: value references {list(vrs)} include a "
                              "non-Real variable")
-        v, idx, _, ok_init, ok_run, lo, lo_open, has_lo, is_param = plan
-        allowed = ok_run if self.initialised else ok_init
-        if not allowed.all():
+        v, idx, _, ok_init, ok_run, lo, lo_open, has_lo, is_param, all_init, all_run = plan
+        if not (all_run if self.initialised else all_init):
+            allowed = ok_run if self.initialised else ok_init
             name = self._names[v[~allowed][0]]
             return self.fail(f"setReal: variable {name!r} cannot be set "
                              f"{'after initialisation' if self.initialised else 'at all'}")
@@ -276,7 +278,7 @@ class ArraySlave(Fmi2Slave):
             self.log(f"doStep refused at t = {current_time!r}: {self.error_message}",
                      Fmi2Status.error)
             return False
-        if not (np.isfinite(step_size) and step_size > 0):
+        if not (math.isfinite(step_size) and step_size > 0):
             self.fail(f"doStep: communicationStepSize = {step_size!r} at t = "
                       f"{current_time!r}; expected a positive step")
             return False

@@ -85,10 +85,12 @@ class Steps(GroundSignal):
         if not (np.isfinite(rise_time) and rise_time >= 0):
             raise ParameterError(f"rise_time must be >= 0 s, got {rise_time!r}")
         self.rise_time = float(rise_time)
+        self._zero = np.zeros(6)
+        self._zero.setflags(write=False)
 
     def __call__(self, t):
         if self.rise_time == 0.0:      # the common, ideal case without temporaries
-            return self.amplitude * (t >= self.time - STEP_TIME_TOL), np.zeros(6)
+            return self.amplitude * (t >= self.time - STEP_TIME_TOL), self._zero
         u, du = _raised_cosine(np.full(6, float(t)), self.time, self.rise_time)
         return self.amplitude * u, self.amplitude * du
 

@@ -123,6 +123,7 @@ class AvisPlant(Fmi2Slave):
         self.Cout = np.block([[I, Z, Z], [Z, I, Lw], [R, Z8, Z8], [Z8, R, R @ Lw]])
         self.flim = float(r[self.p_flim])
         self.sig = np.concatenate([np.full(8, r[self.p_noise_d]), np.full(8, r[self.p_noise_s])])
+        self.noise_on = bool(self.sig.any())
         self.rng = np.random.default_rng(int(self.noise_seed))
         self.noise = self.sig * self.rng.standard_normal(16) if self.sig.any() else np.zeros(16)
         return None
@@ -133,7 +134,7 @@ class AvisPlant(Fmi2Slave):
         zq[:12] = self.stepper.z
         zq[12:] = r[self.sl_qb]
         out = self.Cout @ zq
-        if self.sig.any():
+        if self.noise_on:
             out[12:] += self.noise
         r[self.sl_o] = out
 
@@ -143,7 +144,7 @@ class AvisPlant(Fmi2Slave):
             u = u.copy()
             np.clip(u[:8], -self.flim, self.flim, out=u[:8])
         self.stepper.step_stacked(h, u)
-        if self.sig.any():
+        if self.noise_on:
             self.noise = self.sig * self.rng.standard_normal(16)
         return None
 

@@ -2,7 +2,6 @@
 
 import importlib
 
-import numpy as np
 from pythonfmu import Fmi2Causality, Fmi2Variability
 
 try:  # the FMU bundles the numerical core as a package named after this module
@@ -72,7 +71,8 @@ class GroundVibration(Fmi2Slave):
         self.add_other("string", "table_file", "table_file", C.parameter,
                        "table: path of a CSV file with 'time' and any ground columns")
         self.finalize()
-        self.sl_o = slice(self.o[0], self.o[-1] + 1)
+        self.sl_q = slice(self.o[0], self.o[5] + 1)
+        self.sl_dq = slice(self.o[6], self.o[-1] + 1)
         self.signal = None
         self.t = 0.0
 
@@ -102,7 +102,9 @@ class GroundVibration(Fmi2Slave):
 
     def update_outputs(self):
         q, dq = self.signal(self.t)
-        self.real[self.sl_o] = np.concatenate([q, dq])
+        r = self.real
+        r[self.sl_q] = q
+        r[self.sl_dq] = dq
 
     def step(self, t, h):
         self.t = t + h
