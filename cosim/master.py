@@ -13,7 +13,8 @@ from .errors import CosimError
 from .fmi import FmuInstance, extracted
 from .system import SystemSpec
 
-__all__ = ["Master", "MasterError", "Result", "simulate", "connections", "step_order"]
+__all__ = ["Master", "MasterError", "Result", "Session", "simulate", "connections",
+           "step_order"]
 
 
 class MasterError(CosimError, RuntimeError):
@@ -148,6 +149,43 @@ def step_order(spec: SystemSpec, mds: dict, conns) -> list[str]:
     return order
 
 
+class Session:
+    """FMU instances kept across runs of the same system: reset, not re-instantiated.
+
+    Batch runs pass one session to many :meth:`Master.run` calls; each run
+    resets the instances (``fmi2Reset``), sets its own start values and
+    initialises. :meth:`close` terminates and frees them.
+    """
+
+    def __init__(self):
+        self.instances: dict[tuple, FmuInstance] = {}
+
+    def acquire(self, ispec, start_time) -> FmuInstance:
+        key = (ispec.name, str(Path(ispec.fmu).resolve()))
+        inst = self.instances.get(key)
+        if inst is None:
+            inst = FmuInstance(Path(ispec.fmu), ispec.name, dict(ispec.start_values),
+                               start_time)
+            self.instances[key] = inst
+        else:
+            inst.fmu.reset()
+            inst.log.clear()
+            inst.start_values = dict(ispec.start_values)
+            inst.start_time = start_time
+        return inst
+
+    def close(self):
+        for inst in self.instances.values():
+            inst.close()
+        self.instances.clear()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
 class _Slot:
     """Per-instance preallocated ctypes buffers and raw FMI functions."""
 
@@ -188,7 +226,7 @@ class Master:
                       if spec.algorithm == "gauss-seidel" else [i.name for i in spec.instances])
 
     # --- the loop -------------------------------------------------------------------
-    def run(self, progress: bool = False) -> Result:
+    def run(self, progress: bool = False, session: Session | None = None) -> Result:
         spec = self.spec
         n_steps, every = spec.n_steps, spec.output_every
         names = [i.name for i in spec.instances]
@@ -231,8 +269,11 @@ class Master:
         try:
             for ispec in spec.instances:
                 try:
-                    inst = FmuInstance(Path(ispec.fmu), ispec.name, dict(ispec.start_values),
-                                       spec.start)
+                    if session is None:
+                        inst = FmuInstance(Path(ispec.fmu), ispec.name,
+                                           dict(ispec.start_values), spec.start)
+                    else:
+                        inst = session.acquire(ispec, spec.start)
                     opened.append(inst)
                     inst.initialize()
                 except Exception as exc:   # noqa: BLE001 - report with the FMU's own log
@@ -329,8 +370,9 @@ class Master:
             raise self._error(name, getattr(exc, "function", None), getattr(exc, "status", None),
                               k, t, exc, opened, self._result(buf[:j], record)) from exc
         finally:
-            for inst in opened:
-                inst.close()
+            if session is None:
+                for inst in opened:
+                    inst.close()
 
     @staticmethod
     def _result(rows, record) -> Result:
@@ -355,6 +397,6 @@ class _Fail(Exception):
         self.function, self.status = function, status
 
 
-def simulate(spec: SystemSpec, progress: bool = False) -> Result:
+def simulate(spec: SystemSpec, progress: bool = False, session: Session | None = None) -> Result:
     """Run ``spec`` and return the :class:`Result` (see :class:`Master`)."""
-    return Master(spec).run(progress=progress)
+    return Master(spec).run(progress=progress, session=session)

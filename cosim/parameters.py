@@ -63,6 +63,11 @@ class AvisParameters:
         ``z`` offsets are measured from the centre of mass (``L_xz = c + l_xz``
         when the sensor sits at its actuator). ``None`` places the sensor at its
         actuator, the default (the paper gives no values).
+    com_offset : array_like, shape (3,)
+        Displacement of the centre of mass from the nominal one (the point the
+        lever arms above are measured from) [m]; default zero. The frame T
+        stays at the true centre of mass, so every spring, actuator and sensor
+        point moves by ``-com_offset`` (a payload placed off centre).
     """
 
     m: float = 288.0
@@ -86,6 +91,7 @@ class AvisParameters:
     L_yz: float | None = None
     L_zx: float | None = None
     L_zy: float | None = None
+    com_offset: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     def __post_init__(self):
         for name in _SCALARS_POSITIVE + _SCALARS_GEOMETRY:
@@ -117,6 +123,12 @@ class AvisParameters:
             if not np.isfinite(value):
                 raise ParameterError(f"parameter {name!r} must be finite, got {value!r}")
             object.__setattr__(self, name, value)
+        off = np.array(self.com_offset, dtype=float).reshape(-1)
+        if off.shape != (3,) or not np.all(np.isfinite(off)):
+            raise ParameterError(f"parameter 'com_offset' must be 3 finite numbers [m], "
+                                 f"got {np.asarray(self.com_offset).tolist()}")
+        off.setflags(write=False)
+        object.__setattr__(self, "com_offset", off)
         for name, positive in (("spring_stiffness", True), ("spring_damping", False)):
             arr = np.array(getattr(self, name), dtype=float)
             if arr.ndim == 0:
@@ -141,7 +153,7 @@ class AvisParameters:
     def spring_positions(self) -> np.ndarray:
         """Spring attachment points, shape (4, 3) [m]."""
         a, b, c = self.a, self.b, self.c
-        return np.array([[a, -b, -c], [a, b, -c], [-a, b, -c], [-a, -b, -c]])
+        return np.array([[a, -b, -c], [a, b, -c], [-a, b, -c], [-a, -b, -c]]) - self.com_offset
 
     @property
     def actuator_directions(self) -> np.ndarray:
@@ -156,7 +168,7 @@ class AvisParameters:
         return np.array([
             [0.0, -self.l_xy, dz_x], [0.0, self.l_xy, dz_x],
             [self.l_yx, 0.0, dz_y], [-self.l_yx, 0.0, dz_y],
-            [zx, -zy, 0.0], [zx, zy, 0.0], [-zx, zy, 0.0], [-zx, -zy, 0.0]])
+            [zx, -zy, 0.0], [zx, zy, 0.0], [-zx, zy, 0.0], [-zx, -zy, 0.0]]) - self.com_offset
 
     @property
     def sensor_positions(self) -> np.ndarray:
@@ -165,7 +177,7 @@ class AvisParameters:
         return np.array([
             [0.0, -self.L_xy, -self.L_xz], [0.0, self.L_xy, -self.L_xz],
             [self.L_yx, 0.0, -self.L_yz], [-self.L_yx, 0.0, -self.L_yz],
-            [zx, -zy, 0.0], [zx, zy, 0.0], [-zx, zy, 0.0], [-zx, -zy, 0.0]])
+            [zx, -zy, 0.0], [zx, zy, 0.0], [-zx, zy, 0.0], [-zx, -zy, 0.0]]) - self.com_offset
 
     # --- conversion -----------------------------------------------------------------
     def replace(self, **changes) -> AvisParameters:

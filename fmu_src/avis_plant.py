@@ -81,6 +81,9 @@ class AvisPlant(Fmi2Slave):
         self.p_c = [A(f"spring_damping[{i + 1},{j + 1}]", p["spring_damping"][i][j],
                       C.parameter, "N.s/m", f"damping of spring {i + 1} along {ax[j]}",
                       lower=0) for i in range(4) for j in range(3)]
+        self.p_com = [A(f"com_offset[{i + 1}]", p["com_offset"][i], C.parameter, "m",
+                        f"centre of mass displaced along {ax[i]} from the nominal point the "
+                        "lever arms are measured from (off-centre payload)") for i in range(3)]
         self.p_noise_d = A("sensor_noise_d", 0.0, C.parameter, "m",
                            "standard deviation of white noise on each displacement sensor "
                            "(0 = off)", lower=0)
@@ -107,7 +110,7 @@ class AvisPlant(Fmi2Slave):
             params = _par.AvisParameters(
                 m=r[self.p_m], Jxx=r[self.p_J[0]], Jyy=r[self.p_J[1]], Jzz=r[self.p_J[2]],
                 spring_stiffness=r[self.p_k].reshape(4, 3),
-                spring_damping=r[self.p_c].reshape(4, 3),
+                spring_damping=r[self.p_c].reshape(4, 3), com_offset=r[self.p_com],
                 **{n: r[i] for n, i in self.p_geo.items()})
             model = _model.AvisModel(params)
         except _err.ParameterError as exc:

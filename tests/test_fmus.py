@@ -467,3 +467,34 @@ def test_runs_in_libcosim(fmu_dir, model):
     for _ in range(100):
         ref.step(1e-3, f, np.zeros(6), np.zeros(6))
     np.testing.assert_allclose(got, ref.outputs(np.zeros(6))[0], rtol=1e-12, atol=1e-18)
+
+
+def test_process_exits_cleanly_after_errors(fmu_dir):
+    """Errors, then every instance freed: the host process must exit with status 0.
+
+    The gateway unloads pythonfmu's library with the last instance, as a host that
+    loaded it directly would; left loaded until exit, its teardown raced the
+    interpreter's (an abort in about one run in ten). Five runs, each must be clean.
+    """
+    import subprocess
+    import sys
+    script = f"""
+import math
+from cosim.fmi import FmuInstance
+for name in ("AvisPlant", "NoninteractingController"):
+    inst = FmuInstance(r"{fmu_dir}/" + name + ".fmu", "x").initialize()
+    try:
+        inst.set("d_x1" if name != "AvisPlant" else "f_x1", math.nan)
+    except Exception:
+        pass
+    try:
+        inst.fmu.doStep(0.0, 1e-3)
+    except Exception:
+        pass
+    inst.close()
+print("ok")
+"""
+    for _ in range(5):
+        proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                              timeout=120)
+        assert proc.returncode == 0 and proc.stdout.strip().endswith("ok"), proc.stderr[-500:]

@@ -178,3 +178,17 @@ def test_record_subset_interval_and_csv(fmu_dir, tmp_path):
     back = np.loadtxt(path, delimiter=",", skiprows=1)
     np.testing.assert_array_equal(back[:, 1], res["plant.x"])     # %.17g round-trips
     assert path.read_text().splitlines()[0] == "time,plant.x,controller.f_x1"
+
+
+def test_session_reuses_instances_with_identical_results(fmu_dir):
+    """Reset and reuse (batch runs) gives the same numbers as fresh instances."""
+    from cosim.master import Session
+    a = scenario("paper-steps", fmu_dir, "noninteracting", stop=1.2, plant_start={"m": 320.0})
+    b = scenario("paper-steps", fmu_dir, "noninteracting", stop=1.2)
+    fresh = [_pose(simulate(s)) for s in (a, b, a)]
+    with Session() as sess:
+        reused = [_pose(simulate(s, session=sess)) for s in (a, b, a)]
+        assert len(sess.instances) == 3
+    for f, r in zip(fresh, reused, strict=True):
+        np.testing.assert_array_equal(f, r)
+    assert not np.array_equal(fresh[0], fresh[1])

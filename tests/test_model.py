@@ -123,3 +123,16 @@ def test_state_space_blocks(model):
 def test_matrices_read_only(model):
     with pytest.raises(ValueError):
         model.K[0, 0] = 1.0
+
+
+def test_com_offset_moves_every_point():
+    """An off-centre payload: the lever arms shift by -com_offset; K gains y-phi_z coupling
+    Σ k_y p_x = -4 k_y dx, zero for the symmetric table."""
+    dx = 0.02
+    p0, p1 = AvisParameters(), AvisParameters(com_offset=[dx, 0.0, 0.0])
+    np.testing.assert_allclose(p1.spring_positions, p0.spring_positions - [dx, 0, 0])
+    np.testing.assert_allclose(p1.sensor_positions, p0.sensor_positions - [dx, 0, 0])
+    assert AvisModel(p0).K[1, 5] == 0.0
+    assert AvisModel(p1).K[1, 5] == pytest.approx(-4 * 14180.0 * dx, rel=1e-12)
+    with pytest.raises(Exception, match=r"'com_offset' must be 3 finite numbers"):
+        AvisParameters(com_offset=[0.0, np.nan, 0.0])

@@ -44,6 +44,19 @@ static struct {
 } inner;
 
 static void *inner_lib = NULL;
+static int live_instances = 0;
+
+/* Unload pythonfmu's library with the last instance, as a host that loaded it
+ * directly would: left loaded, its destructor would run at process exit, while
+ * the Python interpreter is being torn down. */
+static void unload_inner(void)
+{
+    if (inner_lib != NULL) {
+        dlclose(inner_lib);
+        inner_lib = NULL;
+        memset(&inner, 0, sizeof inner);
+    }
+}
 
 static int load_inner(char *err, size_t n)
 {
@@ -143,8 +156,10 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                                      visible, loggingOn);
     if (g->inner == NULL) {
         free(g);
+        if (live_instances == 0) unload_inner();
         return NULL;
     }
+    live_instances++;
     return g;
 }
 
@@ -153,6 +168,7 @@ void fmi2FreeInstance(fmi2Component c)
     if (c == NULL) return;
     if (inner.fmi2FreeInstance) inner.fmi2FreeInstance(G->inner);
     free(G);
+    if (--live_instances == 0) unload_inner();
 }
 
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n,
