@@ -110,6 +110,52 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also export the system as SSP 1.0 (SystemStructure.ssd and the "
                         "FMUs), for fmpy.ssp, libcosim and other SSP importers")
 
+    w = sub.add_parser("sweep", help="batch co-simulation: grids, random draws, gain sets",
+                       description="Run many co-simulations of one scenario with varied "
+                                   "parameters, on a dask LocalCluster (one worker process "
+                                   "per core) or an existing scheduler. Writes DIR/runs.csv "
+                                   "(streamed as runs finish) and DIR/runs.parquet: one row "
+                                   "per run with its parameters, status, error and metrics. "
+                                   "The exit code is the number of failed runs.")
+    w.add_argument("--scenario", default="paper-steps",
+                   choices=("paper-steps", "positioning", "sine", "vc", "table"),
+                   help="scenario of every run (default paper-steps)")
+    w.add_argument("--controller", default="noninteracting",
+                   help="comma-separated controllers, each combined with every parameter "
+                        "point, e.g. noninteracting,its (default noninteracting)")
+    w.add_argument("--vary", action="append", metavar="INST.VAR=V1,V2,...",
+                   help="grid values of a start value, e.g. plant.m=250,288,350; repeat for "
+                        "a multi-dimensional grid (every combination)")
+    w.add_argument("--sample", action="append", metavar="INST.VAR=DIST:A:B",
+                   help="random draws, DIST uniform:lo:hi or normal:mean:std, e.g. "
+                        "plant.m=uniform:250:350; repeatable")
+    w.add_argument("--runs", type=int, default=8, help="number of random draws (default 8)")
+    w.add_argument("--seed", type=int, default=0, help="seed of the draws (default 0)")
+    w.add_argument("--study", choices=("robustness",), default=None,
+                   help="built-in example: payload mass and inertia ±30 %%, centre of mass "
+                        "offset up to 3 cm, noninteracting against ITS, with a plot")
+    w.add_argument("--step", type=float, default=1e-3, help="communication step [s]")
+    w.add_argument("--stop", type=float, default=2.0,
+                   help="stop time of each run [s] (default 2: the x ground step at 1 s)")
+    w.add_argument("--rise-time", type=float, default=0.0,
+                   help="rise time of the ground steps [s] (default 0)")
+    w.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="dask scheduler address (tcp://host:8786); 'serial' runs in this "
+                        "process; default: a LocalCluster of --workers processes")
+    w.add_argument("--workers", type=int, default=None,
+                   help="LocalCluster worker processes (default: one per core)")
+    w.add_argument("--chunk", type=int, default=4,
+                   help="runs per task; each worker resets and reuses its FMUs within a "
+                        "chunk (default 4)")
+    w.add_argument("--resume", action="store_true",
+                   help="skip the runs already in DIR/runs.csv")
+    w.add_argument("--trajectories", action="store_true",
+                   help="also write every run's full result to DIR/trajectories/")
+    w.add_argument("--fmus", type=Path, default=Path("build/fmus"), metavar="DIR",
+                   help="folder of the FMUs (built there if missing; default build/fmus)")
+    w.add_argument("--out", type=Path, default=Path("sweep"), metavar="DIR",
+                   help="output folder (default ./sweep)")
+
     m = sub.add_parser("demo", help="the main job: design, FMUs, figures",
                        description="Design and certify the gains, build the four FMUs into "
                                    "DIR/fmus (as build_fmus.py does), and write the figures. "
@@ -121,16 +167,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _simulate(args) -> int:
-    from .fmu_build import build_all
     from .master import MasterError, simulate
     from .scenarios import scenario
 
     fmus = args.fmus
-    needed = ["AvisPlant.fmu", "GroundVibration.fmu", "NoninteractingController.fmu",
-              "ItsController.fmu"]
-    if not all((fmus / n).exists() for n in needed):
-        print(f"building the FMUs into {fmus} (design included) ...", file=sys.stderr)
-        build_all(fmus)
+    _ensure_fmus(fmus)
     spec = scenario(args.scenario, fmus, args.controller, step=args.step, stop=args.stop,
                     rise_time=args.rise_time, freq=args.freq, amplitude=args.amplitude,
                     axis=args.axis, vc_class=args.vc_class, file=args.file, seed=args.seed,
@@ -157,6 +198,40 @@ def _simulate(args) -> int:
     return 0
 
 
+def _ensure_fmus(fmus: Path) -> None:
+    from .fmu_build import build_all
+    needed = ["AvisPlant.fmu", "GroundVibration.fmu", "NoninteractingController.fmu",
+              "ItsController.fmu"]
+    if not all((fmus / n).exists() for n in needed):
+        print(f"building the FMUs into {fmus} (design included) ...", file=sys.stderr)
+        build_all(fmus)
+
+
+def _sweep(args) -> int:
+    from .sweep import SweepSpec, parse_sample, parse_vary, robustness_study, run_sweep
+
+    _ensure_fmus(args.fmus)
+    kw = {"step": args.step, "stop": args.stop}
+    if args.scenario == "paper-steps":
+        kw["rise_time"] = args.rise_time
+    if args.study == "robustness":
+        sweep = robustness_study(runs=args.runs, seed=args.seed)
+        sweep.scenario_kwargs.update({"step": args.step, "stop": args.stop})
+    else:
+        sweep = SweepSpec(args.scenario, [c.strip() for c in args.controller.split(",")],
+                          vary=parse_vary(args.vary), sample=parse_sample(args.sample),
+                          runs=args.runs, seed=args.seed, scenario_kwargs=kw)
+    rows, failed = run_sweep(sweep, args.fmus, args.out, scheduler=args.scheduler,
+                             workers=args.workers, chunk_size=args.chunk, resume=args.resume,
+                             trajectories=args.trajectories)
+    print(f"wrote {args.out / 'runs.csv'} and {args.out / 'runs.parquet'}: {len(rows)} runs, "
+          f"{failed} failed")
+    if args.study == "robustness":
+        from .plotting import robustness_figure
+        print(f"wrote {robustness_figure(rows, args.out / 'robustness.png')}")
+    return min(failed, 100)
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     from .errors import CosimError
@@ -171,6 +246,8 @@ def main(argv=None) -> int:
                 print(f"wrote {path}")
         elif args.command == "simulate":
             return _simulate(args)
+        elif args.command == "sweep":
+            return _sweep(args)
         elif args.command == "demo":
             from tqdm import tqdm
 

@@ -111,7 +111,11 @@ class FmuInstance:
         return [self.vars[n].valueReference for n in names]
 
     def set(self, name, value):
-        v = self.vars[name]
+        v = self.vars.get(name)
+        if v is None:
+            from .errors import ParameterError
+            raise ParameterError(f"instance {self.name!r} ({self.md.modelName}) has no "
+                                 f"variable {name!r}")
         if v.type == "Real":
             self.fmu.setReal([v.valueReference], [float(value)])
         elif v.type == "Integer":

@@ -1,0 +1,110 @@
+"""Batch runs: dask LocalCluster, failure isolation, resume, determinism, metrics."""
+
+import csv
+
+import numpy as np
+import pytest
+
+from cosim.cli import main
+from cosim.metrics import band_rms, vc_class_reached
+from cosim.sweep import SweepSpec, expand_runs, parse_sample, parse_vary, run_sweep
+
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+
+
+def _rows(path):
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_sweep_on_local_cluster(fmu_dir, tmp_path):
+    sweep = SweepSpec("paper-steps", ["noninteracting", "its"],
+                      sample={"plant.m": ("uniform", 250.0, 350.0)}, runs=3, seed=4,
+                      scenario_kwargs={"stop": 1.5})
+    rows, failed = run_sweep(sweep, fmu_dir, tmp_path, workers=2, chunk_size=2,
+                             progress=False)
+    assert failed == 0 and len(rows) == 6
+    assert [int(r["run_id"]) for r in rows] == list(range(6))
+    # the same draws for both controllers; NI decouples better on every perturbed plant
+    ni, its = rows[:3], rows[3:]
+    for a, b in zip(ni, its, strict=True):
+        assert a["plant.m"] == b["plant.m"]
+        assert float(a["cross_axis_ratio"]) < float(b["cross_axis_ratio"])
+    import pyarrow.parquet as pq
+    table = pq.read_table(tmp_path / "runs.parquet")
+    assert table.num_rows == 6 and "peak_phi_y" in table.column_names
+
+
+def test_failure_isolated_and_counted(fmu_dir, tmp_path):
+    """A bad parameter fails its run with the FMU's message; the sweep goes on; the exit
+    code is the number of failed runs."""
+    code = main(["sweep", "--vary", "plant.m=-1,288,300", "--stop", "1.2", "--scheduler",
+                 "serial", "--fmus", str(fmu_dir), "--out", str(tmp_path)])
+    assert code == 1
+    rows = _rows(tmp_path / "runs.csv")
+    assert [r["status"] for r in rows] == ["failed", "ok", "ok"]
+    assert "m = -1.0 is out of range; expected > 0" in rows[0]["error"]
+    assert float(rows[1]["peak_x"]) > 0
+
+
+def test_resume_skips_finished_runs(fmu_dir, tmp_path):
+    sweep = SweepSpec("paper-steps", ["noninteracting"], vary={"plant.m": [260.0, 288.0, 320.0]},
+                      scenario_kwargs={"stop": 1.2})
+    run_sweep(sweep, fmu_dir, tmp_path, scheduler="serial", progress=False)
+    rows = _rows(tmp_path / "runs.csv")
+    # an interrupted sweep: the last run never finished; mark a kept one
+    rows[0]["error"] = "kept from the first pass"
+    with open(tmp_path / "runs.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows[:2])
+    again, failed = run_sweep(sweep, fmu_dir, tmp_path, scheduler="serial", resume=True,
+                              progress=False)
+    assert failed == 0 and len(again) == 3
+    assert again[0]["error"] == "kept from the first pass"     # not run again
+    assert again[2]["status"] == "ok" and again[2]["peak_x"] == rows[2]["peak_x"]
+
+
+def test_same_seed_same_table(fmu_dir, tmp_path):
+    sweep = SweepSpec("paper-steps", ["its"], sample={"plant.Jyy": ("normal", 15.6, 1.0)},
+                      runs=3, seed=11, scenario_kwargs={"stop": 1.2})
+    run_sweep(sweep, fmu_dir, tmp_path / "a", scheduler="serial", progress=False)
+    run_sweep(sweep, fmu_dir, tmp_path / "b", workers=2, chunk_size=1, progress=False)
+    assert (tmp_path / "a" / "runs.csv").read_bytes() == (tmp_path / "b" / "runs.csv").read_bytes()
+    sweep.seed = 12
+    run_sweep(sweep, fmu_dir, tmp_path / "c", scheduler="serial", progress=False)
+    assert (tmp_path / "a" / "runs.csv").read_bytes() != (tmp_path / "c" / "runs.csv").read_bytes()
+
+
+def test_vc_scenario_metrics(fmu_dir, tmp_path):
+    sweep = SweepSpec("vc", ["noninteracting", "none"], scenario_kwargs={"stop": 4.0,
+                                                                          "vc_class": "VC-A"})
+    rows, failed = run_sweep(sweep, fmu_dir, tmp_path, scheduler="serial", progress=False)
+    assert failed == 0
+    ni, passive = rows
+    assert ni["vc_class"] in ("VC-A", "VC-B", "VC-C", "VC-D", "VC-E", "VC-F", "VC-G")
+    assert float(ni["vc_band_max"]) < float(passive["vc_band_max"])
+    assert float(ni["attenuation_dB"]) < 0
+
+
+def test_expand_and_parse():
+    s = SweepSpec(controllers=["noninteracting", "its"], vary={"plant.m": [1.0, 2.0]},
+                  sample={"plant.Jxx": ("uniform", 30.0, 40.0)}, runs=2, seed=0)
+    runs = expand_runs(s)
+    assert len(runs) == 8 and [r.run_id for r in runs] == list(range(8))
+    assert parse_vary(["plant.m=250,288"]) == {"plant.m": [250.0, 288.0]}
+    assert parse_sample(["plant.m=uniform:1:2"]) == {"plant.m": ("uniform", 1.0, 2.0)}
+    with pytest.raises(ValueError, match=r"--vary 'plant.m': expected instance.variable=v1"):
+        parse_vary(["plant.m"])
+    with pytest.raises(ValueError, match=r"must read instance.variable with instance one of"):
+        SweepSpec(vary={"table.m": [1.0]})
+
+
+def test_band_rms_and_vc_classes():
+    t = np.arange(0, 20, 1e-3)
+    v = np.sqrt(2) * 3e-6 * np.sin(2 * np.pi * 12.5 * t)    # RMS 3 µm/s at a band centre
+    fc, b = band_rms(t, v)
+    assert fc[np.argmax(b)] == pytest.approx(12.59, rel=1e-3)
+    assert b.max() == pytest.approx(3e-6, rel=1e-9)
+    assert vc_class_reached(3e-6) == "VC-E" and vc_class_reached(3.2e-6) == "VC-D"
+    assert vc_class_reached(150e-6) == "none"
