@@ -1,0 +1,93 @@
+"""Benchmark of batch runs: runs per second on 1 and 2 dask workers, threads, serial.
+
+Run: ``python benchmarks/bench_sweep.py [--fmus DIR] [--runs 64]``. All cases run
+the same short runs (paper-steps to 0.5 s at h = 1 ms) in one process, so the
+ratios are measured in the same run:
+
+* serial: the runs in this process, one after the other (``run_chunk``), the
+  baseline of a plain loop over fmpy;
+* dask, 1 worker process and 2 worker processes (LocalCluster): the speedup;
+* dask, 1 process with 2 threads: pythonfmu's slaves hold the GIL while they
+  compute, so threads do not help.
+
+Cluster start-up is excluded: the cluster is started, warmed with one chunk,
+then timed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from cosim.sweep import SweepSpec, expand_runs, run_chunk  # noqa: E402
+
+
+def _sweep(n):
+    return SweepSpec("paper-steps", ["noninteracting"],
+                     sample={"plant.m": ("uniform", 250.0, 350.0)}, runs=n, seed=0,
+                     scenario_kwargs={"stop": 0.5})
+
+
+def serial(fmus, n, chunk):
+    runs = expand_runs(_sweep(n))
+    t = time.perf_counter()
+    for i in range(0, n, chunk):
+        run_chunk(runs[i:i + chunk], _sweep(n), str(fmus))
+    return n / (time.perf_counter() - t)
+
+
+def dask_rate(fmus, n, chunk, workers, threads):
+    from dask.distributed import Client, LocalCluster, wait
+    processes = threads == 1
+    cluster = LocalCluster(n_workers=workers if processes else 1,
+                           threads_per_worker=threads, processes=processes,
+                           dashboard_address=None)
+    client = Client(cluster)
+    try:
+        blobs = {p.name: p.read_bytes() for p in Path(fmus).glob("*.fmu")}
+        [fut] = client.scatter([blobs], broadcast=True)
+        sweep = _sweep(n)
+        runs = expand_runs(sweep)
+        wait([client.submit(run_chunk, runs[:1], sweep, fut, None, pure=False)
+              for _ in range(max(workers, threads))])                          # warm up
+        t = time.perf_counter()
+        futs = [client.submit(run_chunk, runs[i:i + chunk], sweep, fut, None, pure=False)
+                for i in range(0, n, chunk)]
+        for f in futs:
+            rows = f.result()
+            assert all(r["status"] == "ok" for r in rows), rows
+        return n / (time.perf_counter() - t)
+    finally:
+        client.close()
+        cluster.close()
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--fmus", type=Path, default=Path("build/fmus"),
+                   help="folder with the four FMUs (default build/fmus; built if missing)")
+    p.add_argument("--runs", type=int, default=64, help="runs per case (default 64)")
+    p.add_argument("--chunk", type=int, default=4, help="runs per task (default 4)")
+    a = p.parse_args(argv)
+    if not (a.fmus / "AvisPlant.fmu").exists():
+        from cosim.fmu_build import build_all
+        build_all(a.fmus)
+    r = {"serial loop in this process": serial(a.fmus, a.runs, a.chunk),
+         "dask, 1 worker process": dask_rate(a.fmus, a.runs, a.chunk, 1, 1),
+         "dask, 2 worker processes": dask_rate(a.fmus, a.runs, a.chunk, 2, 1),
+         "dask, 1 process x 2 threads": dask_rate(a.fmus, a.runs, a.chunk, 1, 2)}
+    print(f"{a.runs} runs of paper-steps to 0.5 s at h = 1 ms, {a.chunk} runs per task")
+    for k, v in r.items():
+        print(f"  {k:32s} {v:7.2f} runs/s")
+    one, two = r["dask, 1 worker process"], r["dask, 2 worker processes"]
+    print(f"  speedup, 2 workers / 1 worker      = {two / one:.2f}")
+    print(f"  speedup, 2 threads / 1 worker      = {r['dask, 1 process x 2 threads'] / one:.2f}")
+    print(f"  2 workers / serial loop            = {two / r['serial loop in this process']:.2f}")
+
+
+if __name__ == "__main__":
+    main()
