@@ -108,3 +108,15 @@ def test_band_rms_and_vc_classes():
     assert b.max() == pytest.approx(3e-6, rel=1e-9)
     assert vc_class_reached(3e-6) == "VC-E" and vc_class_reached(3.2e-6) == "VC-D"
     assert vc_class_reached(150e-6) == "none"
+
+
+def test_sweep_on_an_existing_scheduler(fmu_dir, tmp_path):
+    """``--scheduler ADDRESS``: the path a real cluster takes (here a local one's address)."""
+    from dask.distributed import LocalCluster
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster:
+        code = main(["sweep", "--vary", "plant.m=280,300", "--stop", "1.2", "--scheduler",
+                     cluster.scheduler_address, "--fmus", str(fmu_dir), "--out", str(tmp_path)])
+    assert code == 0
+    rows = _rows(tmp_path / "runs.csv")
+    assert [r["status"] for r in rows] == ["ok", "ok"]
