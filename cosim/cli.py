@@ -156,6 +156,34 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--out", type=Path, default=Path("sweep"), metavar="DIR",
                    help="output folder (default ./sweep)")
 
+    b = sub.add_parser("bench", help="controller-in-the-loop bench of a controller FMU",
+                       description="Check a controller FMU's interface against NOTES §4 "
+                                   "(reporting what is missing or mistyped, with units, "
+                                   "before anything runs), run it in closed loop with our "
+                                   "plant and ground source through the standard scenarios, "
+                                   "and write DIR/report.md and DIR/report.html with pass or "
+                                   "fail per requirement. Exit code 0 when every "
+                                   "requirement passes, 1 otherwise, 2 when the interface "
+                                   "does not fit.")
+    b.add_argument("controller", type=Path, metavar="CONTROLLER.fmu",
+                   help="the controller FMU under test")
+    b.add_argument("--scenarios", default="paper-steps,positioning,sine,vc",
+                   help="comma-separated subset of paper-steps, positioning, sine, vc "
+                        "(default: all)")
+    b.add_argument("--requirements", type=Path, default=None, metavar="TOML",
+                   help="thresholds overriding the defaults; tables [stability], "
+                        "[attenuation], [cross_axis], [settling], [force], [vc]")
+    b.add_argument("--start", action="append", default=[], metavar="NAME=VALUE",
+                   help="start value for the controller FMU (repeatable), e.g. a gain")
+    b.add_argument("--step", type=float, default=1e-3, help="communication step [s]")
+    b.add_argument("--realtime", action="store_true",
+                   help="pace the master to the wall clock and report deadline misses and "
+                        "jitter (for a controller on hardware or in another process)")
+    b.add_argument("--fmus", type=Path, default=Path("build/fmus"), metavar="DIR",
+                   help="folder of our plant and ground FMUs (built if missing)")
+    b.add_argument("--out", type=Path, default=Path("bench"), metavar="DIR",
+                   help="report folder (default ./bench)")
+
     m = sub.add_parser("demo", help="the main job: design, FMUs, figures",
                        description="Design and certify the gains, build the four FMUs into "
                                    "DIR/fmus (as build_fmus.py does), and write the figures. "
@@ -232,6 +260,29 @@ def _sweep(args) -> int:
     return min(failed, 100)
 
 
+def _bench(args) -> int:
+    from .bench import load_requirements, run_bench
+
+    _ensure_fmus(args.fmus)
+    start = {}
+    for item in args.start:
+        name, sep, value = item.partition("=")
+        if not sep:
+            print(f"error: --start {item!r}: expected NAME=VALUE", file=sys.stderr)
+            return 2
+        v = value.strip()
+        start[name] = (v.lower() == "true") if v.lower() in ("true", "false") else float(v)
+    rep = run_bench(args.controller, args.fmus, args.out,
+                    [s.strip() for s in args.scenarios.split(",")],
+                    load_requirements(args.requirements), start, args.step, args.realtime)
+    for c in rep.checks:
+        print(f"{'pass' if c.passed else 'FAIL'}  {c.requirement} [{c.scenario}]: {c.value} "
+              f"({c.limit})")
+    print(f"{'PASS' if rep.passed else 'FAIL'}: wrote {args.out / 'report.md'} and "
+          f"{args.out / 'report.html'}")
+    return 0 if rep.passed else 1
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     from .errors import CosimError
@@ -248,6 +299,8 @@ def main(argv=None) -> int:
             return _simulate(args)
         elif args.command == "sweep":
             return _sweep(args)
+        elif args.command == "bench":
+            return _bench(args)
         elif args.command == "demo":
             from tqdm import tqdm
 

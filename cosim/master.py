@@ -222,11 +222,24 @@ class Master:
                                   f"{exc}", instance=inst.name) from exc
         self.connections = connections(spec, self.mds)
         self.loop_seconds: float | None = None   # wall time of the last run's step loop
+        self.realtime_stats: dict | None = None
         self.order = (step_order(spec, self.mds, self.connections)
                       if spec.algorithm == "gauss-seidel" else [i.name for i in spec.instances])
 
     # --- the loop -------------------------------------------------------------------
-    def run(self, progress: bool = False, session: Session | None = None) -> Result:
+    def run(self, progress: bool = False, session: Session | None = None,
+            realtime: bool = False) -> Result:
+        """Run the system; ``realtime`` paces the steps to the wall clock.
+
+        With ``realtime`` the master waits before each step until ``t_k - start``
+        seconds have passed since the first, for a controller that runs on
+        hardware or in another process; ``self.realtime_stats`` then holds the
+        count of deadline misses (a step that starts more than one step late)
+        and the lateness statistics.
+        """
+        return self._run(progress, session, realtime)
+
+    def _run(self, progress, session, realtime) -> Result:
         spec = self.spec
         n_steps, every = spec.n_steps, spec.output_every
         names = [i.name for i in spec.instances]
@@ -325,9 +338,19 @@ class Master:
             chunk = max(1, n_steps // 100)
             take = np.take
             fname = ""
-            t_loop = time.perf_counter()
+            late = np.zeros(n_steps + 1) if realtime else None
+            clock = time.perf_counter
+            t_loop = clock()
             for k in range(n_steps + 1):
                 t = t0 + k * h
+                if realtime:
+                    target = t_loop + k * h
+                    now = clock()
+                    while now < target:          # sleep most of the wait, spin the rest
+                        if target - now > 2e-3:
+                            time.sleep(target - now - 1e-3)
+                        now = clock()
+                    late[k] = now - target
                 while ev_i < n_ev and events[ev_i].time <= t + 1e-9 * h:
                     e = events[ev_i]
                     inst, _, var = e.target.partition(".")
@@ -357,6 +380,12 @@ class Master:
                 if bar is not None and k % chunk == 0:
                     bar.update(chunk if k + chunk <= n_steps else n_steps - k)
             self.loop_seconds = time.perf_counter() - t_loop
+            if realtime:
+                self.realtime_stats = {
+                    "steps": int(n_steps + 1), "deadline_misses": int(np.sum(late > h)),
+                    "lateness_mean_s": float(late.mean()), "lateness_max_s": float(late.max()),
+                    "lateness_p99_s": float(np.quantile(late, 0.99)),
+                    "wall_s": float(self.loop_seconds), "simulated_s": float(n_steps * h)}
             if bar is not None:
                 bar.close()
             return self._result(buf[:j], record)

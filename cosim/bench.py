@@ -1,0 +1,288 @@
+"""Controller-in-the-loop test bench: any controller FMU against the plant and ground source."""
+
+from __future__ import annotations
+
+import copy
+import html
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import CosimError
+from .ground import GROUND_NAMES, VC_CLASSES
+from .master import Master
+from .metrics import run_metrics
+from .parameters import ACTUATORS, AXES, SENSORS_D, SENSORS_S
+from .scenarios import REF_NAMES, scenario
+from .system import InstanceSpec
+
+__all__ = ["check_interface", "DEFAULT_REQUIREMENTS", "load_requirements", "run_bench",
+           "BenchError", "SCENARIOS"]
+
+SCENARIOS = ("paper-steps", "positioning", "sine", "vc")
+_UNITS = {**{n: "m" for n in SENSORS_D}, **{n: "m/s" for n in SENSORS_S},
+          **{n: "N" for n in ACTUATORS},
+          **dict(zip(GROUND_NAMES, ("m", "m", "m", "rad", "rad", "rad",
+                                    "m/s", "m/s", "m/s", "rad/s", "rad/s", "rad/s"),
+                     strict=True)),
+          **dict(zip(REF_NAMES, ("m", "m", "m", "rad", "rad", "rad"), strict=True))}
+
+#: Defaults, after NOTES §5: active tables isolate from about 0.7 Hz up with no
+#: resonance amplification, settle fast, and the passive table amplifies 4-9x.
+DEFAULT_REQUIREMENTS = {
+    "stability": {"max_pose": 0.05, "settled_fraction": 0.01},
+    "attenuation": {"frequencies_hz": [1.0, 2.0, 5.0, 10.0], "min_dB": [10.0, 10.0, 0.0, 0.0],
+                    "axes": ["x", "z"], "amplitude": 1e-4},
+    "cross_axis": {"max_peak": 1e-4},
+    "settling": {"max_time_s": 0.5, "band": 0.02},
+    "force": {"limit_N": 1000.0},
+    "vc": {"floor": "VC-A", "required": "VC-C", "duration_s": 5.0},
+}
+
+
+class BenchError(CosimError, ValueError):
+    """The controller FMU does not fit the interface (nothing was run)."""
+
+
+def check_interface(path) -> list[str]:
+    """Problems of a controller FMU's interface against NOTES §4 (empty: it fits).
+
+    Every sensor (``d_*``, ``s_*``), ground (``x_b`` ... ``omega_zb``, for the
+    feedforward) and reference (``r_*``) signal must be a Real input, every
+    actuator force ``f_*`` a Real output, each with its unit (a missing unit is
+    accepted, a different one is not).
+    """
+    from fmpy import read_model_description
+    try:
+        md = read_model_description(str(path))
+    except Exception as exc:   # noqa: BLE001 - any unreadable FMU, with the reason
+        return [f"cannot read {path}: {exc}"]
+    if md.coSimulation is None:
+        return [f"{path} is not a co-simulation FMU"]
+    by = {v.name: v for v in md.modelVariables}
+    problems = []
+    want = [(n, "input") for n in SENSORS_D + SENSORS_S + GROUND_NAMES + REF_NAMES]
+    want += [(n, "output") for n in ACTUATORS]
+    for name, causality in want:
+        v = by.get(name)
+        if v is None:
+            problems.append(f"missing {causality} {name!r} [{_UNITS[name]}]")
+            continue
+        if v.causality != causality:
+            problems.append(f"{name!r} has causality {v.causality!r}, expected {causality!r}")
+        if v.type != "Real":
+            problems.append(f"{name!r} is {v.type}, expected Real")
+        if v.unit not in (None, "", _UNITS[name]):
+            problems.append(f"{name!r} has unit {v.unit!r}, expected {_UNITS[name]!r}")
+    return problems
+
+
+def load_requirements(path=None) -> dict:
+    """The defaults, overridden by a TOML file's tables of the same names."""
+    req = copy.deepcopy(DEFAULT_REQUIREMENTS)
+    if path is None:
+        return req
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:   # pragma: no cover
+        import tomli as tomllib
+    with open(path, "rb") as fh:
+        data = tomllib.load(fh)
+    for key, table in data.items():
+        if key not in req:
+            raise BenchError(f"{path}: unknown requirement table [{key}]; expected one of "
+                             f"{sorted(req)}")
+        unknown = set(table) - set(req[key])
+        if unknown:
+            raise BenchError(f"{path}: [{key}] has unknown keys {sorted(unknown)}; expected "
+                             f"{sorted(req[key])}")
+        req[key].update(table)
+    return req
+
+
+@dataclass
+class Check:
+    requirement: str
+    scenario: str
+    value: str
+    limit: str
+    passed: bool
+
+
+@dataclass
+class BenchReport:
+    controller: str
+    checks: list = field(default_factory=list)
+    figures: list = field(default_factory=list)
+    realtime: list = field(default_factory=list)
+
+    @property
+    def passed(self) -> bool:
+        return bool(self.checks) and all(c.passed for c in self.checks)
+
+
+def _system(name, fmu_dir, controller_fmu, start, **kw):
+    spec = scenario(name, fmu_dir, "none" if name != "positioning" else "noninteracting", **kw)
+    spec.instances = [i for i in spec.instances if i.name != "controller"]
+    spec.instances.append(InstanceSpec("controller", str(controller_fmu), dict(start)))
+    return spec
+
+
+def _run(spec, realtime, report, label):
+    m = Master(spec)
+    res = m.run(realtime=realtime)
+    if realtime:
+        report.realtime.append((label, m.realtime_stats))
+    return res
+
+
+def _amplitude(t, y, f, settle):
+    sel = t >= settle
+    w = 2 * np.pi * f
+    X = np.column_stack([np.sin(w * t[sel]), np.cos(w * t[sel]), np.ones(sel.sum())])
+    c, *_ = np.linalg.lstsq(X, y[sel], rcond=None)
+    return float(np.hypot(c[0], c[1]))
+
+
+def run_bench(controller_fmu, fmu_dir, out_dir, scenarios=SCENARIOS, requirements=None,
+              start_values=None, step=1e-3, realtime=False) -> BenchReport:
+    """Check the interface, run the standard scenarios, write report.md and report.html.
+
+    ``fmu_dir`` holds our ``AvisPlant.fmu`` and ``GroundVibration.fmu``.
+    Raises :class:`BenchError` when the interface does not fit (with every
+    problem listed), before anything runs.
+    """
+    from .plotting import time_response
+
+    controller_fmu = Path(controller_fmu)
+    problems = check_interface(controller_fmu)
+    if problems:
+        raise BenchError(f"{controller_fmu.name} does not fit the interface (NOTES §4): "
+                         + "; ".join(problems))
+    req = requirements or load_requirements()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    start = dict(start_values or {})
+    rep = BenchReport(controller_fmu.name)
+    unknown = [s for s in scenarios if s not in SCENARIOS]
+    if unknown:
+        raise BenchError(f"unknown scenario(s) {unknown}; expected some of {list(SCENARIOS)}")
+    flim = req["force"]["limit_N"]
+    forces = [f"controller.{n}" for n in ACTUATORS]
+    pose = [f"plant.{a}" for a in AXES]
+
+    def record(res, name):
+        pk = float(np.abs(np.column_stack([res[k] for k in pose])).max())
+        ok = np.isfinite(pk) and pk <= req["stability"]["max_pose"]
+        rep.checks.append(Check("stability: bounded pose", name, f"{pk:.3g}",
+                                f"<= {req['stability']['max_pose']:g} m or rad", bool(ok)))
+        return ok
+
+    if "paper-steps" in scenarios:
+        res = _run(_system("paper-steps", fmu_dir, controller_fmu, start, step=step,
+                           rise_time=0.02), realtime, rep, "paper-steps")
+        if record(res, "paper-steps"):
+            P = np.column_stack([res[k] for k in pose])
+            peak = np.abs(P).max()
+            end = np.abs(P[-1]).max()
+            frac = req["stability"]["settled_fraction"]
+            rep.checks.append(Check("stability: settled at the end", "paper-steps",
+                                    f"{end / peak:.3g} of the peak", f"<= {frac:g}",
+                                    bool(end <= frac * peak)))
+            t = res.time
+            sel = (t >= 1.0) & (t < 2.0)
+            cross = float(np.abs(P[sel, 1:]).max())
+            rep.checks.append(Check("peak cross-axis motion (x ground step, 1-2 s)",
+                                    "paper-steps", f"{cross:.3g} m or rad",
+                                    f"<= {req['cross_axis']['max_peak']:g}",
+                                    bool(cross <= req["cross_axis"]["max_peak"])))
+            fpk = float(np.abs(np.column_stack([res[k] for k in forces])).max())
+            rep.checks.append(Check("peak actuator force", "paper-steps", f"{fpk:.4g} N",
+                                    f"<= {flim:g} N", bool(fpk <= flim)))
+        rep.figures.append(time_response(res, out / "bench_paper_steps.png",
+                                         f"{controller_fmu.name}: ground steps (20 ms rise)"))
+    if "positioning" in scenarios:
+        spec = _system("positioning", fmu_dir, controller_fmu, start, step=step)
+        res = _run(spec, realtime, rep, "positioning")
+        if record(res, "positioning"):
+            t, x = res.time, res["plant.x"]
+            band = req["settling"]["band"] * 0.01
+            sel = (t >= 1.0) & (t < 2.0)
+            outside = np.flatnonzero(np.abs(x[sel] - 0.01) > band)
+            ts = float(t[sel][outside[-1]] - 1.0 + step) if outside.size else 0.0
+            if outside.size and outside[-1] == sel.sum() - 1:
+                ts = float("inf")
+            rep.checks.append(Check(f"settling time of a 0.01 m step in x "
+                                    f"({req['settling']['band']:.0%} band)", "positioning",
+                                    f"{ts:.3g} s", f"<= {req['settling']['max_time_s']:g} s",
+                                    bool(ts <= req["settling"]["max_time_s"])))
+        rep.figures.append(time_response(res, out / "bench_positioning.png",
+                                         f"{controller_fmu.name}: positioning steps"))
+    if "sine" in scenarios:
+        a = req["attenuation"]
+        for axis in a["axes"]:
+            for f, need in zip(a["frequencies_hz"], a["min_dB"], strict=True):
+                period = 1.0 / f
+                stop = round((1.0 + 5 * period) / step) * step
+                amps = []
+                for ctrl in (True, False):
+                    spec = scenario("sine", fmu_dir, "none", step=step, stop=stop, freq=f,
+                                    amplitude=a["amplitude"], axis=axis,
+                                    record=[f"plant.{axis}"] + forces * ctrl)
+                    if ctrl:
+                        spec.instances.append(InstanceSpec("controller", str(controller_fmu),
+                                                           dict(start)))
+                    res = _run(spec, realtime and ctrl, rep, f"sine {axis} {f:g} Hz")
+                    amps.append(_amplitude(res.time, res[f"plant.{axis}"], f, 1.0))
+                gain = 20 * np.log10(amps[1] / amps[0]) if amps[0] > 0 else np.inf
+                rep.checks.append(Check(f"attenuation against the passive table, {axis}, "
+                                        f"{f:g} Hz", "sine", f"{gain:.1f} dB",
+                                        f">= {need:g} dB", bool(gain >= need)))
+    if "vc" in scenarios:
+        v = req["vc"]
+        spec = scenario("vc", fmu_dir, "none", step=step, stop=v["duration_s"],
+                        vc_class=v["floor"])
+        spec.instances.append(InstanceSpec("controller", str(controller_fmu), dict(start)))
+        res = _run(spec, realtime, rep, "vc")
+        if record(res, "vc"):
+            m = run_metrics(res, "vc")
+            got, need = m["vc_class"], v["required"]
+            order = sorted(VC_CLASSES, key=VC_CLASSES.get)          # tightest first
+            ok = got != "none" and order.index(got) <= order.index(need)
+            rep.checks.append(Check(f"VC class reached on a {v['floor']} floor", "vc",
+                                    f"{got} ({m['vc_band_max'] * 1e6:.3g} µm/s)",
+                                    f"{need} or better", bool(ok)))
+    _write(rep, out, req)
+    return rep
+
+
+def _write(rep: BenchReport, out: Path, req: dict) -> None:
+    verdict = "PASS" if rep.passed else "FAIL"
+    md = [f"# Controller bench: {rep.controller} — {verdict}", "",
+          f"{sum(c.passed for c in rep.checks)} of {len(rep.checks)} requirements met.", "",
+          "| requirement | scenario | value | limit | result |", "|---|---|---|---|---|"]
+    md += [f"| {c.requirement} | {c.scenario} | {c.value} | {c.limit} | "
+           f"{'pass' if c.passed else 'FAIL'} |" for c in rep.checks]
+    if rep.realtime:
+        md += ["", "## Real-time pacing", "", "| run | steps | deadline misses | mean late [µs] "
+               "| p99 late [µs] | max late [µs] |", "|---|---|---|---|---|---|"]
+        md += [f"| {n} | {s['steps']} | {s['deadline_misses']} | {s['lateness_mean_s'] * 1e6:.1f}"
+               f" | {s['lateness_p99_s'] * 1e6:.1f} | {s['lateness_max_s'] * 1e6:.1f} |"
+               for n, s in rep.realtime]
+    md += ["", "## Figures", ""] + [f"![{p.stem}]({p.name})" for p in rep.figures]
+    md += ["", "## Requirements used", "", "```", repr(req), "```", ""]
+    (out / "report.md").write_text("\n".join(md))
+    rows = "".join(
+        f"<tr><td>{html.escape(c.requirement)}</td><td>{c.scenario}</td>"
+        f"<td>{html.escape(c.value)}</td><td>{html.escape(c.limit)}</td>"
+        f"<td style='color:{'green' if c.passed else 'red'}'>"
+        f"{'pass' if c.passed else 'FAIL'}</td></tr>" for c in rep.checks)
+    imgs = "".join(f"<p><img src='{p.name}' style='max-width:100%'></p>" for p in rep.figures)
+    (out / "report.html").write_text(
+        f"<!doctype html><html><head><meta charset='utf-8'><title>{rep.controller} bench"
+        f"</title></head><body><h1>Controller bench: {html.escape(rep.controller)} — "
+        f"{verdict}</h1><table border='1' cellpadding='4'><tr><th>requirement</th>"
+        f"<th>scenario</th><th>value</th><th>limit</th><th>result</th></tr>{rows}</table>"
+        f"{imgs}</body></html>")

@@ -1,0 +1,106 @@
+"""Controller-in-the-loop bench: interface check, requirements, our controllers, broken ones."""
+
+import re
+import zipfile
+
+import pytest
+
+from cosim.bench import BenchError, check_interface, load_requirements, run_bench
+from cosim.cli import main
+from cosim.master import Master
+from cosim.scenarios import scenario
+
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+
+
+@pytest.mark.parametrize("name", ["NoninteractingController", "ItsController"])
+def test_our_controllers_pass_their_bench(fmu_dir, tmp_path, name):
+    rep = run_bench(fmu_dir / f"{name}.fmu", fmu_dir, tmp_path)
+    failed = [c for c in rep.checks if not c.passed]
+    assert rep.passed, failed
+    assert len(rep.checks) >= 14
+    text = (tmp_path / "report.md").read_text()
+    assert text.startswith(f"# Controller bench: {name}.fmu — PASS")
+    assert "<td style='color:green'>pass</td>" in (tmp_path / "report.html").read_text()
+    assert (tmp_path / "bench_paper_steps.png").stat().st_size > 10_000
+
+
+def test_wrong_signs_fail(fmu_dir, tmp_path):
+    """F[1,1] with the wrong sign destabilises x: the bench says so, exit code 1."""
+    code = main(["bench", str(fmu_dir / "ItsController.fmu"), "--scenarios",
+                 "paper-steps,positioning", "--start", "F[1,1]=-2e7", "--fmus", str(fmu_dir),
+                 "--out", str(tmp_path)])
+    assert code == 1
+    text = (tmp_path / "report.md").read_text()
+    assert "— FAIL" in text
+    assert re.search(r"stability: bounded pose \| paper-steps \| [0-9.e+]+ \| <= 0.05 m or rad "
+                     r"\| FAIL", text)
+
+
+def _renamed(src, dst, renames):
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                text = data.decode()
+                for a, b in renames.items():
+                    text = text.replace(f'name="{a}"', f'name="{b}"')
+                data = text.encode()
+            zout.writestr(item, data)
+    return dst
+
+
+def test_missing_feedforward_inputs_refused_before_running(fmu_dir, tmp_path):
+    bad = _renamed(fmu_dir / "NoninteractingController.fmu", tmp_path / "NoFF.fmu",
+                   {"x_b": "xb", "omega_zb": "wzb"})
+    problems = check_interface(bad)
+    assert problems == ["missing input 'x_b' [m]", "missing input 'omega_zb' [rad/s]"]
+    with pytest.raises(BenchError, match=r"NoFF.fmu does not fit the interface \(NOTES §4\): "
+                                         r"missing input 'x_b' \[m\]"):
+        run_bench(bad, fmu_dir, tmp_path / "out")
+    assert not (tmp_path / "out").exists()                 # nothing ran
+    assert main(["bench", str(bad), "--fmus", str(fmu_dir), "--out", str(tmp_path)]) == 2
+
+
+def test_mistyped_unit_reported(fmu_dir, tmp_path):
+    import xml.etree.ElementTree as ET
+    src = fmu_dir / "ItsController.fmu"
+    dst = tmp_path / "Units.fmu"
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                root = ET.fromstring(data)
+                for sv in root.find("ModelVariables"):
+                    if sv.get("name") == "f_x1":
+                        sv[0].set("unit", "m")          # a defined unit, but not a force
+                data = ET.tostring(root)
+            zout.writestr(item, data)
+    assert check_interface(dst) == ["'f_x1' has unit 'm', expected 'N'"]
+
+
+def test_requirements_from_toml(fmu_dir, tmp_path):
+    toml = tmp_path / "req.toml"
+    toml.write_text("[force]\nlimit_N = 100.0\n[settling]\nmax_time_s = 2.0\n")
+    req = load_requirements(toml)
+    assert req["force"]["limit_N"] == 100.0 and req["cross_axis"]["max_peak"] == 1e-4
+    rep = run_bench(fmu_dir / "NoninteractingController.fmu", fmu_dir, tmp_path / "r",
+                    scenarios=["paper-steps"], requirements=req)
+    force = [c for c in rep.checks if c.requirement == "peak actuator force"][0]
+    assert not force.passed and not rep.passed
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[force]\nlimit = 1\n")
+    with pytest.raises(BenchError, match=r"\[force\] has unknown keys \['limit'\]"):
+        load_requirements(bad)
+
+
+def test_realtime_pacing_counts_misses(fmu_dir):
+    """Wall time follows simulated time; misses and lateness are reported."""
+    m = Master(scenario("paper-steps", fmu_dir, "noninteracting", stop=0.3,
+                        record=["plant.x"]))
+    m.run(realtime=True)
+    s = m.realtime_stats
+    assert s["steps"] == 301 and s["simulated_s"] == pytest.approx(0.3)
+    assert s["wall_s"] >= 0.3 - 1e-3                       # never ahead of the clock
+    assert 0 <= s["deadline_misses"] <= s["steps"]
+    assert s["lateness_max_s"] >= s["lateness_p99_s"] >= 0
