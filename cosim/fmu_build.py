@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parent.parent
 FMU_SRC = ROOT / "fmu_src"
 #: Modules of ``cosim`` bundled into every FMU: numpy/scipy only, no cvxpy or plotting.
 CORE_MODULES = ("errors", "parameters", "model", "discretize", "gains", "control_law",
-                "ground", "fmu_slave")
+                "ground", "faults", "fmu_slave")
 #: The four FMUs: model identifier -> (template script, module name)
 FMU_NAMES = {
     "AvisPlant": ("avis_plant.py", "avis_plant"),

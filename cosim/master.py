@@ -318,9 +318,11 @@ class Master:
                 s = slots[n]
                 groups = ((early_plan[pos], writes if jacobi else reads),
                           (late_plan[pos], writes))
+                delay = int(spec.delays.get(n, 0))
                 for p, target in groups:
                     if p is not None:
-                        target.append((s.setReal, s.comp, p[1], p[2], p[3], p[0], p[4], s,
+                        src = p[0] if not delay else _Delay(p[0], delay, p[4])
+                        target.append((s.setReal, s.comp, p[1], p[2], p[3], src, p[4], s,
                                        "fmi2SetReal"))
                 if out_vrs[n]:
                     vr = (ctypes.c_uint * len(out_vrs[n]))(*out_vrs[n])
@@ -360,7 +362,10 @@ class Master:
                 for ops in (reads, writes):
                     for fn, comp, vr, n, cbuf, src, dst, slot, fname in ops:
                         if src is not None:
-                            take(vals, src, out=dst)
+                            if src.__class__ is _Delay:
+                                src.push(vals, k)
+                            else:
+                                take(vals, src, out=dst)
                         st = fn(comp, vr, n, cbuf)
                         if st > 1:
                             cur = slot
@@ -419,6 +424,18 @@ class Master:
         return MasterError(f"instance {name!r}, {what}, at t = {t!r} (step {k}){log}",
                            instance=name, function=function, time=t, step=k, status=status,
                            result=result)
+
+
+class _Delay:
+    """Inputs that arrive ``n`` steps late: a ring of the gathered values (zeros before)."""
+
+    def __init__(self, src, n, dst):
+        self.src, self.n, self.dst = src, n, dst
+        self.ring = np.zeros((n + 1, len(src)))
+
+    def push(self, vals, k):
+        np.take(vals, self.src, out=self.ring[k % (self.n + 1)])
+        self.dst[:] = self.ring[(k - self.n) % (self.n + 1)]
 
 
 class _Fail(Exception):

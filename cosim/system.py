@@ -50,6 +50,7 @@ class SystemSpec:
     output_interval: float | None = None
     events: list[InputEvent] = field(default_factory=list)
     algorithm: str = "gauss-seidel"
+    delays: dict = field(default_factory=dict)
 
     def __post_init__(self):
         self.instances = [i if isinstance(i, InstanceSpec) else InstanceSpec(**i)
@@ -64,6 +65,10 @@ class SystemSpec:
         if not (self.step > 0 and self.stop > self.start):
             raise ParameterError(f"need step > 0 and stop > start, got step={self.step!r}, "
                                  f"start={self.start!r}, stop={self.stop!r}")
+        for name, n in self.delays.items():
+            if name not in names or int(n) != n or n < 0:
+                raise ParameterError(f"delays[{name!r}] = {n!r}: expected an instance name "
+                                     "and a whole number of steps >= 0")
         if self.algorithm not in ("gauss-seidel", "jacobi"):
             raise ParameterError(f"algorithm must be 'gauss-seidel' or 'jacobi', got "
                                  f"{self.algorithm!r}")

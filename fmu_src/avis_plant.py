@@ -14,6 +14,7 @@ _par = importlib.import_module(_BASE + ".parameters")
 _model = importlib.import_module(_BASE + ".model")
 _disc = importlib.import_module(_BASE + ".discretize")
 _err = importlib.import_module(_BASE + ".errors")
+_faults = importlib.import_module(_BASE + ".faults")
 
 # pythonfmu's loader finds the model class by the text "class X(Fmi2Slave):"
 Fmi2Slave = _slave.ArraySlave
@@ -95,6 +96,26 @@ class AvisPlant(Fmi2Slave):
         self.noise_seed = 0
         self.add_other("integer", "noise_seed", "noise_seed", C.parameter,
                        "seed of the sensor-noise generator")
+        # fault injection (all off by default)
+        self.p_again = [A(f"actuator_gain[{i + 1}]", 1.0, C.parameter, "1",
+                          f"effectiveness of actuator {n[2:]} (1 = healthy, 0 = failed)",
+                          lower=0) for i, n in enumerate(_par.ACTUATORS)]
+        channels = _par.SENSORS_D + _par.SENSORS_S
+        for i, n in enumerate(channels):
+            setattr(self, f"sensor_fault_{i + 1}", 0)
+            self.add_other("integer", f"sensor_fault[{i + 1}]", f"sensor_fault_{i + 1}",
+                           C.parameter, f"fault of sensor channel {n}: 0 none, 1 stuck, "
+                                        "2 bias, 3 dropout, 4 noise")
+        self.p_fval = [A(f"sensor_fault_value[{i + 1}]", 0.0, C.parameter,
+                         "m" if i < 8 else "m/s",
+                         f"bias (mode 2) or noise standard deviation (mode 4) of {n}")
+                       for i, n in enumerate(channels)]
+        self.p_ftime = A("sensor_fault_time", 0.0, C.parameter, "s",
+                         "time from which the sensor faults act")
+        self.p_pmass = A("payload_mass", 0.0, C.parameter, "kg",
+                         "mass added to the plate at payload_time (0 = no payload change)")
+        self.p_ptime = A("payload_time", 1.0, C.parameter, "s",
+                         "time of the payload change", lower=0)
         self.finalize()
         self.sl_f = slice(self.i_f[0], self.i_vb[-1] + 1)        # [f, q_b, v_b] contiguous
         self.sl_qb = slice(self.i_qb[0], self.i_qb[-1] + 1)
@@ -102,6 +123,17 @@ class AvisPlant(Fmi2Slave):
         self.stepper = None
         self.noise = np.zeros(16)
         self._zq = np.zeros(18)
+        self.t = 0.0
+        self.payload_done = False
+
+    def check_other(self, name, value):
+        if name.startswith("sensor_fault[") and value not in _faults.FAULT_MODES:
+            return (f"{name} = {value!r} is unknown; expected one of "
+                    f"{sorted(_faults.FAULT_MODES)} ({', '.join(_faults.FAULT_MODES.values())})")
+        return None
+
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self.t = float(start_time)
 
     # parameters -> model
     def apply_parameters(self):
@@ -113,6 +145,9 @@ class AvisPlant(Fmi2Slave):
                 spring_damping=r[self.p_c].reshape(4, 3), com_offset=r[self.p_com],
                 **{n: r[i] for n, i in self.p_geo.items()})
             model = _model.AvisModel(params)
+            dm = float(r[self.p_pmass])
+            self.model_after = (_model.AvisModel(params.replace(m=params.m + dm))
+                                if dm != 0.0 else None)
         except _err.ParameterError as exc:
             return f"parameters rejected: {exc}"
         old = None if self.stepper is None else self.stepper.z
@@ -129,7 +164,24 @@ class AvisPlant(Fmi2Slave):
         self.noise_on = bool(self.sig.any())
         self.rng = np.random.default_rng(int(self.noise_seed))
         self.noise = self.sig * self.rng.standard_normal(16) if self.sig.any() else np.zeros(16)
+        self.again = r[self.p_again].copy()
+        self.again_on = bool(np.any(self.again != 1.0))
+        self.faults = _faults.SensorFaults(
+            [getattr(self, f"sensor_fault_{i + 1}") for i in range(16)], r[self.p_fval],
+            r[self.p_ftime], int(self.noise_seed))
+        self.ptime = float(r[self.p_ptime])
+        self.payload_done = False        # the model above is the one before the change
         return None
+
+    def _switch_payload(self, qb):
+        """Payload change: the pose and rate stay continuous, the model changes."""
+        q, dq = self.stepper.outputs(qb)
+        self.stepper = _disc.PlantStepper(self.model_after)
+        self.stepper.reset(q0=q, dq0=dq, qb0=qb)
+        R, Lw = np.array(self.model_after.R), np.array(self.stepper.Lw)
+        Z, I, Z8 = np.zeros((6, 6)), np.eye(6), np.zeros((8, 6))
+        self.Cout = np.block([[I, Z, Z], [Z, I, Lw], [R, Z8, Z8], [Z8, R, R @ Lw]])
+        self.payload_done = True
 
     def update_outputs(self):
         r = self.real
@@ -139,23 +191,39 @@ class AvisPlant(Fmi2Slave):
         out = self.Cout @ zq
         if self.noise_on:
             out[12:] += self.noise
+        if self.faults.active:
+            self.faults.apply(self.t, out[12:])
         r[self.sl_o] = out
 
     def step(self, t, h):
         u = self.real[self.sl_f]                     # [f; q_b; v_b], contiguous
-        if self.flim > 0.0:
+        if self.model_after is not None and not self.payload_done \
+                and t >= self.ptime - 1e-9:
+            self._switch_payload(u[8:14])
+        if self.flim > 0.0 or self.again_on:
             u = u.copy()
-            np.clip(u[:8], -self.flim, self.flim, out=u[:8])
+            if self.again_on:
+                u[:8] *= self.again
+            if self.flim > 0.0:
+                np.clip(u[:8], -self.flim, self.flim, out=u[:8])
         self.stepper.step_stacked(h, u)
         if self.noise_on:
             self.noise = self.sig * self.rng.standard_normal(16)
+        self.faults.advance()
+        self.t = t + h
         return None
 
     def internal_state(self):
         return {"z": self.stepper.z.copy(), "noise": self.noise.copy(),
-                "rng": self.rng.bit_generator.state}
+                "rng": self.rng.bit_generator.state, "t": self.t,
+                "payload_done": self.payload_done, "faults": self.faults.state()}
 
     def set_internal_state(self, state):
+        if state["payload_done"] and not self.payload_done:
+            self._switch_payload(np.zeros(6))
         self.stepper.z = state["z"]
         self.noise = state["noise"]
         self.rng.bit_generator.state = state["rng"]
+        self.t = state["t"]
+        self.payload_done = state["payload_done"]
+        self.faults.set_state(state["faults"])

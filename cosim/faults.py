@@ -1,0 +1,54 @@
+"""Sensor faults of the plant FMU (stuck, biased, dropped out, noisy), in plain numpy."""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["SensorFaults", "FAULT_MODES"]
+
+#: Sensor fault modes, as the plant FMU's ``sensor_fault[i]`` Integer parameters.
+FAULT_MODES = {0: "none", 1: "stuck", 2: "bias", 3: "dropout", 4: "noise"}
+
+
+class SensorFaults:
+    """Faults on the 16 sensor channels (``d_x1 .. d_z4``, ``s_x1 .. s_z4``) from ``t_fault``.
+
+    ``stuck`` holds the channel's value of the first point at or after
+    ``t_fault``; ``bias`` adds ``value``; ``dropout`` reads 0; ``noise`` adds
+    white noise of standard deviation ``value`` (seeded, per point).
+    """
+
+    def __init__(self, modes, values, t_fault: float, seed: int = 0):
+        self.modes = np.asarray(modes, dtype=int)
+        self.values = np.asarray(values, dtype=float)
+        self.t_fault = float(t_fault)
+        self.active = bool(np.any(self.modes))
+        self.held = np.full(16, np.nan)
+        self.rng = np.random.default_rng(seed + 7919)
+        self.noise = np.zeros(16)
+
+    def apply(self, t: float, y) -> None:
+        """Fault the sensor vector ``y`` (16) in place at time ``t``."""
+        if not self.active or t < self.t_fault - 1e-9:
+            return
+        m = self.modes
+        stuck = m == 1
+        new = stuck & np.isnan(self.held)
+        self.held[new] = y[new]
+        y[stuck] = self.held[stuck]
+        y[m == 2] += self.values[m == 2]
+        y[m == 3] = 0.0
+        y[m == 4] += self.noise[m == 4]
+
+    def advance(self) -> None:
+        """Draw the noise of the next point."""
+        if self.active and np.any(self.modes == 4):
+            self.noise = self.values * self.rng.standard_normal(16)
+
+    def state(self) -> dict:
+        return {"held": self.held.copy(), "noise": self.noise.copy(),
+                "rng": self.rng.bit_generator.state}
+
+    def set_state(self, s: dict) -> None:
+        self.held, self.noise = s["held"], s["noise"]
+        self.rng.bit_generator.state = s["rng"]
