@@ -110,8 +110,10 @@ def test_payload_change_during_run(fmu_dir):
         after.step(H, f, zero, zero)
     ref = np.array(ref)
     np.testing.assert_allclose(out[k_on:, :6], ref, rtol=0, atol=1e-12 * np.abs(ref).max())
-    # heavier: the static deflection under the same force grows
-    assert out[-1, 2] > out[k_on, 2]
+    # and it is not the plant without the payload
+    for _ in range(k_on, 600):
+        before.step(H, f, zero, zero)
+    assert abs(before.outputs(zero)[0][2] - out[-1, 2]) > 1e-4
 
 
 def test_bad_fault_mode_refused(fmu_dir):
