@@ -111,12 +111,27 @@ class Check:
     passed: bool
 
 
+#: Faults the bench injects, each into the paper-steps run (20 ms rise): plant start
+#: values, or the harness's communication delay (``"delay"``, in steps).
+FAULTS = {
+    "sensor z1 stuck from 0.5 s": {"sensor_fault[5]": 1, "sensor_fault_time": 0.5},
+    "sensor x1 biased by 10 µm": {"sensor_fault[1]": 2, "sensor_fault_value[1]": 1e-5},
+    "sensor y1 dropped out from 0.5 s": {"sensor_fault[3]": 3, "sensor_fault_time": 0.5},
+    "sensor s_z2 noisy (1 µm/s)": {"sensor_fault[14]": 4, "sensor_fault_value[14]": 1e-6},
+    "actuator x1 failed": {"actuator_gain[1]": 0.0},
+    "actuators saturated at 200 N": {"force_limit": 200.0},
+    "communication delay of 2 steps": {"delay": 2},
+    "payload +30 % at 3.5 s": {"payload_mass": 86.4, "payload_time": 3.5},
+}
+
+
 @dataclass
 class BenchReport:
     controller: str
     checks: list = field(default_factory=list)
     figures: list = field(default_factory=list)
     realtime: list = field(default_factory=list)
+    faults: list = field(default_factory=list)
 
     @property
     def passed(self) -> bool:
@@ -147,7 +162,7 @@ def _amplitude(t, y, f, settle):
 
 
 def run_bench(controller_fmu, fmu_dir, out_dir, scenarios=SCENARIOS, requirements=None,
-              start_values=None, step=1e-3, realtime=False) -> BenchReport:
+              start_values=None, step=1e-3, realtime=False, faults=True) -> BenchReport:
     """Check the interface, run the standard scenarios, write report.md and report.html.
 
     ``fmu_dir`` holds our ``AvisPlant.fmu`` and ``GroundVibration.fmu``.
@@ -254,6 +269,25 @@ def run_bench(controller_fmu, fmu_dir, out_dir, scenarios=SCENARIOS, requirement
             rep.checks.append(Check(f"VC class reached on a {v['floor']} floor", "vc",
                                     f"{got} ({m['vc_band_max'] * 1e6:.3g} µm/s)",
                                     f"{need} or better", bool(ok)))
+    if faults:
+        for label, fault in FAULTS.items():
+            fault = dict(fault)
+            delay = fault.pop("delay", 0)
+            spec = _system("paper-steps", fmu_dir, controller_fmu, start, step=step,
+                           rise_time=0.02, plant_start=fault, record=pose)
+            if delay:
+                spec.delays = {"controller": delay}
+            try:
+                res = Master(spec).run()
+                P = np.column_stack([res[k] for k in pose])
+                peak = float(np.abs(P).max())
+                bounded = bool(np.isfinite(peak) and peak <= req["stability"]["max_pose"])
+                t = res.time
+                sel = (t >= 1.0) & (t < 2.0)
+                rep.faults.append((label, bounded, peak, float(np.abs(P[-1]).max()),
+                                   float(np.abs(P[sel, 1:]).max()), ""))
+            except CosimError as exc:
+                rep.faults.append((label, False, np.nan, np.nan, np.nan, str(exc)[:200]))
     _write(rep, out, req)
     return rep
 
@@ -271,6 +305,14 @@ def _write(rep: BenchReport, out: Path, req: dict) -> None:
         md += [f"| {n} | {s['steps']} | {s['deadline_misses']} | {s['lateness_mean_s'] * 1e6:.1f}"
                f" | {s['lateness_p99_s'] * 1e6:.1f} | {s['lateness_max_s'] * 1e6:.1f} |"
                for n, s in rep.realtime]
+    if rep.faults:
+        md += ["", "## Fault injection", "",
+               "Each fault injected into the ground-step run (20 ms rise). Informational: "
+               "how the controller copes, not a requirement.", "",
+               "| fault | bounded | peak pose | pose at the end | cross-axis peak (1-2 s) "
+               "| error |", "|---|---|---|---|---|---|"]
+        md += [f"| {f[0]} | {'yes' if f[1] else 'NO'} | {f[2]:.3g} | {f[3]:.3g} | "
+               f"{f[4]:.3g} | {f[5]} |" for f in rep.faults]
     md += ["", "## Figures", ""] + [f"![{p.stem}]({p.name})" for p in rep.figures]
     md += ["", "## Requirements used", "", "```", repr(req), "```", ""]
     (out / "report.md").write_text("\n".join(md))
@@ -280,6 +322,13 @@ def _write(rep: BenchReport, out: Path, req: dict) -> None:
         f"<td style='color:{'green' if c.passed else 'red'}'>"
         f"{'pass' if c.passed else 'FAIL'}</td></tr>" for c in rep.checks)
     imgs = "".join(f"<p><img src='{p.name}' style='max-width:100%'></p>" for p in rep.figures)
+    if rep.faults:
+        frows = "".join(f"<tr><td>{html.escape(f[0])}</td><td>{'yes' if f[1] else 'NO'}</td>"
+                        f"<td>{f[2]:.3g}</td><td>{f[3]:.3g}</td><td>{f[4]:.3g}</td>"
+                        f"<td>{html.escape(f[5])}</td></tr>" for f in rep.faults)
+        imgs = (f"<h2>Fault injection</h2><table border='1' cellpadding='4'><tr><th>fault</th>"
+                f"<th>bounded</th><th>peak pose</th><th>pose at the end</th>"
+                f"<th>cross-axis peak (1-2 s)</th><th>error</th></tr>{frows}</table>") + imgs
     (out / "report.html").write_text(
         f"<!doctype html><html><head><meta charset='utf-8'><title>{rep.controller} bench"
         f"</title></head><body><h1>Controller bench: {html.escape(rep.controller)} — "

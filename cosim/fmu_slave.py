@@ -160,6 +160,9 @@ class ArraySlave(Fmi2Slave):
         self._lo = np.array(self._lower)
         self._lo_open = np.array(self._lower_open, bool)
         self._is_param = np.array(self._param, bool)
+        outs = [self._ridx[v.value_reference] for v in self.vars.values()
+                if v.causality == _C.output and self._ridx[v.value_reference] >= 0]
+        self._out_slice = slice(min(outs), max(outs) + 1) if outs else slice(0, 0)
 
     def name_of_real(self, i) -> str:
         return self._names[self._vr_of_real[i]]
@@ -222,7 +225,11 @@ class ArraySlave(Fmi2Slave):
                              f"{'after initialisation' if self.initialised else 'at all'}")
         # a finite sum means every value is finite (NaN and Inf both poison it); only
         # an overflowing sum of huge values takes the slow path, which then accepts them
-        if math.isfinite(math.fsum(values)) and not has_lo:
+        try:
+            finite_sum = math.isfinite(math.fsum(values))
+        except (OverflowError, ValueError):     # fsum raises on inf - inf and on overflow
+            finite_sum = False
+        if finite_sum and not has_lo:
             self.real[idx] = values
             self._stale = True
             if is_param:
@@ -271,6 +278,12 @@ class ArraySlave(Fmi2Slave):
                 self.fail(msg)
         if self.error_message is None:
             self.update_outputs()
+            out = self.real[self._out_slice]
+            if not np.isfinite(out).all():
+                k = int(np.argmax(~np.isfinite(out)))
+                name = self.name_of_real(self._out_slice.start + k)
+                self.fail(f"outputs are not finite ({name} = {float(out[k])!r}): the "
+                          "computation diverged; check the closed loop's stability")
         self._stale = False
 
     def do_step(self, current_time, step_size):

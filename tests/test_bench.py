@@ -104,3 +104,20 @@ def test_realtime_pacing_counts_misses(fmu_dir):
     assert s["wall_s"] >= 0.3 - 1e-3                       # never ahead of the clock
     assert 0 <= s["deadline_misses"] <= s["steps"]
     assert s["lateness_max_s"] >= s["lateness_p99_s"] >= 0
+
+
+def test_fault_table_shows_how_the_controller_copes(fmu_dir, tmp_path):
+    rep = run_bench(fmu_dir / "NoninteractingController.fmu", fmu_dir, tmp_path,
+                    scenarios=["paper-steps"])
+    labels = [f[0] for f in rep.faults]
+    assert labels == ["sensor z1 stuck from 0.5 s", "sensor x1 biased by 10 µm",
+                      "sensor y1 dropped out from 0.5 s", "sensor s_z2 noisy (1 µm/s)",
+                      "actuator x1 failed", "actuators saturated at 200 N",
+                      "communication delay of 2 steps", "payload +30 % at 3.5 s"]
+    bounded = {f[0]: f[1] for f in rep.faults}
+    assert bounded["sensor x1 biased by 10 µm"] and bounded["payload +30 % at 3.5 s"]
+    # the 1 ms loop with poles near 800 rad/s does not tolerate two steps of delay
+    delay = [f for f in rep.faults if f[0].startswith("communication")][0]
+    assert not delay[1] and "outputs are not finite" in delay[5]
+    text = (tmp_path / "report.md").read_text()
+    assert "## Fault injection" in text and "| communication delay of 2 steps | NO |" in text

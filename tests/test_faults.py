@@ -110,8 +110,8 @@ def test_payload_change_during_run(fmu_dir):
         after.step(H, f, zero, zero)
     ref = np.array(ref)
     np.testing.assert_allclose(out[k_on:, :6], ref, rtol=0, atol=1e-12 * np.abs(ref).max())
-    # and it is not the plant without the payload
-    for _ in range(k_on, 600):
+    # and it is not the plant without the payload (both at point 599)
+    for _ in range(k_on, 599):
         before.step(H, f, zero, zero)
     assert abs(before.outputs(zero)[0][2] - out[-1, 2]) > 1e-4
 
