@@ -25,7 +25,11 @@ from pythonfmu import (
 )
 from pythonfmu.enums import Fmi2Status
 
-__all__ = ["ArraySlave", "UNIT_DEFINITIONS", "BAKED_FILE", "unit_ratio"]
+__all__ = ["ArraySlave", "UNIT_DEFINITIONS", "BAKED_FILE", "unit_ratio", "GATEWAY_VARIABLE"]
+
+#: Name of the String variable (value reference 0) through which the gateway finds
+#: the slave's value array.
+GATEWAY_VARIABLE = "_gateway_layout"
 
 #: Name of the baked-parameter file in an FMU's resources folder.
 BAKED_FILE = "baked.json"
@@ -85,6 +89,8 @@ class ArraySlave(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        # flags[0]: outputs stale. Shared with the gateway's C fast path (see _gateway).
+        self._flags = np.ones(2, dtype=np.int64)
         self._real_list: list[float] = []
         self._ridx_list: list[int] = []          # per value reference: index in _real or -1
         self._names: list[str] = []
@@ -97,6 +103,14 @@ class ArraySlave(Fmi2Slave):
         self._param: list[bool] = []
         self._other_attrs: dict[str, str] = {}
         self._plans: dict[tuple, tuple] = {}
+        # value reference 0: the gateway's handshake (memory layout of the values)
+        hs = String(GATEWAY_VARIABLE, causality=_C.local, variability=_V.fixed,
+                    initial=Fmi2Initial.calculated,
+                    description="internal: memory layout for the FMI status gateway's fast "
+                                "path (addresses valid for this instance only)",
+                    getter=self._gateway)
+        self._register(hs, GATEWAY_VARIABLE, False, False)
+        self._ridx_list.append(-1)
         self.error_message: str | None = None
         self.initialised = False
         self._stale = True
@@ -160,9 +174,32 @@ class ArraySlave(Fmi2Slave):
         self._lo = np.array(self._lower)
         self._lo_open = np.array(self._lower_open, bool)
         self._is_param = np.array(self._param, bool)
+        self._fast_in = np.zeros(len(self._names), dtype=np.uint8)
+        for v in self.vars.values():
+            if v.causality == _C.input and self._ridx[v.value_reference] >= 0:
+                self._fast_in[v.value_reference] = 1
         outs = [self._ridx[v.value_reference] for v in self.vars.values()
                 if v.causality == _C.output and self._ridx[v.value_reference] >= 0]
         self._out_slice = slice(min(outs), max(outs) + 1) if outs else slice(0, 0)
+
+    @property
+    def _stale(self) -> bool:
+        return bool(self._flags[0])
+
+    @_stale.setter
+    def _stale(self, value: bool) -> None:
+        self._flags[0] = 1 if value else 0
+
+    def _gateway(self) -> str:
+        """Addresses for the gateway: values, VR->index, fast-input mask, VR count, flags.
+
+        The gateway then serves fmi2SetReal of finite Real inputs and
+        fmi2GetReal of fresh values from this memory without entering Python;
+        anything else (a non-finite value, a parameter, stale outputs) comes here.
+        """
+        return (f"{self.real.ctypes.data:#x} {self._ridx.ctypes.data:#x} "
+                f"{self._fast_in.ctypes.data:#x} {self._ridx.size} "
+                f"{self._flags.ctypes.data:#x}")
 
     def name_of_real(self, i) -> str:
         return self._names[self._vr_of_real[i]]
@@ -279,7 +316,8 @@ class ArraySlave(Fmi2Slave):
         if self.error_message is None:
             self.update_outputs()
             out = self.real[self._out_slice]
-            if not np.isfinite(out).all():
+            # a finite sum proves every output finite; only then is the exact test skipped
+            if not math.isfinite(out.sum()) and not np.isfinite(out).all():
                 k = int(np.argmax(~np.isfinite(out)))
                 name = self.name_of_real(self._out_slice.start + k)
                 self.fail(f"outputs are not finite ({name} = {float(out[k])!r}): the "
@@ -304,12 +342,17 @@ class ArraySlave(Fmi2Slave):
             self.fail(msg)
             return False
         self._stale = True
+        if self.eager_outputs:
+            self._refresh()          # fresh for the next getReal, served by the gateway
         return True
 
     # --- hooks ----------------------------------------------------------------------
     #: Whether :meth:`step` needs the outputs of the current point (a controller's
     #: saturation state); the plant and the source do not, and skip the work.
     outputs_before_step = True
+    #: Whether to compute the outputs at the end of doStep: for a slave without inputs
+    #: (the source), whose outputs then need no Python call to be read.
+    eager_outputs = False
 
     def apply_parameters(self) -> str | None:
         """Rebuild whatever depends on parameters; return an error message or None."""

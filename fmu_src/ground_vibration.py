@@ -30,6 +30,7 @@ class GroundVibration(Fmi2Slave):
                    "chirp, VC-class floor vibration or a recorded table")
 
     outputs_before_step = False
+    eager_outputs = True
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)

@@ -7,10 +7,20 @@
  * the problem at fmi2Error and refuse it. This library sits in front of the
  * pythonfmu binary (loaded from <modelIdentifier>_pythonfmu.so beside it),
  * forwards every call, watches the log messages of the call, and returns
- * fmi2Error when the call logged an error. Nothing else changes.
+ * fmi2Error when the call logged an error.
+ *
+ * Fast path. A slave of this project publishes, in the String variable with
+ * value reference 0, the addresses of its value array, its value-reference to
+ * index map, its mask of Real inputs and its "outputs stale" flag. The gateway
+ * then serves fmi2SetReal of finite Real inputs and fmi2GetReal of values that
+ * are fresh straight from that memory, without entering Python; every other
+ * call (a non-finite value, a parameter, stale outputs, state, steps) goes to
+ * pythonfmu as before. The addresses are read again after fmi2Reset, which
+ * replaces the Python object.
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
+#include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -23,6 +33,13 @@ typedef struct {
     fmi2CallbackFunctions outer;  /* the host's callbacks */
     fmi2CallbackFunctions mine;   /* handed to pythonfmu: our logger, env = this */
     int worst;                    /* worst status logged during the current call */
+    /* fast path: the slave's memory (NULL when the slave did not publish it) */
+    double *values;
+    const long long *index;       /* value reference -> index in values, or -1 */
+    const unsigned char *fast_in; /* value reference -> 1 for a Real input */
+    size_t n_vr;
+    long long *flags;             /* flags[0] != 0: outputs stale */
+    int pending;                  /* an error logged outside a call (during the handshake) */
 } Gateway;
 
 #define INNER_FUNCTIONS(X) \
@@ -109,8 +126,35 @@ static void gateway_logger(fmi2ComponentEnvironment env, fmi2String instanceName
 
 static fmi2Status settle(Gateway *g, fmi2Status s)
 {
+    if (g->pending) {            /* e.g. bad baked values, logged while instantiating */
+        g->pending = 0;
+        if (s != fmi2Fatal) return fmi2Error;
+    }
     if (s != fmi2Fatal && s != fmi2Error && g->worst >= (int)fmi2Error) return fmi2Error;
     return s;
+}
+
+static void handshake(Gateway *g)
+{
+    fmi2ValueReference vr = 0;
+    fmi2String text = NULL;
+    void *values, *index, *fast_in, *flags;
+    size_t n;
+    fmi2Status st;
+    g->values = NULL;
+    if (inner.fmi2GetString == NULL) return;
+    g->worst = fmi2OK;
+    st = inner.fmi2GetString(g->inner, &vr, 1, &text);
+    /* messages queued by the slave's constructor come out here: keep their status */
+    if (g->worst >= (int)fmi2Error) g->pending = 1;
+    if (st != fmi2OK || text == NULL) return;
+    if (sscanf(text, "%p %p %p %zu %p", &values, &index, &fast_in, &n, &flags) != 5) return;
+    if (values == NULL || index == NULL || fast_in == NULL || flags == NULL || n == 0) return;
+    g->index = (const long long *)index;
+    g->fast_in = (const unsigned char *)fast_in;
+    g->n_vr = n;
+    g->flags = (long long *)flags;
+    g->values = (double *)values;
 }
 
 #define G ((Gateway *)c)
@@ -160,6 +204,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         return NULL;
     }
     live_instances++;
+    handshake(g);
     return g;
 }
 
@@ -186,10 +231,32 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c)
 fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 { FORWARD0(fmi2ExitInitializationMode); }
 fmi2Status fmi2Terminate(fmi2Component c) { FORWARD0(fmi2Terminate); }
-fmi2Status fmi2Reset(fmi2Component c) { FORWARD0(fmi2Reset); }
+fmi2Status fmi2Reset(fmi2Component c)
+{
+    fmi2Status st;
+    if (inner.fmi2Reset == NULL) return fmi2Error;
+    G->values = NULL;               /* the Python object and its memory are replaced */
+    G->worst = fmi2OK;
+    st = settle(G, inner.fmi2Reset(G->inner));
+    if (st == fmi2OK) handshake(G);
+    return st;
+}
 
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
-                       fmi2Real v[]) { FORWARD(fmi2GetReal, vr, n, v); }
+                       fmi2Real v[])
+{
+    Gateway *g = G;
+    if (g->values != NULL && !g->pending && g->flags[0] == 0) {
+        size_t i;
+        for (i = 0; i < n; i++)
+            if (vr[i] >= g->n_vr || g->index[vr[i]] < 0) break;
+        if (i == n) {
+            for (i = 0; i < n; i++) v[i] = g->values[g->index[vr[i]]];
+            return fmi2OK;
+        }
+    }
+    FORWARD(fmi2GetReal, vr, n, v);
+}
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                           fmi2Integer v[]) { FORWARD(fmi2GetInteger, vr, n, v); }
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n,
@@ -197,7 +264,21 @@ fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
 fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                          fmi2String v[]) { FORWARD(fmi2GetString, vr, n, v); }
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
-                       const fmi2Real v[]) { FORWARD(fmi2SetReal, vr, n, v); }
+                       const fmi2Real v[])
+{
+    Gateway *g = G;
+    if (g->values != NULL && !g->pending) {
+        size_t i;
+        for (i = 0; i < n; i++)      /* Real inputs with finite values only */
+            if (vr[i] >= g->n_vr || !g->fast_in[vr[i]] || !isfinite(v[i])) break;
+        if (i == n) {
+            for (i = 0; i < n; i++) g->values[g->index[vr[i]]] = v[i];
+            g->flags[0] = 1;
+            return fmi2OK;
+        }
+    }
+    FORWARD(fmi2SetReal, vr, n, v);
+}
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                           const fmi2Integer v[]) { FORWARD(fmi2SetInteger, vr, n, v); }
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n,
