@@ -177,7 +177,7 @@ def main(argv=None):
                    help="folder with the four FMUs and gains.json (default build/fmus; "
                         "built if missing)")
     p.add_argument("--steps", type=int, default=4000, help="macro steps per run")
-    p.add_argument("--repeat", type=int, default=3, help="repeats; the best is reported")
+    p.add_argument("--repeat", type=int, default=5, help="repeats; the best is reported")
     a = p.parse_args(argv)
     if not (a.fmus / "AvisPlant.fmu").exists():
         from cosim.fmu_build import build_all
