@@ -11,8 +11,7 @@ from .gains import GainSet
 from .model import AvisModel
 
 __all__ = ["ClosedLoop", "closed_loop", "open_loop", "performance_channel",
-           "sampled_data_matrix", "freqresp", "decoupling_ratio", "step_response",
-           "time_scaled"]
+           "sampled_data_matrix", "freqresp", "decoupling_ratio", "time_scaled"]
 
 
 @dataclass(frozen=True)
@@ -128,24 +127,3 @@ def decoupling_ratio(H) -> tuple[float, float]:
     ratio = off.max(axis=1) / diag                       # per column j
     k = np.unravel_index(np.argmax(ratio), ratio.shape)
     return float(ratio[k]), int(k[0])
-
-
-def step_response(A, B, C, t, u_of_t):
-    """Exact response for a piecewise-constant input sampled on grid ``t``.
-
-    ``u_of_t(t)`` returns the input (shape (nu,)) held on ``[t_k, t_{k+1})``;
-    ``t`` must be uniform. Returns ``Y`` with shape ``(len(t), ny)``.
-    """
-    t = np.asarray(t, float)
-    h = t[1] - t[0]
-    n, nu = B.shape
-    S = np.zeros((n + nu, n + nu))
-    S[:n, :n], S[:n, n:] = A, B
-    E = expm(S * h)
-    Phi, Gam = E[:n, :n], E[:n, n:]
-    x = np.zeros(n)
-    Y = np.empty((len(t), C.shape[0]))
-    for k, tk in enumerate(t):
-        Y[k] = C @ x
-        x = Phi @ x + Gam @ u_of_t(tk)
-    return Y

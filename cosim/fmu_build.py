@@ -7,7 +7,6 @@ import json
 import shutil
 import sys
 import tempfile
-import zipfile
 from pathlib import Path
 
 from .errors import CosimError
@@ -124,8 +123,3 @@ def build_all(out_dir, gains_path=None, gateway: bool = True) -> list[Path]:
             raise FmuBuildError(f"{path.name} does not validate: " + "; ".join(problems))
         paths.append(path)
     return paths
-
-
-def read_model_description(path) -> str:
-    with zipfile.ZipFile(path) as z:
-        return z.read("modelDescription.xml").decode()
