@@ -498,3 +498,16 @@ print("ok")
         proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                               timeout=120)
         assert proc.returncode == 0 and proc.stdout.strip().endswith("ok"), proc.stderr[-500:]
+
+
+def test_gateway_layout_handshake(fmu_dir):
+    """Value reference 0 publishes the slave's memory layout for the gateway's fast path;
+    reads and writes through it agree with the Python path."""
+    with _open(fmu_dir, "AvisPlant") as p:
+        assert p.md.modelVariables[0].name == "_gateway_layout"
+        text = p.fmu.getString([0])[0]
+        text = text.decode() if isinstance(text, bytes) else text
+        assert re.fullmatch(r"0x[0-9a-f]+ 0x[0-9a-f]+ 0x[0-9a-f]+ \d+ 0x[0-9a-f]+", text)
+        p.fmu.setReal(p.vr(["f_x1", "x_b"]), [12.5, 0.001])      # served by the gateway
+        assert p.get(["f_x1", "x_b"]) == [12.5, 0.001]            # outputs stale: Python
+        assert p.get(["f_x1"]) == [12.5]                          # fresh: the gateway
