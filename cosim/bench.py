@@ -14,7 +14,7 @@ from .errors import CosimError
 from .ground import GROUND_NAMES, VC_CLASSES
 from .master import Master
 from .metrics import run_metrics
-from .parameters import ACTUATORS, AXES, SENSORS_D, SENSORS_S
+from .parameters import ACTUATORS, AXES, POSE_UNITS, RATE_UNITS, SENSORS_D, SENSORS_S
 from .scenarios import REF_NAMES, scenario
 from .system import InstanceSpec
 
@@ -24,10 +24,8 @@ __all__ = ["check_interface", "DEFAULT_REQUIREMENTS", "load_requirements", "run_
 SCENARIOS = ("paper-steps", "positioning", "sine", "vc")
 _UNITS = {**{n: "m" for n in SENSORS_D}, **{n: "m/s" for n in SENSORS_S},
           **{n: "N" for n in ACTUATORS},
-          **dict(zip(GROUND_NAMES, ("m", "m", "m", "rad", "rad", "rad",
-                                    "m/s", "m/s", "m/s", "rad/s", "rad/s", "rad/s"),
-                     strict=True)),
-          **dict(zip(REF_NAMES, ("m", "m", "m", "rad", "rad", "rad"), strict=True))}
+          **dict(zip(GROUND_NAMES, POSE_UNITS + RATE_UNITS, strict=True)),
+          **dict(zip(REF_NAMES, POSE_UNITS, strict=True))}
 
 #: Defaults, after NOTES §5: active tables isolate from about 0.7 Hz up with no
 #: resonance amplification, settle fast, and the passive table amplifies 4-9x.

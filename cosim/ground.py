@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ParameterError
+from .parameters import GROUND_POSE, GROUND_RATE
 
 __all__ = ["PAPER_STEPS", "step_schedule", "GroundSignal", "Steps", "Sine", "Chirp",
            "VCFloor", "Table", "VC_CLASSES", "GROUND_NAMES", "third_octave_bands",
@@ -17,8 +18,7 @@ __all__ = ["PAPER_STEPS", "step_schedule", "GroundSignal", "Steps", "Sine", "Chi
 PAPER_STEPS = tuple((float(i + 1), i, 0.01) for i in range(6))
 
 #: Output names of the ground source, pose then rates (NOTES §4).
-GROUND_NAMES = ("x_b", "y_b", "z_b", "phi_xb", "phi_yb", "phi_zb",
-                "v_xb", "v_yb", "v_zb", "omega_xb", "omega_yb", "omega_zb")
+GROUND_NAMES = GROUND_POSE + GROUND_RATE
 
 #: Vibration criteria: RMS velocity per one-third-octave band, 1-80 Hz [m/s] (NOTES §5).
 VC_CLASSES = {"VC-A": 50e-6, "VC-B": 25e-6, "VC-C": 12.5e-6, "VC-D": 6.25e-6,

@@ -10,10 +10,24 @@ import numpy as np
 
 from .errors import ParameterError
 
-__all__ = ["AvisParameters", "AXES", "ACTUATORS", "SENSORS_D", "SENSORS_S"]
+__all__ = ["AvisParameters", "AXES", "RATES", "ACTUATORS", "SENSORS_D", "SENSORS_S",
+           "GROUND_POSE", "GROUND_RATE", "REFERENCES", "POSE_UNITS", "RATE_UNITS",
+           "AXIS_WORDS"]
 
 #: Generalised coordinates of the top plate, in the order of ``q``.
 AXES = ("x", "y", "z", "phi_x", "phi_y", "phi_z")
+#: Top-plate rates, in the order of ``dq`` (NOTES §4).
+RATES = ("v_x", "v_y", "v_z", "omega_x", "omega_y", "omega_z")
+#: Ground (bottom-plate) pose and rate (NOTES §4).
+GROUND_POSE = ("x_b", "y_b", "z_b", "phi_xb", "phi_yb", "phi_zb")
+GROUND_RATE = ("v_xb", "v_yb", "v_zb", "omega_xb", "omega_yb", "omega_zb")
+#: Pose references of the controller (NOTES §4).
+REFERENCES = ("r_x", "r_y", "r_z", "r_phi_x", "r_phi_y", "r_phi_z")
+#: Units of a pose and of a rate, per axis.
+POSE_UNITS = ("m", "m", "m", "rad", "rad", "rad")
+RATE_UNITS = ("m/s", "m/s", "m/s", "rad/s", "rad/s", "rad/s")
+#: Plain words for the axes, for variable descriptions.
+AXIS_WORDS = ("x", "y", "z", "rotation about x", "rotation about y", "rotation about z")
 #: Actuator names, in the order of ``f`` (paper Eq. 4).
 ACTUATORS = ("f_x1", "f_x2", "f_y1", "f_y2", "f_z1", "f_z2", "f_z3", "f_z4")
 #: Displacement sensor names (NOTES §4).

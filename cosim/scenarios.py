@@ -6,13 +6,14 @@ from pathlib import Path
 
 from .errors import ParameterError
 from .gains import GainSet
+from .parameters import REFERENCES
 from .system import InputEvent, InstanceSpec, SystemSpec
 
 __all__ = ["SCENARIOS", "CONTROLLERS", "scenario", "controller_fmu", "gain_start_values"]
 
 SCENARIOS = ("paper-steps", "positioning", "sine", "vc", "table")
 CONTROLLERS = ("noninteracting", "its", "paper-noninteracting", "paper-its", "none")
-REF_NAMES = ("r_x", "r_y", "r_z", "r_phi_x", "r_phi_y", "r_phi_z")
+REF_NAMES = REFERENCES
 AXIS_INDEX = {"x": 0, "y": 1, "z": 2, "phi_x": 3, "phi_y": 4, "phi_z": 5}
 
 

@@ -22,11 +22,8 @@ _err = importlib.import_module(_BASE + ".errors")
 
 Fmi2Slave = _slave.ArraySlave
 C, V = Fmi2Causality, Fmi2Variability
-GROUND = ("x_b", "y_b", "z_b", "phi_xb", "phi_yb", "phi_zb")
-GROUND_RATE = ("v_xb", "v_yb", "v_zb", "omega_xb", "omega_yb", "omega_zb")
-REFS = ("r_x", "r_y", "r_z", "r_phi_x", "r_phi_y", "r_phi_z")
-LIN = ("m", "m", "m", "rad", "rad", "rad")
-VEL = ("m/s", "m/s", "m/s", "rad/s", "rad/s", "rad/s")
+GROUND, GROUND_RATE, REFS = _par.GROUND_POSE, _par.GROUND_RATE, _par.REFERENCES
+LIN, VEL = _par.POSE_UNITS, _par.RATE_UNITS
 U_UNIT = ("N", "N", "N", "N.m", "N.m", "N.m")
 X_UNIT = LIN + VEL
 V_UNIT = ("m.s", "m.s", "m.s", "rad.s", "rad.s", "rad.s")

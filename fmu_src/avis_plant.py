@@ -19,13 +19,8 @@ _faults = importlib.import_module(_BASE + ".faults")
 # pythonfmu's loader finds the model class by the text "class X(Fmi2Slave):"
 Fmi2Slave = _slave.ArraySlave
 C, V = Fmi2Causality, Fmi2Variability
-POSE = ("x", "y", "z", "phi_x", "phi_y", "phi_z")
-RATE = ("v_x", "v_y", "v_z", "omega_x", "omega_y", "omega_z")
-GROUND = ("x_b", "y_b", "z_b", "phi_xb", "phi_yb", "phi_zb")
-GROUND_RATE = ("v_xb", "v_yb", "v_zb", "omega_xb", "omega_yb", "omega_zb")
-LIN = ("m", "m", "m", "rad", "rad", "rad")
-VEL = ("m/s", "m/s", "m/s", "rad/s", "rad/s", "rad/s")
-AXIS_WORDS = ("x", "y", "z", "rotation about x", "rotation about y", "rotation about z")
+POSE, RATE, GROUND, GROUND_RATE = _par.AXES, _par.RATES, _par.GROUND_POSE, _par.GROUND_RATE
+LIN, VEL, AXIS_WORDS = _par.POSE_UNITS, _par.RATE_UNITS, _par.AXIS_WORDS
 GEOMETRY = {
     "a": "spring offset along x", "b": "spring offset along y",
     "c": "spring offset below the centre of mass",

@@ -11,12 +11,11 @@ except ModuleNotFoundError:  # running from a source checkout
 _slave = importlib.import_module(_BASE + ".fmu_slave")
 _ground = importlib.import_module(_BASE + ".ground")
 _err = importlib.import_module(_BASE + ".errors")
+_par = importlib.import_module(_BASE + ".parameters")
 
 Fmi2Slave = _slave.ArraySlave
 C, V = Fmi2Causality, Fmi2Variability
-LIN = ("m", "m", "m", "rad", "rad", "rad")
-VEL = ("m/s", "m/s", "m/s", "rad/s", "rad/s", "rad/s")
-AXES = ("x", "y", "z", "phi_x", "phi_y", "phi_z")
+LIN, VEL, AXES = _par.POSE_UNITS, _par.RATE_UNITS, _par.AXES
 
 
 class GroundVibration(Fmi2Slave):
