@@ -118,7 +118,19 @@ def test_figures_from_gains(design_dir, tmp_path):
 
 
 def test_help_explains_every_option(capsys):
+    """Every option of every command appears in its --help with a help text."""
     parser = build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    for cmd, p in sub.choices.items():
+        for action in p._actions:
+            if action.option_strings and action.dest != "help":
+                assert action.help, f"{cmd} {action.option_strings} has no help text"
+        with pytest.raises(SystemExit):
+            parser.parse_args([cmd, "--help"])
+        text = capsys.readouterr().out
+        for action in p._actions:
+            for opt in action.option_strings:
+                assert opt in text, (cmd, opt)
     for cmd in ("design", "figures", "demo"):
         with pytest.raises(SystemExit):
             parser.parse_args([cmd, "--help"])
