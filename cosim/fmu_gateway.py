@@ -29,7 +29,7 @@ def compile_gateway() -> Path | None:
     out = Path(tempfile.mkdtemp(prefix="avis_gateway_")) / "gateway.so"
     include = Path(fmpy.__file__).parent / "c-code"
     cmd = [cc, "-shared", "-fPIC", "-O2", "-Wall", f"-I{include}", "-o", str(out),
-           str(GATEWAY_SOURCE), "-ldl", "-lm"]
+           str(GATEWAY_SOURCE), "-ldl", "-lm", "-lpthread"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         warnings.warn(f"compiling the FMI status gateway failed ({' '.join(cmd)}): "

@@ -90,7 +90,7 @@ class ArraySlave(Fmi2Slave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         # flags[0]: outputs stale. Shared with the gateway's C fast path (see _gateway).
-        self._flags = np.ones(2, dtype=np.int64)
+        self._flags = np.array([1, 0], dtype=np.int64)
         self._real_list: list[float] = []
         self._ridx_list: list[int] = []          # per value reference: index in _real or -1
         self._names: list[str] = []
@@ -176,7 +176,9 @@ class ArraySlave(Fmi2Slave):
         self._is_param = np.array(self._param, bool)
         self._fast_in = np.zeros(len(self._names), dtype=np.uint8)
         for v in self.vars.values():
-            if v.causality == _C.input and self._ridx[v.value_reference] >= 0:
+            i = self._ridx[v.value_reference]
+            # the gateway checks finiteness only: inputs with a lower bound stay in Python
+            if v.causality == _C.input and i >= 0 and not np.isfinite(self._lo[i]):
                 self._fast_in[v.value_reference] = 1
         outs = [self._ridx[v.value_reference] for v in self.vars.values()
                 if v.causality == _C.output and self._ridx[v.value_reference] >= 0]
@@ -216,8 +218,13 @@ class ArraySlave(Fmi2Slave):
 
     # --- errors ---------------------------------------------------------------------
     def fail(self, message: str) -> None:
-        """Log ``message`` at fmi2Error and put the instance in the error state."""
+        """Log ``message`` at fmi2Error and put the instance in the error state.
+
+        The error counter ``flags[1]`` tells the gateway that the current call
+        failed, whatever the host's logging settings.
+        """
         self.error_message = message
+        self._flags[1] += 1
         self.log(message, Fmi2Status.error)
 
     # --- FMI callbacks --------------------------------------------------------------
@@ -227,6 +234,10 @@ class ArraySlave(Fmi2Slave):
         plan = self._plans.get(key)
         if plan is None:
             v = np.asarray(vrs, dtype=np.int64)
+            if v.size and (v.min() < 0 or v.max() >= self._ridx.size):
+                plan = (v, None, False)             # unknown value references
+                self._plans[key] = plan
+                return plan
             idx = self._ridx[v]
             real = bool(idx.min(initial=0) >= 0)
             if real and idx.size and np.array_equal(idx, np.arange(idx[0], idx[0] + idx.size)):
@@ -246,7 +257,9 @@ class ArraySlave(Fmi2Slave):
             self._refresh()
         plan = self._plan(vrs)
         if not plan[2]:
-            raise TypeError(f"value references {list(vrs)} include a non-Real variable")
+            self.fail(f"getReal: value references {list(vrs)} include one that is not a "
+                      "Real variable of this FMU")
+            return [0.0] * len(vrs)
         return self.real[plan[1]].tolist()
 
     def set_real(self, vrs, values):
@@ -372,9 +385,12 @@ class ArraySlave(Fmi2Slave):
 
     # --- FMU state: registered values and the internal numpy state -----------------
     def _get_fmu_state(self):
+        if self._params_dirty:
+            self._refresh()          # the internal objects exist only once parameters apply
         others = {attr: getattr(self, attr) for attr in self._other_attrs.values()}
-        return {"real": self.real.copy(), "others": others,
-                "internal": pickle.loads(pickle.dumps(self.internal_state())),
+        internal = (None if self.error_message is not None
+                    else pickle.loads(pickle.dumps(self.internal_state())))
+        return {"real": self.real.copy(), "others": others, "internal": internal,
                 "flags": (self.error_message, self.initialised)}
 
     def _set_fmu_state(self, state):
@@ -386,7 +402,8 @@ class ArraySlave(Fmi2Slave):
         msg = self.apply_parameters()
         if msg is not None:
             self.fail(msg)
-        self.set_internal_state(pickle.loads(pickle.dumps(state["internal"])))
+        if state["internal"] is not None and self.error_message is None:
+            self.set_internal_state(pickle.loads(pickle.dumps(state["internal"])))
         self._stale = True
 
     @staticmethod

@@ -511,3 +511,65 @@ def test_gateway_layout_handshake(fmu_dir):
         p.fmu.setReal(p.vr(["f_x1", "x_b"]), [12.5, 0.001])      # served by the gateway
         assert p.get(["f_x1", "x_b"]) == [12.5, 0.001]            # outputs stale: Python
         assert p.get(["f_x1"]) == [12.5]                          # fresh: the gateway
+
+
+def test_percent_in_a_message_is_text(fmu_dir):
+    """A refused value quoted in the message is not a printf format (a crash before)."""
+    err, messages = _error_case(fmu_dir, "GroundVibration", _init, mode="100%s%s%s%n%s")
+    assert err.status == 3
+    assert "mode = '100%s%s%s%n%s' is unknown" in messages
+
+
+def test_error_status_without_host_logging(fmu_dir):
+    """fmi2Error does not depend on the host's loggingOn."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    path = str(fmu_dir / "GroundVibration.fmu")
+    md = read_model_description(path)
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(path),
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="quiet")
+    fmu.instantiate(loggingOn=False)
+    try:
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        vr = next(v.valueReference for v in md.modelVariables if v.name == "mode")
+        with pytest.raises(FMICallException) as exc:
+            fmu.setString([vr], ["abc"])
+        assert exc.value.status == 3
+    finally:
+        try:
+            fmu.terminate()
+        except FMICallException:
+            pass
+        fmu.freeInstance()
+
+
+@pytest.mark.parametrize("call", ["get_string_vr", "set_out_of_range", "get_non_real"])
+def test_bad_value_references_are_errors_not_fatal(fmu_dir, call):
+    inst = FmuInstance(fmu_dir / "AvisPlant.fmu", "vr").initialize()
+    try:
+        with pytest.raises(FMICallException) as exc:
+            if call == "get_non_real":
+                inst.fmu.getReal([inst.vars["noise_seed"].valueReference])
+            elif call == "set_out_of_range":
+                inst.fmu.setReal([99999], [1.0])
+            else:
+                inst.fmu.getReal([0])
+        assert exc.value.status == 3
+        assert "value references" in " ".join(inst.messages(3))
+    finally:
+        inst.close()
+
+
+def test_fmu_state_before_initialisation(fmu_dir):
+    inst = FmuInstance(fmu_dir / "AvisPlant.fmu", "early")
+    try:
+        inst.fmu.setupExperiment(startTime=0.0)
+        s = inst.fmu.getFMUstate()                 # parameters not applied yet: no crash
+        inst.fmu.setFMUstate(s)
+        inst.fmu.freeFMUstate(s)
+        inst.fmu.enterInitializationMode()
+        inst.fmu.exitInitializationMode()
+        inst.fmu.doStep(0.0, 1e-3)
+    finally:
+        inst.close()

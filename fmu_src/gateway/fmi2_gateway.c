@@ -21,7 +21,7 @@
 #define _GNU_SOURCE
 #include <dlfcn.h>
 #include <math.h>
-#include <stdarg.h>
+#include <pthread.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -38,8 +38,10 @@ typedef struct {
     const long long *index;       /* value reference -> index in values, or -1 */
     const unsigned char *fast_in; /* value reference -> 1 for a Real input */
     size_t n_vr;
-    long long *flags;             /* flags[0] != 0: outputs stale */
+    long long *flags;             /* [0] != 0: outputs stale; [1]: errors so far */
     int pending;                  /* an error logged outside a call (during the handshake) */
+    int dead;                     /* pythonfmu returned fmi2Fatal: it dropped the instance */
+    int host_logging;             /* the host's loggingOn: forward OK-level messages */
 } Gateway;
 
 #define INNER_FUNCTIONS(X) \
@@ -62,6 +64,7 @@ static struct {
 
 static void *inner_lib = NULL;
 static int live_instances = 0;
+static pthread_mutex_t lib_lock = PTHREAD_MUTEX_INITIALIZER;
 
 /* Unload pythonfmu's library with the last instance, as a host that loaded it
  * directly would: left loaded, its destructor would run at process exit, while
@@ -112,25 +115,29 @@ static int load_inner(char *err, size_t n)
 static void gateway_logger(fmi2ComponentEnvironment env, fmi2String instanceName,
                            fmi2Status status, fmi2String category, fmi2String message, ...)
 {
+    /* pythonfmu hands over the message text as is: never use it as a format */
     Gateway *g = (Gateway *)env;
-    char buf[8192];
-    va_list ap;
-    va_start(ap, message);
-    vsnprintf(buf, sizeof buf, message ? message : "", ap);
-    va_end(ap);
     if ((int)status > g->worst) g->worst = (int)status;
-    if (g->outer.logger != NULL)
+    if (g->outer.logger != NULL && (status != fmi2OK || g->host_logging))
         g->outer.logger(g->outer.componentEnvironment, instanceName, status, category,
-                        "%s", buf);
+                        "%s", message ? message : "");
 }
 
-static fmi2Status settle(Gateway *g, fmi2Status s)
+/* Status of a forwarded call: fmi2Error when the slave refused something during it
+ * (its error counter moved, or it logged an error), fmi2Fatal kills the instance. */
+static fmi2Status settle(Gateway *g, fmi2Status s, long long errors_before)
 {
+    if (s == fmi2Fatal) {
+        g->dead = 1;
+        g->values = NULL;        /* pythonfmu released the Python object and its memory */
+        return s;
+    }
     if (g->pending) {            /* e.g. bad baked values, logged while instantiating */
         g->pending = 0;
-        if (s != fmi2Fatal) return fmi2Error;
+        return fmi2Error;
     }
-    if (s != fmi2Fatal && s != fmi2Error && g->worst >= (int)fmi2Error) return fmi2Error;
+    if (s != fmi2Error && g->worst >= (int)fmi2Error) return fmi2Error;
+    if (s != fmi2Error && g->values != NULL && g->flags[1] != errors_before) return fmi2Error;
     return s;
 }
 
@@ -147,6 +154,7 @@ static void handshake(Gateway *g)
     st = inner.fmi2GetString(g->inner, &vr, 1, &text);
     /* messages queued by the slave's constructor come out here: keep their status */
     if (g->worst >= (int)fmi2Error) g->pending = 1;
+    if (st == fmi2Fatal) g->dead = 1;
     if (st != fmi2OK || text == NULL) return;
     if (sscanf(text, "%p %p %p %zu %p", &values, &index, &fast_in, &n, &flags) != 5) return;
     if (values == NULL || index == NULL || fast_in == NULL || flags == NULL || n == 0) return;
@@ -155,24 +163,32 @@ static void handshake(Gateway *g)
     g->n_vr = n;
     g->flags = (long long *)flags;
     g->values = (double *)values;
+    if (g->flags[1] != 0) g->pending = 1;   /* the constructor refused its baked values */
 }
 
 #define G ((Gateway *)c)
+#define ERRORS(g) ((g)->values != NULL ? (g)->flags[1] : 0)
 #define FORWARD(name, ...)                                              \
     do {                                                                \
         fmi2Status gw_status_;                                          \
+        long long gw_errors_;                                           \
+        if (G->dead) return fmi2Fatal;                                  \
         if (inner.name == NULL) return fmi2Error;                       \
         G->worst = fmi2OK;                                              \
+        gw_errors_ = ERRORS(G);                                         \
         gw_status_ = inner.name(G->inner, __VA_ARGS__);                 \
-        return settle(G, gw_status_);                                   \
+        return settle(G, gw_status_, gw_errors_);                       \
     } while (0)
 #define FORWARD0(name)                                                  \
     do {                                                                \
         fmi2Status gw_status_;                                          \
+        long long gw_errors_;                                           \
+        if (G->dead) return fmi2Fatal;                                  \
         if (inner.name == NULL) return fmi2Error;                       \
         G->worst = fmi2OK;                                              \
+        gw_errors_ = ERRORS(G);                                         \
         gw_status_ = inner.name(G->inner);                              \
-        return settle(G, gw_status_);                                   \
+        return settle(G, gw_status_, gw_errors_);                       \
     } while (0)
 
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
@@ -184,26 +200,35 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
 {
     char err[4400];
     Gateway *g;
+    if (functions == NULL) return NULL;
+    pthread_mutex_lock(&lib_lock);
     if (!load_inner(err, sizeof err)) {
-        if (functions && functions->logger)
+        pthread_mutex_unlock(&lib_lock);
+        if (functions->logger)
             functions->logger(functions->componentEnvironment, instanceName, fmi2Fatal,
                               "logStatusFatal", "%s", err);
         return NULL;
     }
+    live_instances++;              /* reserve: the library stays loaded meanwhile */
+    pthread_mutex_unlock(&lib_lock);
     g = (Gateway *)calloc(1, sizeof *g);
-    if (g == NULL) return NULL;
-    g->outer = *functions;
-    g->mine = *functions;
-    g->mine.logger = gateway_logger;
-    g->mine.componentEnvironment = g;
-    g->inner = inner.fmi2Instantiate(instanceName, fmuType, guid, resources, &g->mine,
-                                     visible, loggingOn);
-    if (g->inner == NULL) {
+    if (g != NULL) {
+        g->outer = *functions;
+        g->mine = *functions;
+        g->mine.logger = gateway_logger;
+        g->mine.componentEnvironment = g;
+        g->host_logging = loggingOn == fmi2True;
+        /* pythonfmu always logs to us; we forward by the host's setting (errors always) */
+        g->inner = inner.fmi2Instantiate(instanceName, fmuType, guid, resources, &g->mine,
+                                         visible, fmi2True);
+    }
+    if (g == NULL || g->inner == NULL) {
         free(g);
-        if (live_instances == 0) unload_inner();
+        pthread_mutex_lock(&lib_lock);
+        if (--live_instances == 0) unload_inner();
+        pthread_mutex_unlock(&lib_lock);
         return NULL;
     }
-    live_instances++;
     handshake(g);
     return g;
 }
@@ -213,12 +238,22 @@ void fmi2FreeInstance(fmi2Component c)
     if (c == NULL) return;
     if (inner.fmi2FreeInstance) inner.fmi2FreeInstance(G->inner);
     free(G);
+    pthread_mutex_lock(&lib_lock);
     if (--live_instances == 0) unload_inner();
+    pthread_mutex_unlock(&lib_lock);
 }
 
+/* The host's switch applies to what the gateway forwards; pythonfmu keeps logging to
+ * the gateway, which needs every message to set the status of a call. */
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n,
                                const fmi2String categories[])
-{ FORWARD(fmi2SetDebugLogging, on, n, categories); }
+{
+    (void)n;
+    (void)categories;
+    if (G->dead) return fmi2Fatal;
+    G->host_logging = on == fmi2True;
+    return fmi2OK;
+}
 
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
                                fmi2Real tolerance, fmi2Real startTime,
@@ -234,10 +269,11 @@ fmi2Status fmi2Terminate(fmi2Component c) { FORWARD0(fmi2Terminate); }
 fmi2Status fmi2Reset(fmi2Component c)
 {
     fmi2Status st;
+    if (G->dead) return fmi2Fatal;
     if (inner.fmi2Reset == NULL) return fmi2Error;
     G->values = NULL;               /* the Python object and its memory are replaced */
     G->worst = fmi2OK;
-    st = settle(G, inner.fmi2Reset(G->inner));
+    st = settle(G, inner.fmi2Reset(G->inner), 0);
     if (st == fmi2OK) handshake(G);
     return st;
 }
