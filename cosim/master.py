@@ -340,7 +340,7 @@ class Master:
             chunk = max(1, n_steps // 100)
             take = np.take
             fname = ""
-            late = np.zeros(n_steps + 1) if realtime else None
+            lateness = np.zeros(n_steps + 1) if realtime else None
             clock = time.perf_counter
             t_loop = clock()
             for k in range(n_steps + 1):
@@ -352,7 +352,7 @@ class Master:
                         if target - now > 2e-3:
                             time.sleep(target - now - 1e-3)
                         now = clock()
-                    late[k] = now - target
+                    lateness[k] = now - target
                 while ev_i < n_ev and events[ev_i].time <= t + 1e-9 * h:
                     e = events[ev_i]
                     inst, _, var = e.target.partition(".")
@@ -387,9 +387,10 @@ class Master:
             self.loop_seconds = time.perf_counter() - t_loop
             if realtime:
                 self.realtime_stats = {
-                    "steps": int(n_steps + 1), "deadline_misses": int(np.sum(late > h)),
-                    "lateness_mean_s": float(late.mean()), "lateness_max_s": float(late.max()),
-                    "lateness_p99_s": float(np.quantile(late, 0.99)),
+                    "steps": int(n_steps + 1), "deadline_misses": int(np.sum(lateness > h)),
+                    "lateness_mean_s": float(lateness.mean()),
+                    "lateness_max_s": float(lateness.max()),
+                    "lateness_p99_s": float(np.quantile(lateness, 0.99)),
                     "wall_s": float(self.loop_seconds), "simulated_s": float(n_steps * h)}
             if bar is not None:
                 bar.close()

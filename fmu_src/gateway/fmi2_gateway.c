@@ -168,7 +168,7 @@ static void handshake(Gateway *g)
 
 #define G ((Gateway *)c)
 #define ERRORS(g) ((g)->values != NULL ? (g)->flags[1] : 0)
-#define FORWARD(name, ...)                                              \
+#define FORWARD_CALL(name, call)                                        \
     do {                                                                \
         fmi2Status gw_status_;                                          \
         long long gw_errors_;                                           \
@@ -176,20 +176,11 @@ static void handshake(Gateway *g)
         if (inner.name == NULL) return fmi2Error;                       \
         G->worst = fmi2OK;                                              \
         gw_errors_ = ERRORS(G);                                         \
-        gw_status_ = inner.name(G->inner, __VA_ARGS__);                 \
+        gw_status_ = (call);                                            \
         return settle(G, gw_status_, gw_errors_);                       \
     } while (0)
-#define FORWARD0(name)                                                  \
-    do {                                                                \
-        fmi2Status gw_status_;                                          \
-        long long gw_errors_;                                           \
-        if (G->dead) return fmi2Fatal;                                  \
-        if (inner.name == NULL) return fmi2Error;                       \
-        G->worst = fmi2OK;                                              \
-        gw_errors_ = ERRORS(G);                                         \
-        gw_status_ = inner.name(G->inner);                              \
-        return settle(G, gw_status_, gw_errors_);                       \
-    } while (0)
+#define FORWARD(name, ...) FORWARD_CALL(name, inner.name(G->inner, __VA_ARGS__))
+#define FORWARD0(name) FORWARD_CALL(name, inner.name(G->inner))
 
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 const char *fmi2GetVersion(void) { return fmi2Version; }
