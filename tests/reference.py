@@ -42,3 +42,18 @@ def quad_step(model, x, qb, vb, f, h):
 
     forced, _ = quad_vec(integrand, 0.0, h, epsabs=0.0, epsrel=1e-15, limit=200)
     return expm(A * h) @ x + forced
+
+
+def rewrite_fmu(src, dst, member, edit):
+    """Copy the FMU ``src`` to ``dst`` with ``edit(bytes) -> bytes`` applied to ``member``.
+
+    For tests that need a damaged or altered FMU (bad baked values, renamed variables).
+    """
+    import zipfile
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == member:
+                data = edit(data)
+            zout.writestr(item, data)
+    return dst

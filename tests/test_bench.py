@@ -1,7 +1,6 @@
 """Controller-in-the-loop bench: interface check, requirements, our controllers, broken ones."""
 
 import re
-import zipfile
 
 import pytest
 
@@ -9,6 +8,8 @@ from cosim.bench import BenchError, check_interface, load_requirements, run_benc
 from cosim.cli import main
 from cosim.master import Master
 from cosim.scenarios import scenario
+
+from .reference import rewrite_fmu
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -38,16 +39,12 @@ def test_wrong_signs_fail(fmu_dir, tmp_path):
 
 
 def _renamed(src, dst, renames):
-    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
-        for item in zin.infolist():
-            data = zin.read(item.filename)
-            if item.filename == "modelDescription.xml":
-                text = data.decode()
-                for a, b in renames.items():
-                    text = text.replace(f'name="{a}"', f'name="{b}"')
-                data = text.encode()
-            zout.writestr(item, data)
-    return dst
+    def rename(data):
+        text = data.decode()
+        for a, b in renames.items():
+            text = text.replace(f'name="{a}"', f'name="{b}"')
+        return text.encode()
+    return rewrite_fmu(src, dst, "modelDescription.xml", rename)
 
 
 def test_missing_feedforward_inputs_refused_before_running(fmu_dir, tmp_path):
@@ -64,18 +61,16 @@ def test_missing_feedforward_inputs_refused_before_running(fmu_dir, tmp_path):
 
 def test_mistyped_unit_reported(fmu_dir, tmp_path):
     import xml.etree.ElementTree as ET
-    src = fmu_dir / "ItsController.fmu"
-    dst = tmp_path / "Units.fmu"
-    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
-        for item in zin.infolist():
-            data = zin.read(item.filename)
-            if item.filename == "modelDescription.xml":
-                root = ET.fromstring(data)
-                for sv in root.find("ModelVariables"):
-                    if sv.get("name") == "f_x1":
-                        sv[0].set("unit", "m")          # a defined unit, but not a force
-                data = ET.tostring(root)
-            zout.writestr(item, data)
+
+    def force_in_metres(data):
+        root = ET.fromstring(data)
+        for sv in root.find("ModelVariables"):
+            if sv.get("name") == "f_x1":
+                sv[0].set("unit", "m")                  # a defined unit, but not a force
+        return ET.tostring(root)
+
+    dst = rewrite_fmu(fmu_dir / "ItsController.fmu", tmp_path / "Units.fmu",
+                      "modelDescription.xml", force_in_metres)
     assert check_interface(dst) == ["'f_x1' has unit 'm', expected 'N'"]
 
 

@@ -16,7 +16,7 @@ from cosim.fmi import FmuInstance
 from cosim.ground import GROUND_NAMES, VCFloor
 from cosim.parameters import ACTUATORS, AXES, SENSORS_D, SENSORS_S
 
-from .reference import ode_step, quad_step
+from .reference import ode_step, quad_step, rewrite_fmu
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -287,16 +287,13 @@ def test_error_state_refuses_later_steps(fmu_dir):
 
 def test_wrong_matrix_size_in_baked_gains(fmu_dir, tmp_path):
     """A gains file with a 5x12 F: fmi2Error at the first call, message naming F."""
-    src = fmu_dir / "ItsController.fmu"
-    bad = tmp_path / "ItsController.fmu"
-    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(bad, "w") as zout:
-        for item in zin.infolist():
-            data = zin.read(item.filename)
-            if item.filename == "resources/baked.json":
-                baked = json.loads(data)
-                baked["F"] = baked["F"][:5]
-                data = json.dumps(baked).encode()
-            zout.writestr(item, data)
+    def five_rows(data):
+        baked = json.loads(data)
+        baked["F"] = baked["F"][:5]
+        return json.dumps(baked).encode()
+
+    rewrite_fmu(fmu_dir / "ItsController.fmu", tmp_path / "ItsController.fmu",
+                "resources/baked.json", five_rows)
     err, messages = _error_case(tmp_path, "ItsController", _init)
     assert err.status == 3
     assert "baked gains in resources are invalid: F must have shape (6, 12), got (5, 12)" \
