@@ -322,9 +322,10 @@ def main(argv=None) -> int:
                 bar.set_postfix_str("summary")
                 paths += write_summary(args.out, args.out / "fmus")
                 bar.update()
-            print(f"wrote {args.out / 'gains.json'}, {args.out / 'design.md'}")
-            for path in fmus + paths:
-                print(f"wrote {path}")
+            out = args.out.resolve()
+            for path in [args.out / "gains.json", args.out / "design.md", *fmus, *paths]:
+                print(f"wrote {Path(path).resolve()}")
+            print(f"demo outputs are in {out}")
     except CosimError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
