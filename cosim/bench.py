@@ -14,7 +14,15 @@ from .errors import CosimError
 from .ground import GROUND_NAMES, VC_CLASSES
 from .master import Master
 from .metrics import run_metrics
-from .parameters import ACTUATORS, AXES, POSE_UNITS, RATE_UNITS, SENSORS_D, SENSORS_S
+from .parameters import (
+    ACTUATORS,
+    AXES,
+    CONTROLLER_STEP,
+    POSE_UNITS,
+    RATE_UNITS,
+    SENSORS_D,
+    SENSORS_S,
+)
 from .scenarios import REF_NAMES, scenario
 from .system import InstanceSpec
 
@@ -119,6 +127,7 @@ FAULTS = {
     "actuator x1 failed": {"actuator_gain[1]": 0.0},
     "actuators saturated at 200 N": {"force_limit": 200.0},
     "communication delay of 2 steps": {"delay": 2},
+    "communication delay of 8 steps": {"delay": 8},
     "payload +30 % at 3.5 s": {"payload_mass": 86.4, "payload_time": 3.5},
 }
 
@@ -160,7 +169,7 @@ def _amplitude(t, y, f, settle):
 
 
 def run_bench(controller_fmu, fmu_dir, out_dir, scenarios=SCENARIOS, requirements=None,
-              start_values=None, step=1e-3, realtime=False, faults=True) -> BenchReport:
+              start_values=None, step=CONTROLLER_STEP, realtime=False, faults=True) -> BenchReport:
     """Check the interface, run the standard scenarios, write report.md and report.html.
 
     ``fmu_dir`` holds our ``AvisPlant.fmu`` and ``GroundVibration.fmu``.

@@ -6,6 +6,9 @@ import argparse
 import sys
 from pathlib import Path
 
+from .design_defaults import CONTROLLER_STEP, EFFORT_CORNER_HZ, EFFORT_WEIGHT
+from .errors import CosimError
+
 __all__ = ["main", "build_parser"]
 
 
@@ -17,22 +20,33 @@ def _add_design_options(p: argparse.ArgumentParser) -> None:
                    help="pole region: disc radius, |s| <= omega_max [rad/s] (default 800)")
     g.add_argument("--zeta-min", type=float, default=0.7,
                    help="pole region: minimum damping ratio of every pole (default 0.7)")
-    g.add_argument("--effort-weight", type=float, default=0.01,
-                   help="rho, weight on the actuator effort diag(K)^-1 U in the L2-gain "
-                        "objective (default 0.01)")
-    g.add_argument("--solver", choices=("CLARABEL", "SCS"), default="CLARABEL",
-                   help="SDP solver used through cvxpy (default CLARABEL)")
-    g.add_argument("--controller-step", type=float, default=1e-3,
-                   help="controller sample time [s] at which the sampled-data loop must "
-                        "be stable (default 1e-3)")
+    g.add_argument("--effort-weight", type=float, default=EFFORT_WEIGHT,
+                   help="rho, weight on the transient actuator effort W(s) diag(K)^-1 U in "
+                        f"the L2-gain objective (default {EFFORT_WEIGHT:g})")
+    g.add_argument("--effort-corner", type=float, default=EFFORT_CORNER_HZ, metavar="HZ",
+                   help="corner of the high-pass W(s) = s/(s+a) on the effort: the static "
+                        "force integral action needs is not weighed (default "
+                        f"{EFFORT_CORNER_HZ:g} Hz)")
+    g.add_argument("--controller-step", type=float, default=CONTROLLER_STEP,
+                   help="controller sample time [s] at which the sampled loop, with the "
+                        "controller's one step of delay, is certified: margins and the "
+                        f"largest stable step (default {CONTROLLER_STEP:g})")
+
+
+#: Exit code of ``simulate`` for a run that diverged (its rows up to there are written).
+EXIT_DIVERGED = 1
+
+
+class UsageError(CosimError, ValueError):
+    """A command-line option has a value the command cannot use (exit code 2)."""
 
 
 def _spec(args):
     from .design import DesignSpec
     from .lmi import PoleRegion, SolverOptions
     return DesignSpec(PoleRegion(args.alpha, args.omega_max, args.zeta_min),
-                      args.effort_weight, SolverOptions(solver=args.solver),
-                      args.controller_step)
+                      args.effort_weight, SolverOptions(),
+                      args.controller_step, effort_corner_hz=args.effort_corner)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -75,8 +89,10 @@ def build_parser() -> argparse.ArgumentParser:
                             "none"),
                    help="controller FMU and gain set; 'none' runs plant and source only "
                         "(default noninteracting)")
-    s.add_argument("--step", type=float, default=1e-3, metavar="H",
-                   help="communication step [s] (default 1e-3)")
+    s.add_argument("--step", type=float, default=CONTROLLER_STEP, metavar="H",
+                   help=f"communication step [s] (default {CONTROLLER_STEP:g}, the "
+                        "controller's design step; a controller refuses a step above its "
+                        "certified max_step)")
     s.add_argument("--stop", type=float, default=None, metavar="T",
                    help="stop time [s] (default: 7 for the step scenarios, 3 for sine, "
                         "10 for vc and table)")
@@ -95,8 +111,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--file", default=None, metavar="CSV",
                    help="table: CSV with 'time' and any of the twelve ground columns")
     s.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), default="gauss-seidel",
-                   help="master algorithm; jacobi adds one step of delay (default "
-                        "gauss-seidel)")
+                   help="master algorithm; no FMU output depends on an input, so both give "
+                        "the same trajectory (default gauss-seidel)")
+    s.add_argument("--delay", type=int, default=0, metavar="N",
+                   help="communication delay [steps] of the controller's inputs (sensors, "
+                        "ground, references), on top of its own step of computation delay, "
+                        "as a bus or a slow host adds; the gains' certified delay_margin_steps "
+                        "says how much keeps the loop stable (default 0)")
     s.add_argument("--output-interval", type=float, default=None, metavar="DT",
                    help="record every DT seconds, a multiple of --step (default: every step)")
     s.add_argument("--fmus", type=Path, default=Path("build/fmus"), metavar="DIR",
@@ -134,7 +155,8 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--study", choices=("robustness",), default=None,
                    help="built-in example: payload mass and inertia ±30 %%, centre of mass "
                         "offset up to 3 cm, noninteracting against ITS, with a plot")
-    w.add_argument("--step", type=float, default=1e-3, help="communication step [s]")
+    w.add_argument("--step", type=float, default=CONTROLLER_STEP,
+                   help=f"communication step [s] (default {CONTROLLER_STEP:g})")
     w.add_argument("--stop", type=float, default=2.0,
                    help="stop time of each run [s] (default 2: the x ground step at 1 s)")
     w.add_argument("--rise-time", type=float, default=0.0,
@@ -175,7 +197,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "[attenuation], [cross_axis], [settling], [force], [vc]")
     b.add_argument("--start", action="append", default=[], metavar="NAME=VALUE",
                    help="start value for the controller FMU (repeatable), e.g. a gain")
-    b.add_argument("--step", type=float, default=1e-3, help="communication step [s]")
+    b.add_argument("--step", type=float, default=CONTROLLER_STEP,
+                   help=f"communication step [s] (default {CONTROLLER_STEP:g})")
     b.add_argument("--realtime", action="store_true",
                    help="pace the master to the wall clock and report deadline misses and "
                         "jitter (for a controller on hardware or in another process)")
@@ -196,8 +219,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _simulate(args) -> int:
     from .master import MasterError, simulate
+    from .metrics import DIVERGED, divergence
     from .scenarios import scenario
 
+    if args.delay < 0:
+        raise UsageError(f"--delay {args.delay}: expected a non-negative number of steps")
     fmus = args.fmus
     _ensure_fmus(fmus)
     spec = scenario(args.scenario, fmus, args.controller, step=args.step, stop=args.stop,
@@ -205,6 +231,10 @@ def _simulate(args) -> int:
                     axis=args.axis, vc_class=args.vc_class, file=args.file, seed=args.seed,
                     output_interval=args.output_interval)
     spec.algorithm = args.algorithm
+    if args.delay:
+        if args.controller == "none":
+            raise UsageError("--delay needs a controller (--controller none has none)")
+        spec.delays = {"controller": args.delay}
     if args.ssp is not None:
         from .ssp import export_ssp
         print(f"wrote {export_ssp(spec, args.ssp)}")
@@ -216,6 +246,16 @@ def _simulate(args) -> int:
             print(f"wrote the {len(exc.result.data)} rows before the failure to {args.out}",
                   file=sys.stderr)
         raise
+    bad = divergence(res)
+    if bad is not None:
+        k, col, value = bad
+        kept = res.head(k + 1)
+        kept.to_csv(args.out)
+        print(f"error: the run diverged: {col} = {value:.4g} at t = {res.time[k]:.6g} s "
+              f"(beyond {DIVERGED:g} m or rad); the loop is unstable at h = {args.step:g} s"
+              f"{f' with --delay {args.delay}' if args.delay else ''}. Wrote the "
+              f"{len(kept.data)} rows up to it to {args.out}", file=sys.stderr)
+        return EXIT_DIVERGED
     res.to_csv(args.out)
     print(f"wrote {args.out} ({len(res.data)} rows, {len(res.columns) - 1} variables)")
     if args.plot is not None:
@@ -285,7 +325,6 @@ def _bench(args) -> int:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    from .errors import CosimError
     from .workflow import run_design, run_figures
     try:
         if args.command == "design":

@@ -5,13 +5,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
 
 from .gains import GainSet
 from .model import AvisModel
 
 __all__ = ["ClosedLoop", "closed_loop", "open_loop", "performance_channel",
-           "sampled_data_matrix", "freqresp", "decoupling_ratio", "time_scaled"]
+           "freqresp", "decoupling_ratio", "time_scaled"]
 
 
 @dataclass(frozen=True)
@@ -63,43 +62,37 @@ def closed_loop(model: AvisModel, gains: GainSet, feedforward: bool = True) -> C
     return ClosedLoop(Acl, Br, Bgc[:, :6], Bgc[:, 6:], Cy, Cu, Kff[:, :6], Kff[:, 6:])
 
 
-def performance_channel(model: AvisModel, gains: GainSet, effort_weight: float):
+def performance_channel(model: AvisModel, gains: GainSet, effort_weight: float,
+                        effort_corner: float):
     """Closed loop from the generalised disturbance ``e`` to ``z`` (the LMI's channel).
 
     ``e`` is a ground-induced generalised force in units of the passive
     stiffness, ``d = diag(K) e`` (so ``e`` reads as an equivalent ground
-    displacement per axis); ``z = [Y; rho diag(K)^-1 U]`` weighs the actuator
-    effort in the same units. Feedforward does not enter. Returns
-    ``(A, Bw, Cz)``.
+    displacement per axis). ``z = [Y; rho W(s) diag(K)^-1 U]`` with the
+    high-pass ``W(s) = s / (s + a)``, ``a = effort_corner`` [rad/s]: the pose
+    (its mid-band level is the isolation between the slow and the fast
+    closed-loop poles) and the transient actuator effort. The static force that
+    integral action needs against a constant ``e`` is the same for every
+    design, so it is not weighed; weighed, it would decide the norm at DC for
+    all of them alike. Feedforward does not enter. The state is
+    ``[X; v; zeta]`` with the filter ``zeta' = -a zeta + diag(K)^-1 U``.
+    Returns ``(A, Bw, Cz)``.
     """
     Kd = np.diag(np.diag(model.K))
     Kdi = np.diag(1.0 / np.diag(model.K))
     cl = closed_loop(model, gains, feedforward=False)
-    Bw = np.vstack([np.array(model.B) @ Kd, np.zeros((6, 6))])
-    Cz = np.vstack([cl.Cy, effort_weight * Kdi @ cl.Cu])
-    return cl.A, Bw, Cz
+    a = float(effort_corner)
+    A = np.block([[cl.A, np.zeros((18, 6))], [Kdi @ cl.Cu, -a * np.eye(6)]])
+    Bw = np.vstack([np.array(model.B) @ Kd, np.zeros((12, 6))])
+    Cz = np.block([[cl.Cy, np.zeros((6, 6))],
+                   [effort_weight * Kdi @ cl.Cu, -effort_weight * a * np.eye(6)]])
+    return A, Bw, Cz
 
 
 def time_scaled(A, B, C, T, omega_s):
     """Realisation in scaled state ``T x`` and time ``omega_s t``; same H-inf norm."""
     Ti = np.linalg.inv(T)
     return T @ A @ Ti / omega_s, T @ B / omega_s, C @ Ti
-
-
-def sampled_data_matrix(model: AvisModel, gains: GainSet, h: float) -> np.ndarray:
-    """Transition matrix of the sampled-data loop at controller step ``h``.
-
-    The plant is discretised exactly with ``U`` held over the step; the
-    controller samples ``X`` at ``t_k`` and integrates ``v+ = v + h (r - Y)``
-    (forward Euler, as the controller FMU does).
-    """
-    A, B, C = (np.array(x) for x in (model.A, model.B, model.C))
-    n = A.shape[0]
-    S = np.zeros((n + 6, n + 6))
-    S[:n, :n], S[:n, n:] = A, B
-    E = expm(S * h)
-    Phi, Gam = E[:n, :n], E[:n, n:]
-    return np.block([[Phi - Gam @ gains.F, Gam @ gains.G], [-h * C, np.eye(6)]])
 
 
 def freqresp(A, B, C, D=None, freqs_hz=None, B1=None) -> np.ndarray:

@@ -11,13 +11,19 @@ __all__ = ["SampledController"]
 
 
 class SampledController:
-    """``f = Ba⁺ (-F [Ŷ; V̂] + G v + Kff [q_b; v_b])``, ``v+ = v + h (r - Ŷ)``.
+    """``f = Ba⁺ (-F [Ŷ; V̂] + G v + Kff [q_b; v_b])``, ``v+ = v + h (r - Ŷ)``, one step late.
 
     ``Ŷ = R⁺ d`` and ``V̂ = R⁺ s`` are reconstructed from the displacement
-    and velocity sensors. Outputs are direct feedthrough of the inputs at
-    ``t_k``; :meth:`advance` integrates over the step. With a force limit
-    ``> 0`` the forces are clipped and the integrator is held while any
-    actuator saturates (conditional integration, a simple anti-windup).
+    and velocity sensors. The controller has one sample of computation
+    delay, as a digital controller on real hardware: the forces it outputs
+    over ``[t_k, t_k+1)`` (:attr:`f`) were computed from its inputs at
+    ``t_k-1``, so no output depends on a current input and every master, in
+    any call order, runs the same loop. :meth:`step` computes the command
+    from the inputs at ``t_k`` (it becomes :attr:`f` at ``t_k+1``) and
+    integrates ``v``. Before the first step the output is zero. With a
+    force limit ``> 0`` the command is clipped and the integrator is held
+    while any actuator saturates (conditional integration, a simple
+    anti-windup).
     """
 
     def __init__(self, model: AvisModel, F, G, Kff, ground_feedforward: bool = True,
@@ -28,6 +34,7 @@ class SampledController:
         self.ground_feedforward = bool(ground_feedforward)
         self.force_limit = float(force_limit)
         self.v = np.zeros(6)
+        self.f = np.zeros(8)
         self.saturated = False
 
     def set_gains(self, F, G, Kff):
@@ -35,29 +42,27 @@ class SampledController:
         self.G = check_shape("G", G, (6, 6))
         self.Kff = check_shape("Kff", Kff, (6, 12))
         # fold allocation and reconstruction into the gains once, not per step
-        self._Kd = -self.Ba_pinv @ self.F[:, :6] @ self.R_pinv
-        self._Ks = -self.Ba_pinv @ self.F[:, 6:] @ self.R_pinv
-        self._Kv = self.Ba_pinv @ self.G
-        self._Kq = self.Ba_pinv @ self.Kff[:, :6]
-        self._Kvb = self.Ba_pinv @ self.Kff[:, 6:]
+        Kd = -self.Ba_pinv @ self.F[:, :6] @ self.R_pinv
+        Ks = -self.Ba_pinv @ self.F[:, 6:] @ self.R_pinv
+        Kv = self.Ba_pinv @ self.G
+        Kq = self.Ba_pinv @ self.Kff[:, :6]
+        Kvb = self.Ba_pinv @ self.Kff[:, 6:]
         # stacked gains on [d; s; q_b; v_b; v] (34), with and without the feedforward
-        self._Kin = np.hstack([self._Kd, self._Ks, self._Kq, self._Kvb, self._Kv])
-        self._Kin_noff = np.hstack([self._Kd, self._Ks, np.zeros((8, 12)), self._Kv])
+        self._Kin = np.hstack([Kd, Ks, Kq, Kvb, Kv])
+        self._Kin_noff = np.hstack([Kd, Ks, np.zeros((8, 12)), Kv])
         self._xv = np.zeros(34)
 
-    def forces(self, d, s, qb, vb):
-        """Actuator forces ``f`` (8) at the current point."""
-        f = self._Kd @ d + self._Ks @ s + self._Kv @ self.v
-        if self.ground_feedforward:
-            f = f + self._Kq @ qb + self._Kvb @ vb
-        if self.force_limit > 0.0:
-            lim = self.force_limit
-            self.saturated = bool(np.any(np.abs(f) > lim))
-            f = np.clip(f, -lim, lim)
-        return f
+    def reset(self):
+        """Integrator and held output to zero (the state before the first step)."""
+        self.v = np.zeros(6)
+        self.f = np.zeros(8)
+        self.saturated = False
 
-    def forces_stacked(self, x):
-        """:meth:`forces` with ``x = [d; s; q_b; v_b]`` (28) stacked, as the FMU holds it."""
+    def command(self, x) -> np.ndarray:
+        """Force command for ``x = [d; s; q_b; v_b]`` (28) and the current ``v``.
+
+        Sets :attr:`saturated`; changes nothing else.
+        """
         K = self._Kin if self.ground_feedforward else self._Kin_noff
         xv = self._xv
         xv[:28] = x
@@ -66,13 +71,17 @@ class SampledController:
         if self.force_limit > 0.0:
             lim = self.force_limit
             self.saturated = bool(np.any(np.abs(f) > lim))
-            f = np.clip(f, -lim, lim)
+            np.clip(f, -lim, lim, out=f)
         return f
 
-    def advance(self, h, d, r):
-        """Integrate ``v`` over a step of length ``h`` (forward Euler, sampled)."""
-        err = np.asarray(r) - self.R_pinv @ d
-        if self.force_limit > 0.0 and self.saturated:
-            return self.v
-        self.v = self.v + h * err
-        return self.v
+    def step(self, h, x, r) -> np.ndarray:
+        """Sample ``x = [d; s; q_b; v_b]`` and ``r`` at ``t_k``; advance to ``t_k + h``.
+
+        The command from these inputs becomes the output :attr:`f` (returned);
+        ``v`` integrates ``r - R⁺ d`` (forward Euler), unless the command saturates.
+        """
+        f = self.command(x)
+        if not (self.force_limit > 0.0 and self.saturated):
+            self.v = self.v + h * (np.asarray(r) - self.R_pinv @ x[:8])
+        self.f = f
+        return f

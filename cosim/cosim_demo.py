@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from .master import simulate
-from .parameters import AXES
+from .parameters import AXES, CONTROLLER_STEP
 from .scenarios import scenario
 
 __all__ = ["run_cosim_figures", "axis_step_summary", "residue_ratios", "write_summary"]
@@ -22,7 +22,7 @@ def _pose(res):
     return np.column_stack([res[k] for k in POSE_KEYS])
 
 
-def run_cosim_figures(out_dir, fmu_dir, step=1e-3, progress=False) -> list[Path]:
+def run_cosim_figures(out_dir, fmu_dir, step=CONTROLLER_STEP, progress=False) -> list[Path]:
     """Fig. 4 from co-simulation: ideal steps and 20 ms raised-cosine steps."""
     from .plotting import step_figure
 
@@ -44,7 +44,7 @@ def run_cosim_figures(out_dir, fmu_dir, step=1e-3, progress=False) -> list[Path]
     return paths
 
 
-def axis_step_summary(fmu_dir, step=1e-3, rise_time=0.0, controllers=("none", "its",
+def axis_step_summary(fmu_dir, step=CONTROLLER_STEP, rise_time=0.0, controllers=("none", "its",
                                                                       "noninteracting")):
     """One co-simulation per axis and controller: a 0.01 ground step at t = 1 s, to 2 s.
 
@@ -71,7 +71,7 @@ def axis_step_summary(fmu_dir, step=1e-3, rise_time=0.0, controllers=("none", "i
     return rows
 
 
-def residue_ratios(fmu_dir, steps=(1e-3, 5e-4, 2.5e-4), rise_time=0.02):
+def residue_ratios(fmu_dir, steps=(5e-4, 2.5e-4, 1.25e-4), rise_time=0.02):
     """Noninteracting loop, x ground step: peak phi_y per peak x for several steps."""
     out = []
     for h in steps:
@@ -82,7 +82,7 @@ def residue_ratios(fmu_dir, steps=(1e-3, 5e-4, 2.5e-4), rise_time=0.02):
     return out
 
 
-def write_summary(out_dir, fmu_dir, step=1e-3) -> list[Path]:
+def write_summary(out_dir, fmu_dir, step=CONTROLLER_STEP) -> list[Path]:
     """``summary.md`` and ``summary.csv``: attenuation and cross-axis peaks per controller."""
     out = Path(out_dir)
     lines = ["# Co-simulation summary", "",

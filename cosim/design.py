@@ -13,8 +13,14 @@ from .closedloop import (
     decoupling_ratio,
     freqresp,
     performance_channel,
-    sampled_data_matrix,
     time_scaled,
+)
+from .design_defaults import (
+    CONTROLLER_STEP,
+    DELAY_MARGIN_TARGET,
+    EFFORT_CORNER_HZ,
+    EFFORT_WEIGHT,
+    GAIN_MARGIN_TARGET,
 )
 from .errors import CertificationError, ParameterError
 from .gains import GainSet
@@ -23,12 +29,15 @@ from .model import AvisModel
 from .noninteracting import decoupling_structure, ground_feedforward
 from .parameters import AXES
 from .presets import paper_its, paper_noninteracting
+from .sampled import CONTROLLER_DELAY, sampled_margins
 
+Z_SCALE = 0.05
 __all__ = ["DesignSpec", "design_noninteracting", "design_its", "certify", "design_all",
            "DECOUPLING_BAND_HZ"]
 
 #: Band over which decoupling figures are evaluated [Hz].
 DECOUPLING_BAND_HZ = (0.01, 1000.0)
+
 
 
 @dataclass(frozen=True)
@@ -40,21 +49,27 @@ class DesignSpec:
     region : PoleRegion
         Closed-loop pole region (decay rate, disc, damping sector).
     effort_weight : float
-        ``rho`` in ``z = [Y; rho diag(K)^-1 U]``.
+        ``rho`` in ``z = [Y; rho W(s) diag(K)^-1 U]``.
     solver : SolverOptions
         cvxpy solver, tolerance and strictness margin of the synthesis LMIs.
     certify_solver : SolverOptions
         Solver of the analysis LMI behind ``gamma_bound``; Clarabel by default
         whatever the synthesis used, since the 1 % test needs its accuracy.
     controller_step : float
-        Sample time [s] at which the sampled-data loop must be stable.
+        Sample time [s] of the controller FMU, at which the sampled loop with the
+        controller's one step of computation delay is certified.
+    effort_corner_hz : float
+        Corner [Hz] of the high-pass ``W(s) = s / (s + a)``, ``a = 2 pi f``, on
+        the effort: the static force that integral action must supply against a
+        constant disturbance is the same for every design, so it is not weighed.
     """
 
     region: PoleRegion = field(default_factory=PoleRegion)
-    effort_weight: float = 0.01
+    effort_weight: float = EFFORT_WEIGHT
     solver: SolverOptions = field(default_factory=SolverOptions)
-    controller_step: float = 1e-3
+    controller_step: float = CONTROLLER_STEP
     certify_solver: SolverOptions = field(default_factory=SolverOptions)
+    effort_corner_hz: float = EFFORT_CORNER_HZ
 
     def __post_init__(self):
         if not (np.isfinite(self.effort_weight) and self.effort_weight > 0):
@@ -63,6 +78,14 @@ class DesignSpec:
         if not (np.isfinite(self.controller_step) and self.controller_step > 0):
             raise ParameterError(
                 f"controller_step must be positive, got {self.controller_step!r}")
+        if not (np.isfinite(self.effort_corner_hz) and self.effort_corner_hz > 0):
+            raise ParameterError(
+                f"effort_corner_hz must be positive, got {self.effort_corner_hz!r}")
+
+    @property
+    def effort_corner(self) -> float:
+        """``a`` of the effort weight ``W(s) = s / (s + a)`` [rad/s]."""
+        return 2 * np.pi * self.effort_corner_hz
 
     @property
     def omega_s(self) -> float:
@@ -114,7 +137,7 @@ def design_noninteracting(model: AvisModel, spec: DesignSpec = DesignSpec()) -> 
     ``gamma``, which also minimises the overall ``gamma = max``.
     """
     st = decoupling_structure(model.A, model.B, model.C)
-    ws, rho = spec.omega_s, spec.effort_weight
+    ws, rho, a = spec.omega_s, spec.effort_weight, spec.effort_corner
     K, D, Md = np.array(model.K), np.array(model.D), np.diag(model.M)
     kappa = np.diag(K) / Md
     chain = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 0.0], [-1.0, 0.0, 0.0]])
@@ -122,30 +145,40 @@ def design_noninteracting(model: AvisModel, spec: DesignSpec = DesignSpec()) -> 
     gammas = {}
     for grp in coupling_groups(model):
         na = len(grp)
-        A = np.kron(np.eye(na), chain)
-        Bu = np.kron(np.eye(na), [[0.0], [1.0], [0.0]])
-        Bw = Bu * np.repeat(kappa[grp], 3)[:, None]
+        nx = 3 * na
         pos, vel = 3 * np.arange(na), 3 * np.arange(na) + 1
-        Cz = np.zeros((2 * na, 3 * na))
-        Cz[np.arange(na), pos] = 1.0
+        # effort U_i / K_ii = (K[i,grp] q + D[i,grp] dq + M_i u_i) / K_ii = Ce xi + De u
+        Ce = np.zeros((na, nx))
         for r, i in enumerate(grp):
-            Cz[na + r, pos] = rho * K[i, grp] / K[i, i]
-            Cz[na + r, vel] = rho * D[i, grp] / K[i, i]
-        Dz = np.vstack([np.zeros((na, na)), rho * np.diag(Md[grp] / np.diag(K)[grp])])
-        T = np.kron(np.eye(na), np.diag([1.0, 1.0 / ws, ws]))
+            Ce[r, pos] = K[i, grp] / K[i, i]
+            Ce[r, vel] = D[i, grp] / K[i, i]
+        De = np.diag(Md[grp] / np.diag(K)[grp])
+        # state (xi, zeta): the chains, then the effort filter zeta' = -a zeta + U/K
+        A = np.block([[np.kron(np.eye(na), chain), np.zeros((nx, na))], [Ce, -a * np.eye(na)]])
+        Bchain = np.kron(np.eye(na), [[0.0], [1.0], [0.0]])       # into dy of each axis
+        Bu = np.vstack([Bchain, De])
+        Bw = np.vstack([Bchain * kappa[grp], np.zeros((na, na))])
+        Cz = np.zeros((2 * na, nx + na))
+        Cz[np.arange(na), pos] = 1.0
+        Cz[na:, :nx] = rho * Ce                         # rho W(s) U/K = rho (U/K - a zeta)
+        Cz[na:, nx:] = -rho * a * np.eye(na)
+        Dz = np.vstack([np.zeros((na, na)), rho * De])
+        T = np.diag(np.concatenate([np.tile([1.0, 1.0 / ws, ws], na), np.full(na, ws)]))
         Su = ws ** 2
         Ah, Bwh, Czh = time_scaled(A, Bw, Cz, T, ws)
         blocks = [np.arange(3 * r, 3 * r + 3) for r in range(na)]
+        sz = Z_SCALE / rho          # z in units of rho: gamma of order 1 for the solver
         res = hinf_state_feedback(
-            Ah, T @ Bu * Su / ws, Bwh, Czh, Dz * Su, spec.region.scaled(ws), spec.solver,
-            q_blocks=blocks, z_blocks=[(np.array([r]), b) for r, b in enumerate(blocks)],
-            what=f"noninteracting LMI, axes {[AXES[i] for i in grp]}")
-        Kx = Su * res.K @ T                           # u = Kx xi, xi = (y, dy, v) per axis
+            Ah, T @ Bu * Su / ws, Bwh, Czh * sz, Dz * Su * sz, spec.region.scaled(ws),
+            spec.solver, q_blocks=blocks + [np.arange(nx, nx + na)],
+            z_blocks=[(np.array([r]), b) for r, b in enumerate(blocks)],
+            what=f"noninteracting LMI, axes {[AXES[i] for i in grp]}", n_region=nx)
+        Kx = (Su * res.K @ T)[:, :nx]                 # u = Kx xi, xi = (y, dy, v) per axis
         for r, i in enumerate(grp):
             k = Kx[r, 3 * r:3 * r + 3]
             rows[i] = [-k[0], -k[1]]
             gbar[i] = k[2]
-        gammas["+".join(AXES[i] for i in grp)] = res.gamma
+        gammas["+".join(AXES[i] for i in grp)] = res.gamma / sz
     F = st.F_from_Fbar(st.Fbar_from_blocks(rows))
     G = st.G_from_Gbar(np.diag(gbar))
     gs = GainSet("noninteracting", F, G, ground_feedforward(model),
@@ -158,33 +191,61 @@ def design_noninteracting(model: AvisModel, spec: DesignSpec = DesignSpec()) -> 
 
 def design_its(model: AvisModel, spec: DesignSpec = DesignSpec(),
                include_reference: bool = False) -> GainSet:
-    """ITS gains from LMI (34): full ``Q`` (18x18) and ``Z`` (6x18), same weights and region.
+    """ITS gains from LMI (34): full ``Q`` and ``Z`` on the coupled system, same weights and region.
+
+    The plant, the weights and the pole region are block-diagonal over the
+    coupling groups (:func:`coupling_groups`), so the LMI with a full 18x18
+    ``Q`` and 6x18 ``Z`` splits into one LMI per group, with ``Q`` and ``Z``
+    full within the group, at no loss: the diagonal blocks of any feasible
+    ``(Q, Z)`` are feasible for the groups. Each group is solved for its own
+    smallest ``gamma`` (as the noninteracting design), in a fraction of the
+    time of the single problem.
 
     ``include_reference=True`` adds ``r`` to the disturbance ``d`` as the paper
-    does; integral action then fixes ``T_rY(0) = I``, so ``gamma >= 1``
-    (NOTES §2). It is there to show that fact, not for use.
+    does; integral action then fixes ``T_rY(0) = I``, so ``gamma >= 1``.
+    It is there to show that fact, not for use.
     """
-    ws, rho = spec.omega_s, spec.effort_weight
+    ws, rho, a = spec.omega_s, spec.effort_weight, spec.effort_corner
     A, B, C = (np.array(x) for x in (model.A, model.B, model.C))
     Kd = np.diag(np.diag(model.K))
     Kdi = np.diag(1.0 / np.diag(model.K))
-    At = np.block([[A, np.zeros((12, 6))], [-C, np.zeros((6, 6))]])
-    Bt = np.vstack([B, np.zeros((6, 6))])
-    Bw = np.vstack([B @ Kd, np.zeros((6, 6))])
+    Z6, I6 = np.zeros((6, 6)), np.eye(6)
+    # state [X; v; zeta]: plant, integrators, effort filter zeta' = -a zeta + diag(K)^-1 U
+    At = np.block([[A, np.zeros((12, 12))], [-C, Z6, Z6], [np.zeros((6, 18)), -a * I6]])
+    Bt = np.vstack([B, Z6, Kdi])
+    Bw = np.vstack([B @ Kd, Z6, Z6])
     if include_reference:
-        Bw = np.hstack([Bw, np.vstack([np.zeros((12, 6)), np.eye(6)])])
-    Cz = np.vstack([np.hstack([C, np.zeros((6, 6))]), np.zeros((6, 18))])
-    Dz = np.vstack([np.zeros((6, 6)), rho * Kdi])
-    T = _state_scaling(6, ws)
+        Bw = np.hstack([Bw, np.vstack([np.zeros((12, 6)), I6, Z6])])
+    Cz = np.block([[C, np.zeros((6, 12))], [np.zeros((6, 18)), -rho * a * I6]])
+    Dz = np.vstack([Z6, rho * Kdi])
+    T = np.diag(np.concatenate([np.diag(_state_scaling(6, ws)), np.full(6, ws)]))
     Su = np.array(model.M) * ws ** 2                  # U = M ws^2 u_hat
     Ah, Bwh, Czh = time_scaled(At, Bw, Cz, T, ws)
     Buh = T @ Bt @ Su / ws
-    res = hinf_state_feedback(Ah, Buh, Bwh, Czh, Dz @ Su, spec.region.scaled(ws),
-                              spec.solver, what="ITS LMI (34)")
-    Kt = Su @ res.K @ T                               # U = Kt [X; v] = -F X + G v
+    sz = Z_SCALE / rho              # z in units of rho: gamma of order 1 for the solver
+    Czh, Dzh = Czh * sz, Dz @ Su * sz
+    Kt = np.zeros((6, 18))                            # U = Kt [X; v] = -F X + G v
+    gammas = {}
+    for grp in coupling_groups(model):
+        na = len(grp)
+        x = np.concatenate([grp, 6 + grp, 12 + grp])  # the group's plant and integrator states
+        xs = np.concatenate([x, 18 + grp])            # ... and its effort filters
+        w = np.concatenate([grp, 6 + grp]) if include_reference else grp
+        z = np.concatenate([grp, 6 + grp])
+        res = hinf_state_feedback(
+            Ah[np.ix_(xs, xs)], Buh[np.ix_(xs, grp)], Bwh[np.ix_(xs, w)], Czh[np.ix_(z, xs)],
+            Dzh[np.ix_(z, grp)], spec.region.scaled(ws), spec.solver,
+            what=f"ITS LMI (34), axes {[AXES[i] for i in grp]}",
+            q_blocks=[np.arange(3 * na), np.arange(3 * na, 4 * na)],
+            z_blocks=[(np.arange(na), np.arange(3 * na))], n_region=3 * na)
+        Kg = Su[np.ix_(grp, grp)] @ res.K @ T[np.ix_(xs, xs)]
+        Kt[np.ix_(grp, x)] = Kg[:, :3 * na]
+        gammas["+".join(AXES[i] for i in grp)] = res.gamma / sz
     gs = GainSet("its", -Kt[:, :12], Kt[:, 12:], np.zeros((6, 12)),
-                 "LMI integral-type servo (Eq. 33-34), full Q and Z, no feedforward")
-    gs.certificate["gamma_synthesis"] = res.gamma
+                 "LMI integral-type servo (Eq. 33-34), full Q and Z per coupled group, "
+                 "no feedforward")
+    gs.certificate["gamma_synthesis"] = float(max(gammas.values()))
+    gs.certificate["gamma_synthesis_per_group"] = {k: float(v) for k, v in gammas.items()}
     return gs
 
 
@@ -212,12 +273,11 @@ def certify(model: AvisModel, gains: GainSet, spec: DesignSpec = DesignSpec(),
     poles = poles[np.lexsort((poles.imag, poles.real))]
     stable = bool(np.all(poles.real < 0))
     in_region = bool(np.all(spec.region.contains(poles)))
-    Ap, Bw, Cz = performance_channel(model, gains, spec.effort_weight)
+    Ap, Bw, Cz = performance_channel(model, gains, spec.effort_weight, spec.effort_corner)
     hinf = float(control.norm(control.ss(Ap, Bw, Cz, 0), p="inf", tol=1e-10,
                                 method="slycot")) \
         if stable else float("inf")
-    rho_sd = float(np.max(np.abs(np.linalg.eigvals(
-        sampled_data_matrix(model, gains, spec.controller_step)))))
+    sm = sampled_margins(model, gains, spec.controller_step) if stable else None
     f = _freqs()
     H_r = freqresp(cl.A, cl.Br, cl.Cy, freqs_hz=f)
     A0, B0, C0, D0 = cl.ground_ss()
@@ -232,26 +292,40 @@ def certify(model: AvisModel, gains: GainSet, spec: DesignSpec = DesignSpec(),
         "in_pole_region": in_region,
         "pole_region_margins": spec.region.margins(poles),
         "controller_step": spec.controller_step,
-        "sampled_spectral_radius": rho_sd,
+        "controller_delay_steps": CONTROLLER_DELAY,
+        **({} if sm is None else sm.to_dict()),
         "decoupling_r_to_Y": decoupling_ratio(H_r)[0],
         "decoupling_ground_to_Y_feedforward": decoupling_ratio(H_g)[0],
         "decoupling_ground_to_Y_no_feedforward": decoupling_ratio(H_gn)[0],
     })
-    problems = []
+    problems = []       # a wrong or unstable result: raised when strict
+    misses = []         # a target the set does not meet: reported, never raised
     if not stable:
         problems.append("closed loop unstable")
-    if rho_sd >= 1.0:
-        problems.append(f"sampled-data loop unstable at h = {spec.controller_step} "
-                        f"(spectral radius {rho_sd:.6f})")
+    if sm is not None and sm.spectral_radius >= 1.0:
+        problems.append(f"sampled loop unstable at h = {spec.controller_step:g} s with the "
+                        f"controller's delay (spectral radius {sm.spectral_radius:.6f})")
+    elif sm is not None:
+        if sm.delay_margin_steps < DELAY_MARGIN_TARGET:
+            misses.append(f"delay margin {sm.delay_margin_steps} steps at h = "
+                          f"{spec.controller_step:g} s, below the target of "
+                          f"{DELAY_MARGIN_TARGET}")
+        lo, hi = sm.gain_margin
+        if not (lo <= GAIN_MARGIN_TARGET[0] and hi >= GAIN_MARGIN_TARGET[1]):
+            misses.append(f"gain margin ({lo:.3g}, {hi:.3g}) does not cover the target "
+                          f"{GAIN_MARGIN_TARGET}")
+    if stable and not in_region:
+        (problems if lmi_design else misses).append(
+            "poles outside the region (worst margins: " + ", ".join(
+                f"{k} {v:.3g}" for k, v in cert["pole_region_margins"].items()) + ")")
     if lmi_design and stable:
-        T = _state_scaling(6, spec.omega_s)
+        T = np.diag(np.concatenate([np.diag(_state_scaling(6, spec.omega_s)),
+                                    np.full(6, spec.omega_s)]))
         gb = hinf_analysis(*time_scaled(Ap, Bw, Cz, T, spec.omega_s),
                            options=spec.certify_solver,
                            what=f"{gains.name}: bounded-real-lemma analysis")
         gains.gamma_bound = gb
         cert["gamma_bound_rel_gap"] = (gb - hinf) / hinf
-        if not in_region:
-            problems.append(f"poles outside the region: margins {cert['pole_region_margins']}")
         if gb < hinf:
             problems.append(f"LMI bound {gb:.9g} below the true norm {hinf:.9g}")
         if gb > 1.01 * hinf:
@@ -259,7 +333,8 @@ def certify(model: AvisModel, gains: GainSet, spec: DesignSpec = DesignSpec(),
     if problems and strict:
         raise CertificationError(f"gain set {gains.name!r} failed certification: "
                                  + "; ".join(problems))
-    cert["certified"] = not problems
+    cert["failed_checks"] = problems + misses
+    cert["certified"] = not (problems or misses)
     return gains
 
 
@@ -278,8 +353,8 @@ def design_all(model: AvisModel | None = None, spec: DesignSpec = DesignSpec()):
     its = design_its(model, spec)
     t2 = time.perf_counter()
     sets = [certify(model, ni, spec), certify(model, its, spec),
-            certify(model, paper_noninteracting(), spec, lmi_design=False),
-            certify(model, paper_its(), spec, lmi_design=False)]
+            certify(model, paper_noninteracting(), spec, lmi_design=False, strict=False),
+            certify(model, paper_its(), spec, lmi_design=False, strict=False)]
     t3 = time.perf_counter()
     timings.update({"noninteracting": t1 - t0, "its": t2 - t1, "certification": t3 - t2,
                     "total": t3 - t0})

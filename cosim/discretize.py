@@ -105,6 +105,15 @@ class PlantStepper:
     This is the numerical core of the plant FMU and of the monolithic
     reference loops: both call :meth:`outputs` at a communication point and
     :meth:`step` to advance.
+
+    The outputs come from the state alone, so the plant has no direct
+    feedthrough: the rate ``dq = w + Lw q_b`` uses the ground pose at the end
+    of the last step's ramp, :attr:`qb_end` (the ground pose given to
+    :meth:`reset` before the first step). For ground motion that the ramp
+    follows, that is the pose at ``t_k``. An ideal ground step at ``t_k``
+    shows in the rate one step later, and its damper impulse still acts
+    over the step from ``t_k``: ``z`` is continuous and the step map carries
+    the new ground pose.
     """
 
     def __init__(self, model: AvisModel, discretizer: PlantDiscretizer | None = None):
@@ -113,6 +122,7 @@ class PlantStepper:
         self.Lw = self.disc.Lw
         self.R = np.array(model.R)
         self.z = np.zeros(12)
+        self.qb_end = np.zeros(6)
         self._zu = np.zeros(32)
 
     def reset(self, q0=None, dq0=None, qb0=None):
@@ -121,16 +131,17 @@ class PlantStepper:
         dq0 = np.zeros(6) if dq0 is None else np.asarray(dq0, float)
         qb0 = np.zeros(6) if qb0 is None else np.asarray(qb0, float)
         self.z = np.concatenate([q0, dq0 - self.Lw @ qb0])
+        self.qb_end = qb0.copy()
 
-    def outputs(self, qb):
-        """Return ``(q, dq)`` at the current point for the current ground pose."""
-        q = self.z[:6]
-        return q.copy(), self.z[6:] + self.Lw @ np.asarray(qb, float)
+    def outputs(self):
+        """Return ``(q, dq)`` at the current point, from the state."""
+        return self.z[:6].copy(), self.z[6:] + self.Lw @ self.qb_end
 
     def step(self, h, f, qb, vb):
         """Advance by ``h`` with forces ``f`` held and ground ramp ``qb + vb t``."""
         d = self.disc(h)
         self.z = d.Phi @ self.z + d.Gf @ f + d.Gq @ qb + d.Gv @ vb
+        self.qb_end = np.asarray(qb, float) + h * np.asarray(vb, float)
         return self.z
 
     def step_stacked(self, h, u):
@@ -144,4 +155,5 @@ class PlantStepper:
         zu[:12] = self.z
         zu[12:] = u
         self.z = d.PhiGu @ zu
+        self.qb_end = u[8:14] + h * u[14:20]
         return self.z

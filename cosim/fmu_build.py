@@ -84,7 +84,8 @@ def build_fmu(identifier: str, out_dir, baked: dict, gateway: bool = True) -> Pa
 
 def _controller_baked(g: GainSet, params: dict, feedforward: bool) -> dict:
     return {"F": g.F.tolist(), "G": g.G.tolist(), "Kff": g.Kff.tolist(),
-            "ground_feedforward": feedforward, "params": params, "gain_set": g.name}
+            "ground_feedforward": feedforward, "params": params, "gain_set": g.name,
+            "max_step": float(g.certificate.get("max_step", 0.0))}
 
 
 def build_all(out_dir, gains_path=None, gateway: bool = True) -> list[Path]:

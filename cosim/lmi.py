@@ -144,7 +144,8 @@ class SynthesisResult:
 
 def hinf_state_feedback(A, Bu, Bw, Cz, Dz, region: PoleRegion,
                         options: SolverOptions = SolverOptions(),
-                        q_blocks=None, z_blocks=None, what="H-infinity synthesis"):
+                        q_blocks=None, z_blocks=None, what="H-infinity synthesis",
+                        n_region=None):
     """State feedback ``u = K x`` minimising the bound ``gamma`` on ``|Tzw|_inf``.
 
     Solves, in ``Q = Q' > 0`` and ``Z = K Q``::
@@ -154,7 +155,11 @@ def hinf_state_feedback(A, Bu, Bw, Cz, Dz, region: PoleRegion,
 
     together with the pole-region LMIs on the same ``Q``. Optional
     ``q_blocks``/``z_blocks`` (lists of index arrays) restrict ``Q`` and ``Z``
-    to be block-diagonal.
+    to be block-diagonal. ``n_region`` applies the pole region to the leading
+    ``n_region`` states only: for a plant augmented with weighting filters
+    that ``Q`` and ``Z`` decouple from it (the filters' own poles are fixed and
+    the closed loop is block-triangular, so its poles are those of the leading
+    block and of the filters).
     """
     A, Bu, Bw, Cz, Dz = (np.asarray(x, float) for x in (A, Bu, Bw, Cz, Dz))
     n, m = Bu.shape
@@ -181,7 +186,8 @@ def hinf_state_feedback(A, Bu, Bw, Cz, Dz, region: PoleRegion,
     CzQ = Cz @ Q + Dz @ Z
     brl = cp.bmat([[Mq + Mq.T + Bw @ Bw.T, CzQ.T], [CzQ, -mu * np.eye(nz)]])
     cons += [Q >> eps * np.eye(n), _sym(brl) << -eps * np.eye(n + nz)]
-    cons += pole_region_lmis(Mq, Q, region, eps)
+    nr = n if n_region is None else int(n_region)
+    cons += pole_region_lmis(Mq[:nr, :nr], Q[:nr, :nr], region, eps)
     prob = cp.Problem(cp.Minimize(mu), cons)
     solve(prob, options, what,
           "relax the pole region (smaller alpha, larger omega_max, smaller zeta_min) "

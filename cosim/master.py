@@ -49,6 +49,10 @@ class Result:
     def columns(self) -> list[str]:
         return list(self.data.dtype.names)
 
+    def head(self, n: int) -> Result:
+        """The first ``n`` rows."""
+        return Result(self.data[:n])
+
     def to_csv(self, path) -> Path:
         """Write ``time, instance.variable, ...`` with full double precision."""
         path = Path(path)

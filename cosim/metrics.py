@@ -7,13 +7,33 @@ import numpy as np
 from .ground import VC_CLASSES, third_octave_bands
 from .parameters import AXES
 
-__all__ = ["run_metrics", "METRIC_COLUMNS", "vc_class_reached", "band_rms"]
+__all__ = ["run_metrics", "METRIC_COLUMNS", "vc_class_reached", "band_rms", "divergence",
+           "DIVERGED"]
 
 RATES = ("v_x", "v_y", "v_z", "omega_x", "omega_y", "omega_z")
 METRIC_COLUMNS = ([f"peak_{a}" for a in AXES] + [f"rms_{a}" for a in AXES]
                   + ["cross_axis_ratio", "attenuation_dB", "vc_band_max", "vc_class"])
 #: A run whose pose leaves this box [m or rad] has diverged (an unstable parameter set).
 DIVERGED = 1.0
+
+
+def divergence(result, limit: float = DIVERGED):
+    """First point where the plant's pose is non-finite or leaves ``limit`` (m or rad).
+
+    Returns ``(row, column, value)`` or ``None`` when the run stayed bounded (or
+    recorded no pose).
+    """
+    cols = [c for c in (f"plant.{a}" for a in AXES) if c in result.columns]
+    if not cols:
+        return None
+    P = np.column_stack([result[c] for c in cols])
+    bad = ~np.isfinite(P) | (np.abs(np.nan_to_num(P, nan=np.inf)) > limit)
+    rows = np.flatnonzero(bad.any(axis=1))
+    if rows.size == 0:
+        return None
+    k = int(rows[0])
+    j = int(np.argmax(bad[k]))
+    return k, cols[j], float(P[k, j])
 
 
 def band_rms(t, v, f_lo=1.0, f_hi=80.0):

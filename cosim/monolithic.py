@@ -15,14 +15,18 @@ __all__ = ["sampled_loop"]
 
 def sampled_loop(model: AvisModel, gains: GainSet | None, ground: GroundSignal, step: float,
                  n_steps: int, feedforward: bool | None = None, references=(),
-                 start: float = 0.0):
+                 start: float = 0.0, delay: int = 0):
     """Run the plant, the ground signal and the sampled controller with the master's timing.
 
-    At ``t_k = start + k*step``: ground ``(q_b, v_b)``; plant outputs; sensors;
-    forces from the controller; then the plant advances with the forces held
-    and the ground ramped, and the integrator with ``r - R⁺ d``. ``references``
-    holds ``(time, axis, value)`` set-points. ``gains=None`` leaves the forces
-    at zero (the passive table). Returns ``(t, pose, rate, forces)``.
+    At ``t_k = start + k*step``: ground ``(q_b, v_b)``; plant outputs, from its
+    state; the controller's forces, computed at ``t_k-1`` (zero at the first
+    point); then the plant advances with the forces held and the ground
+    ramped, and the controller samples the sensors, the ground and ``r`` of
+    ``t_k``. ``delay`` makes the controller's inputs arrive that many steps
+    late (zeros before), as the master's communication delay does.
+    ``references`` holds ``(time, axis, value)`` set-points. ``gains=None``
+    leaves the forces at zero (the passive table). Returns
+    ``(t, pose, rate, forces)``.
     """
     plant = PlantStepper(model)
     law = None
@@ -37,19 +41,22 @@ def sampled_loop(model: AvisModel, gains: GainSet | None, ground: GroundSignal, 
     pose = np.empty((n_steps + 1, 6))
     rate = np.empty((n_steps + 1, 6))
     forces = np.zeros((n_steps + 1, 8))
+    ring = np.zeros((delay + 1, 34))           # controller inputs [d; s; q_b; v_b; r]
     for k, tk in enumerate(t):
         while ev < len(events) and events[ev][0] <= tk + 1e-9 * step:
             r[events[ev][1]] = events[ev][2]
             ev += 1
         qb, vb = ground(tk)
-        q, dq = plant.outputs(qb)
+        q, dq = plant.outputs()
         pose[k], rate[k] = q, dq
         if law is not None:
-            d, s = R @ q, R @ dq
-            forces[k] = law.forces(d, s, qb, vb)
+            forces[k] = law.f
+            x = ring[k % (delay + 1)]
+            x[:8], x[8:16], x[16:22], x[22:28], x[28:] = R @ q, R @ dq, qb, vb, r
         if k == n_steps:
             break
         plant.step(step, forces[k], qb, vb)
         if law is not None:
-            law.advance(step, d, r)
+            x = ring[(k - delay) % (delay + 1)] if k >= delay else np.zeros(34)
+            law.step(step, x[:28], x[28:])
     return t, pose, rate, forces

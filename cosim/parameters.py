@@ -12,7 +12,11 @@ from .errors import ParameterError
 
 __all__ = ["AvisParameters", "AXES", "RATES", "ACTUATORS", "SENSORS_D", "SENSORS_S",
            "GROUND_POSE", "GROUND_RATE", "REFERENCES", "POSE_UNITS", "RATE_UNITS",
-           "AXIS_WORDS"]
+           "AXIS_WORDS", "CONTROLLER_STEP"]
+
+#: Default communication step [s]: the controller's sample time (4 kHz). The LMI
+#: designs are certified at this step with the controller's one step of delay.
+CONTROLLER_STEP = 2.5e-4
 
 #: Generalised coordinates of the top plate, in the order of ``q``.
 AXES = ("x", "y", "z", "phi_x", "phi_y", "phi_z")

@@ -6,7 +6,7 @@ from pathlib import Path
 
 from .errors import ParameterError
 from .gains import GainSet
-from .parameters import REFERENCES
+from .parameters import CONTROLLER_STEP, REFERENCES
 from .system import InputEvent, InstanceSpec, SystemSpec
 
 __all__ = ["SCENARIOS", "CONTROLLERS", "scenario", "controller_fmu", "gain_start_values"]
@@ -23,6 +23,8 @@ def gain_start_values(g: GainSet, feedforward: bool) -> dict:
            for k, M in (("F", g.F), ("G", g.G), ("Kff", g.Kff))
            for i in range(M.shape[0]) for j in range(M.shape[1])}
     out["ground_feedforward"] = bool(feedforward)
+    # the step limit certified for these gains; 0 (no limit) when it is unknown
+    out["max_step"] = float(g.certificate.get("max_step", 0.0))
     return out
 
 
@@ -38,13 +40,19 @@ def controller_fmu(controller: str, fmu_dir, presets: dict | None = None):
         return fmu_dir / "NoninteractingController.fmu", {}
     if controller == "its":
         return fmu_dir / "ItsController.fmu", {}
-    from .presets import paper_its, paper_noninteracting
-    g = (presets or {}).get(controller) or (paper_noninteracting() if controller ==
-                                            "paper-noninteracting" else paper_its())
+    g = (presets or {}).get(controller)
+    if g is None and (fmu_dir / "gains.json").exists():
+        # the FMU folder carries the gains it was built from, certificates included
+        from .gains import load_gains
+        g = load_gains(fmu_dir / "gains.json").get(controller)
+    if g is None:
+        from .presets import paper_its, paper_noninteracting
+        g = paper_noninteracting() if controller == "paper-noninteracting" else paper_its()
     return fmu_dir / "ItsController.fmu", gain_start_values(g, feedforward=False)
 
 
-def scenario(name: str, fmu_dir, controller: str = "noninteracting", step: float = 1e-3,
+def scenario(name: str, fmu_dir, controller: str = "noninteracting",
+             step: float = CONTROLLER_STEP,
              stop: float | None = None, rise_time: float = 0.0, freq: float = 5.0,
              amplitude: float = 1e-4, axis: str = "z", vc_class: str = "VC-A",
              file: str | None = None, seed: int = 0, record=None,

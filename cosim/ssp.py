@@ -14,7 +14,8 @@ __all__ = ["export_ssp", "fmpy_parameter_set", "NS"]
 
 NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
       "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
-      "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues"}
+      "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+      "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations"}
 
 
 def _q(prefix, tag):
@@ -39,15 +40,17 @@ def _value_element(parent, prefix, vtype, value, unit=None):
 def export_ssp(spec: SystemSpec, path, name: str = "avis") -> Path:
     """Write ``path`` (.ssp): the instances as components, their start values as inline
     parameter bindings, the connections of :func:`cosim.master.connections`, and a
-    DefaultExperiment with the start and stop time. The step size is not part of
-    SSP 1.0; pass it to the importer.
+    DefaultExperiment with the start and stop time. SSP 1.0 has no field for the
+    step size, so it goes into the DefaultExperiment as the Open Simulation
+    Platform's ``FixedStepAlgorithm`` annotation, which libcosim reads; other
+    importers need it passed (fmpy's ``simulate_ssp(step_size=...)``).
     """
     path = Path(path)
     mds = {i.name: extracted(i.fmu)[0] for i in spec.instances}
     conns = connections(spec, mds)
     root = Element("ssd:SystemStructureDescription",
                    {"xmlns:ssd": NS["ssd"], "xmlns:ssc": NS["ssc"], "xmlns:ssv": NS["ssv"],
-                    "version": "1.0", "name": name})
+                    "xmlns:osp": NS["osp"], "version": "1.0", "name": name})
     system = SubElement(root, "ssd:System", {"name": name})
     elements = SubElement(system, "ssd:Elements")
     sources = {}
@@ -78,8 +81,12 @@ def export_ssp(spec: SystemSpec, path, name: str = "avis") -> Path:
     for s, sv, d, dv in conns:
         SubElement(cs, "ssd:Connection", {"startElement": s, "startConnector": sv,
                                           "endElement": d, "endConnector": dv})
-    SubElement(root, "ssd:DefaultExperiment",
-               {"startTime": repr(float(spec.start)), "stopTime": repr(float(spec.stop))})
+    de = SubElement(root, "ssd:DefaultExperiment",
+                    {"startTime": repr(float(spec.start)), "stopTime": repr(float(spec.stop))})
+    ann = SubElement(SubElement(de, "ssd:Annotations"), "ssc:Annotation",
+                     {"type": "com.opensimulationplatform"})
+    SubElement(SubElement(ann, "osp:Algorithm"), "osp:FixedStepAlgorithm",
+               {"baseStepSize": repr(float(spec.step))})
     xml = b'<?xml version="1.0" encoding="UTF-8"?>\n' + tostring(root)
     with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as z:
         z.writestr("SystemStructure.ssd", xml)

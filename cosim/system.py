@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from .errors import ParameterError
+from .parameters import CONTROLLER_STEP
 
 __all__ = ["InstanceSpec", "SystemSpec", "InputEvent"]
 
@@ -42,7 +43,7 @@ class SystemSpec:
     """
 
     instances: list[InstanceSpec]
-    step: float = 1e-3
+    step: float = CONTROLLER_STEP
     stop: float = 1.0
     start: float = 0.0
     connections: dict = field(default_factory=dict)

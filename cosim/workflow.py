@@ -8,18 +8,20 @@ import numpy as np
 
 from .analysis import ground_step_response, loops, positioning, transmissibility
 from .design import DECOUPLING_BAND_HZ, DesignSpec, design_all
+from .design_defaults import DELAY_MARGIN_TARGET, GAIN_MARGIN_TARGET
 from .gains import GAIN_SET_NAMES, GainSet, load_gains, save_gains
 from .model import AvisModel
 from .parameters import AvisParameters
 
-__all__ = ["run_design", "run_figures", "design_report"]
+__all__ = ["run_design", "run_figures", "design_report", "tradeoff_section"]
 
 
 def _fmt(x, digits=4):
     return "n/a" if x is None else f"{x:.{digits}g}"
 
 
-def design_report(sets, timings: dict, spec: DesignSpec, model: AvisModel) -> str:
+def design_report(sets, timings: dict, spec: DesignSpec, model: AvisModel,
+                  tradeoff: list[str] | None = None) -> str:
     """Markdown summary of a design run (what ``design.md`` holds)."""
     r = spec.region
     lines = [
@@ -32,11 +34,16 @@ def design_report(sets, timings: dict, spec: DesignSpec, model: AvisModel) -> st
         f"- pole region: Re s <= -{r.alpha:g} rad/s, |s| <= {r.omega_max:g} rad/s, "
         f"damping >= {r.zeta_min:g}",
         f"- performance: L2 gain from the ground-induced generalised force "
-        f"d = diag(K) e to z = [Y; rho diag(K)^-1 U], rho = {spec.effort_weight:g}",
+        f"d = diag(K) e to z = [Y; rho W(s) diag(K)^-1 U], rho = {spec.effort_weight:g}, "
+        f"W(s) = s / (s + a), a = 2 pi {spec.effort_corner_hz:g} Hz (the static force of "
+        "integral action is not weighed)",
         f"- solver: {spec.solver.solver}, tolerance {spec.solver.tol:g}, strictness "
         f"margin {spec.solver.margin:g}; LMIs in time-scaled coordinates "
         f"(omega_s = {spec.omega_s:.4g} rad/s)",
-        f"- sampled-data check at controller step h = {spec.controller_step:g} s", "",
+        f"- sampled loop as co-simulated: controller step h = {spec.controller_step:g} s "
+        "with one step of computation delay; targets for the LMI designs: delay margin "
+        f">= {DELAY_MARGIN_TARGET} step, gain margin covering {GAIN_MARGIN_TARGET[0]:g}.."
+        f"{GAIN_MARGIN_TARGET[1]:g}", "",
         "## Certificates", "",
         "`hinf` is the H-infinity norm of the performance channel by SLICOT ab13dd "
         "(python-control), independent of the LMIs. `gamma_bound` is the "
@@ -47,9 +54,9 @@ def design_report(sets, timings: dict, spec: DesignSpec, model: AvisModel) -> st
         f"{DECOUPLING_BAND_HZ[0]:g}-{DECOUPLING_BAND_HZ[1]:g} Hz of the largest "
         "off-diagonal magnitude divided by the diagonal of its column.", "",
         "| gain set | gamma_synthesis | gamma_bound | hinf | slowest pole [rad/s] | "
-        "fastest pole [rad/s] | in region | rho(sampled) | r->Y | ground->Y ff | "
-        "ground->Y no ff |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "fastest pole [rad/s] | in region | rho(sampled) | delay margin | gain margin | "
+        "max_step [ms] | r->Y | ground->Y ff | ground->Y no ff | certified |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for g in sets:
         c = g.certificate
@@ -58,13 +65,26 @@ def design_report(sets, timings: dict, spec: DesignSpec, model: AvisModel) -> st
             f"| {g.name} | {_fmt(c.get('gamma_synthesis'))} | {_fmt(g.gamma_bound, 7)} | "
             f"{_fmt(c['hinf'], 7)} | {-p.real.max():.4g} | {np.abs(p).max():.4g} | "
             f"{'yes' if c['in_pole_region'] else 'no'} | {c['sampled_spectral_radius']:.6f} | "
+            f"{c['delay_margin_steps']} | {c['gain_margin'][0]:.3g}..{c['gain_margin'][1]:.3g}"
+            f" | {1e3 * c['max_step']:.3f} | "
             f"{c['decoupling_r_to_Y']:.3g} | {c['decoupling_ground_to_Y_feedforward']:.3g} | "
-            f"{c['decoupling_ground_to_Y_no_feedforward']:.3g} |")
+            f"{c['decoupling_ground_to_Y_no_feedforward']:.3g} | "
+            f"{'yes' if c['certified'] else 'no: ' + '; '.join(c['failed_checks'])} |")
+    if tradeoff is not None:
+        lines += [""] + tradeoff
     lines += ["", "## Gain sets", ""]
     for g in sets:
         lines += [f"- **{g.name}**: {g.description}"]
     lines += ["", "## Model", "", "```json", model.params.to_json(), "```", ""]
     return "\n".join(lines)
+
+
+def tradeoff_section(model: AvisModel, sets, spec: DesignSpec) -> list[str]:
+    """The trade-off tables of ``design.md`` at the design's controller step."""
+    from .tradeoff import passive_row, route_table, step_table, tradeoff_markdown, tradeoff_row
+    h = spec.controller_step
+    rows = [tradeoff_row(model, g, h) for g in sets] + [passive_row(model)]
+    return tradeoff_markdown(rows, step_table(model, sets), route_table(model, sets, h), h)
 
 
 def run_design(out_dir, spec: DesignSpec = DesignSpec(),
@@ -75,7 +95,8 @@ def run_design(out_dir, spec: DesignSpec = DesignSpec(),
     model = AvisModel(params)
     sets, timings = design_all(model, spec)
     save_gains(out / "gains.json", sets, model.params.to_dict())
-    (out / "design.md").write_text(design_report(sets, timings, spec, model))
+    (out / "design.md").write_text(design_report(sets, timings, spec, model,
+                                                 tradeoff_section(model, sets, spec)))
     return {g.name: g for g in sets}
 
 

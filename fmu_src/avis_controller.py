@@ -32,10 +32,17 @@ GEOMETRY = ("c", "l_xy", "l_xz", "l_yx", "l_yz", "l_zx", "l_zy",
 
 
 class AvisController(Fmi2Slave):
-    """U = -F [R⁺d; R⁺s] + G v + Kff [q_b; v_b], f = Ba⁺ U, v+ = v + h (r - R⁺d)."""
+    """U = -F [R⁺d; R⁺s] + G v + Kff [q_b; v_b], f = Ba⁺ U, v+ = v + h (r - R⁺d).
+
+    One step of computation delay: the forces over [t_k, t_k+1) come from the
+    inputs at t_k-1 (cosim.control_law), so no output depends on an input.
+    """
 
     description = ("Integral-type servo controller of the 6-DoF isolation table, sampled "
-                   "at the communication points (noninteracting or ITS gains)")
+                   "at the communication points with one step of computation delay "
+                   "(noninteracting or ITS gains)")
+
+    outputs_before_step = False
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -60,9 +67,9 @@ class AvisController(Fmi2Slave):
                      for n, u in zip(GROUND_RATE, VEL, strict=True)]
         self.i_r = [A(n, 0.0, C.input, u, "pose reference") for n, u in zip(REFS, LIN,
                                                                          strict=True)]
-        deps = list(_par.SENSORS_D + _par.SENSORS_S + GROUND + GROUND_RATE)
-        self.o_f = [A(n, 0.0, C.output, "N", f"force command of actuator {n[2:]}",
-                      depends=deps) for n in _par.ACTUATORS]
+        self.o_f = [A(n, 0.0, C.output, "N", f"force command of actuator {n[2:]}, computed "
+                      "from the inputs one step earlier (zero over the first step)",
+                      depends=[]) for n in _par.ACTUATORS]
         tun = V.tunable
         ur = _slave.unit_ratio
         self.p_F = [A(f"F[{i + 1},{j + 1}]", gains["F"][i, j], C.parameter,
@@ -77,6 +84,10 @@ class AvisController(Fmi2Slave):
         self.p_flim = A("force_limit", baked.get("force_limit", 0.0), C.parameter, "N",
                         "saturate each force command at this magnitude, with anti-windup "
                         "(0 = off)", variability=tun, lower=0)
+        self.p_hmax = A("max_step", baked.get("max_step", 0.0), C.parameter, "s",
+                        "largest communication step at which the loop with these gains is "
+                        "certified stable; a larger doStep is refused (0 = no limit)",
+                        variability=tun, lower=0)
         self.p_geo = {n: A(n, p[n], C.parameter, "m",
                            "actuator/sensor lever arm, for Ba⁺ and R⁺ (as the plant)",
                            lower=0) for n in GEOMETRY}
@@ -84,11 +95,11 @@ class AvisController(Fmi2Slave):
         self.add_other("boolean", "ground_feedforward", "ground_feedforward", C.parameter,
                        "apply Kff (cross-axis ground-force cancellation)", variability=tun)
         self.finalize()
-        self.sl_d = slice(self.i_d[0], self.i_d[-1] + 1)
         self.sl_r = slice(self.i_r[0], self.i_r[-1] + 1)
         self.sl_f = slice(self.o_f[0], self.o_f[-1] + 1)
         self.sl_x = slice(self.i_d[0], self.i_vb[-1] + 1)     # [d; s; q_b; v_b] contiguous
         self.law = None
+        self.max_step = 0.0
         if self.baked_error is not None:
             self.fail(self.baked_error)
 
@@ -100,31 +111,39 @@ class AvisController(Fmi2Slave):
             F = r[self.p_F].reshape(6, 12)
             G = r[self.p_G].reshape(6, 6)
             K = r[self.p_K].reshape(6, 12)
-            if self.law is None or self.law.Ba_pinv.shape != (8, 6) or not self.initialised:
-                v = None if self.law is None else self.law.v
+            if self.law is None or not self.initialised:
+                old = self.law
                 self.law = _law.SampledController(model, F, G, K)
-                if v is not None:
-                    self.law.v = v
+                if old is not None:
+                    self.law.v, self.law.f = old.v, old.f
             else:
                 self.law.set_gains(F, G, K)
         except _err.ParameterError as exc:
             return f"parameters rejected: {exc}"
         self.law.ground_feedforward = bool(self.ground_feedforward)
         self.law.force_limit = float(r[self.p_flim])
+        self.max_step = float(r[self.p_hmax])
         return None
 
     def update_outputs(self):
         r = self.real
-        r[self.sl_f] = self.law.forces_stacked(r[self.sl_x])
+        r[self.sl_f] = self.law.f
 
     def step(self, t, h):
+        if self.max_step > 0.0 and h > self.max_step * (1.0 + 1e-9):
+            return (f"doStep: communicationStepSize = {h:.6g} s at t = {t:.6g} s exceeds "
+                    f"max_step = {self.max_step:.6g} s, the largest step at which the loop "
+                    "with these gains is certified stable; use a smaller step, or set "
+                    "max_step (0 = no limit) at your own risk")
         r = self.real
-        self.law.advance(h, r[self.sl_d], r[self.sl_r])
+        self.law.step(h, r[self.sl_x], r[self.sl_r])
         return None
 
     def internal_state(self):
-        return {"v": self.law.v.copy(), "saturated": self.law.saturated}
+        return {"v": self.law.v.copy(), "f": self.law.f.copy(),
+                "saturated": self.law.saturated}
 
     def set_internal_state(self, state):
         self.law.v = state["v"]
+        self.law.f = state["f"]
         self.law.saturated = state["saturated"]

@@ -37,7 +37,9 @@ class AvisPlant(Fmi2Slave):
     """Top plate on four springs, eight voice-coil actuators, eight sensors.
 
     Exact discretisation over each communication step: forces held, ground
-    ramped from its pose and rate at t_k (cosim.discretize).
+    ramped from its pose and rate at t_k (cosim.discretize). The outputs come
+    from the state alone (no direct feedthrough): the rates use the ground
+    pose at the end of the last step's ramp.
     """
 
     description = ("6-DoF active vibration isolation table (noninteracting LMI paper, "
@@ -58,13 +60,12 @@ class AvisPlant(Fmi2Slave):
                      for n, u, w in zip(GROUND_RATE, VEL, AXIS_WORDS, strict=True)]
         self.o = [A(n, 0.0, C.output, u, f"top-plate pose, {w}", depends=[])
                   for n, u, w in zip(POSE, LIN, AXIS_WORDS, strict=True)]
-        self.o += [A(n, 0.0, C.output, u, f"top-plate rate, {w} (jumps with a ground step)",
-                     depends=GROUND)
+        self.o += [A(n, 0.0, C.output, u, f"top-plate rate, {w}", depends=[])
                    for n, u, w in zip(RATE, VEL, AXIS_WORDS, strict=True)]
         self.o += [A(n, 0.0, C.output, "m", f"displacement sensor {n[2:]} along its axis",
                      depends=[]) for n in _par.SENSORS_D]
         self.o += [A(n, 0.0, C.output, "m/s", f"velocity sensor {n[2:]} along its axis",
-                     depends=GROUND) for n in _par.SENSORS_S]
+                     depends=[]) for n in _par.SENSORS_S]
         self.p_m = A("m", p["m"], C.parameter, "kg", "sprung mass", lower=0, lower_open=True)
         self.p_J = [A(n, p[n], C.parameter, "kg.m2", f"moment of inertia {n[1:]}",
                       lower=0, lower_open=True) for n in ("Jxx", "Jyy", "Jzz")]
@@ -113,7 +114,6 @@ class AvisPlant(Fmi2Slave):
                          "time of the payload change", lower=0)
         self.finalize()
         self.sl_f = slice(self.i_f[0], self.i_vb[-1] + 1)        # [f, q_b, v_b] contiguous
-        self.sl_qb = slice(self.i_qb[0], self.i_qb[-1] + 1)
         self.sl_o = slice(self.o[0], self.o[-1] + 1)
         self.stepper = None
         self.noise = np.zeros(16)
@@ -145,10 +145,10 @@ class AvisPlant(Fmi2Slave):
                                 if dm != 0.0 else None)
         except _err.ParameterError as exc:
             return f"parameters rejected: {exc}"
-        old = None if self.stepper is None else self.stepper.z
+        old = self.stepper
         self.stepper = _disc.PlantStepper(model)
         if old is not None:
-            self.stepper.z = old
+            self.stepper.z, self.stepper.qb_end = old.z, old.qb_end
         R, Lw = np.array(model.R), np.array(self.stepper.Lw)
         Z, I = np.zeros((6, 6)), np.eye(6)
         Z8 = np.zeros((8, 6))
@@ -168,11 +168,12 @@ class AvisPlant(Fmi2Slave):
         self.payload_done = False        # the model above is the one before the change
         return None
 
-    def _switch_payload(self, qb):
+    def _switch_payload(self):
         """Payload change: the pose and rate stay continuous, the model changes."""
-        q, dq = self.stepper.outputs(qb)
+        q, dq = self.stepper.outputs()
+        qb_end = self.stepper.qb_end
         self.stepper = _disc.PlantStepper(self.model_after)
-        self.stepper.reset(q0=q, dq0=dq, qb0=qb)
+        self.stepper.reset(q0=q, dq0=dq, qb0=qb_end)
         R, Lw = np.array(self.model_after.R), np.array(self.stepper.Lw)
         Z, I, Z8 = np.zeros((6, 6)), np.eye(6), np.zeros((8, 6))
         self.Cout = np.block([[I, Z, Z], [Z, I, Lw], [R, Z8, Z8], [Z8, R, R @ Lw]])
@@ -182,7 +183,7 @@ class AvisPlant(Fmi2Slave):
         r = self.real
         zq = self._zq
         zq[:12] = self.stepper.z
-        zq[12:] = r[self.sl_qb]
+        zq[12:] = self.stepper.qb_end
         out = self.Cout @ zq
         if self.noise_on:
             out[12:] += self.noise
@@ -194,7 +195,7 @@ class AvisPlant(Fmi2Slave):
         u = self.real[self.sl_f]                     # [f; q_b; v_b], contiguous
         if self.model_after is not None and not self.payload_done \
                 and t >= self.ptime - 1e-9:
-            self._switch_payload(u[8:14])
+            self._switch_payload()
         if self.flim > 0.0 or self.again_on:
             u = u.copy()
             if self.again_on:
@@ -209,14 +210,16 @@ class AvisPlant(Fmi2Slave):
         return None
 
     def internal_state(self):
-        return {"z": self.stepper.z.copy(), "noise": self.noise.copy(),
+        return {"z": self.stepper.z.copy(), "qb_end": self.stepper.qb_end.copy(),
+                "noise": self.noise.copy(),
                 "rng": self.rng.bit_generator.state, "t": self.t,
                 "payload_done": self.payload_done, "faults": self.faults.state()}
 
     def set_internal_state(self, state):
         if state["payload_done"] and not self.payload_done:
-            self._switch_payload(np.zeros(6))
+            self._switch_payload()
         self.stepper.z = state["z"]
+        self.stepper.qb_end = state["qb_end"]
         self.noise = state["noise"]
         self.rng.bit_generator.state = state["rng"]
         self.t = state["t"]

@@ -91,11 +91,11 @@ def test_requirements_from_toml(fmu_dir, tmp_path):
 
 def test_realtime_pacing_counts_misses(fmu_dir):
     """Wall time follows simulated time; misses and lateness are reported."""
-    m = Master(scenario("paper-steps", fmu_dir, "noninteracting", stop=0.3,
-                        record=["plant.x"]))
+    spec = scenario("paper-steps", fmu_dir, "noninteracting", stop=0.3, record=["plant.x"])
+    m = Master(spec)
     m.run(realtime=True)
     s = m.realtime_stats
-    assert s["steps"] == 301 and s["simulated_s"] == pytest.approx(0.3)
+    assert s["steps"] == round(0.3 / spec.step) + 1 and s["simulated_s"] == pytest.approx(0.3)
     assert s["wall_s"] >= 0.3 - 1e-3                       # never ahead of the clock
     assert 0 <= s["deadline_misses"] <= s["steps"]
     assert s["lateness_max_s"] >= s["lateness_p99_s"] >= 0
@@ -108,11 +108,13 @@ def test_fault_table_shows_how_the_controller_copes(fmu_dir, tmp_path):
     assert labels == ["sensor z1 stuck from 0.5 s", "sensor x1 biased by 10 µm",
                       "sensor y1 dropped out from 0.5 s", "sensor s_z2 noisy (1 µm/s)",
                       "actuator x1 failed", "actuators saturated at 200 N",
-                      "communication delay of 2 steps", "payload +30 % at 3.5 s"]
+                      "communication delay of 2 steps", "communication delay of 8 steps",
+                      "payload +30 % at 3.5 s"]
     bounded = {f[0]: f[1] for f in rep.faults}
     assert bounded["sensor x1 biased by 10 µm"] and bounded["payload +30 % at 3.5 s"]
-    # the 1 ms loop with poles near 800 rad/s does not tolerate two steps of delay
-    delay = [f for f in rep.faults if f[0].startswith("communication")][0]
+    # within the certified delay margin (3 steps at 0.25 ms) the loop copes; beyond, not
+    assert bounded["communication delay of 2 steps"]
+    delay = [f for f in rep.faults if f[0] == "communication delay of 8 steps"][0]
     assert not delay[1] and "outputs are not finite" in delay[5]
     text = (tmp_path / "report.md").read_text()
-    assert "## Fault injection" in text and "| communication delay of 2 steps | NO |" in text
+    assert "## Fault injection" in text and "| communication delay of 8 steps | NO |" in text

@@ -11,6 +11,8 @@ from scipy.linalg import expm
 
 from cosim import AvisModel, AvisParameters, GainSet, load_gains
 from cosim.cli import build_parser, main
+from cosim.design_defaults import EFFORT_CORNER_HZ, EFFORT_WEIGHT
+from cosim.parameters import CONTROLLER_STEP
 
 pytestmark = pytest.mark.integration
 
@@ -62,24 +64,34 @@ def test_independent_recheck_from_json(design_dir):
         np.testing.assert_allclose(np.sort_complex(poles),
                                    np.sort_complex([complex(*x) for x in e["poles"]]),
                                    rtol=1e-8)
-        # gamma: z = [Y; rho diag(K)^-1 U] from d = diag(K) e
-        rho = 0.01
+        # gamma: z = [Y; rho W(s) diag(K)^-1 U], W = s / (s + a), from d = diag(K) e,
+        # with W and the stacking done by python-control
+        rho, a = EFFORT_WEIGHT, 2 * np.pi * EFFORT_CORNER_HZ
         Kd = np.diag(np.diag(m.K))
         Bw = np.vstack([B @ Kd, np.zeros((6, 6))])
-        Cz = np.vstack([np.hstack([C, np.zeros((6, 6))]),
-                        rho * np.linalg.inv(Kd) @ np.hstack([-F, G])])
-        hinf = control.norm(control.ss(Acl, Bw, Cz, 0), p="inf", tol=1e-10)
+        Cy18 = np.hstack([C, np.zeros((6, 6))])
+        effort = control.ss(Acl, Bw, np.linalg.inv(Kd) @ np.hstack([-F, G]), 0)
+        W = control.ss(-a * np.eye(6), np.eye(6), -rho * a * np.eye(6), rho * np.eye(6))
+        pose = control.ss(Acl, Bw, Cy18, 0)
+        split = control.ss([], [], [], np.vstack([np.eye(6), np.eye(6)]))   # same e to both
+        Z = control.series(split, control.append(pose, control.series(effort, W)))
+        hinf = control.norm(Z, p="inf", tol=1e-10)
         assert hinf == pytest.approx(e["hinf"], rel=1e-6)
         if e["gamma_bound"] is not None:
             assert hinf <= e["gamma_bound"] <= 1.01 * hinf
-        # sampled-data stability at 1 ms
-        h = 1e-3
+        # the sampled loop as co-simulated: step h, one step of computation delay,
+        # state [X; v; U_prev]
+        h = e["controller_step"]
+        assert e["controller_delay_steps"] == 1
         S = np.zeros((18, 18))
         S[:12, :12], S[:12, 12:] = A, B
         E = expm(S * h)
-        Md = np.block([[E[:12, :12] - E[:12, 12:] @ F, E[:12, 12:] @ G],
-                       [-h * C, np.eye(6)]])
-        assert np.abs(np.linalg.eigvals(Md)).max() < 1
+        Md = np.block([[E[:12, :12], np.zeros((12, 6)), E[:12, 12:]],
+                       [-h * C, np.eye(6), np.zeros((6, 6))],
+                       [-F, G, np.zeros((6, 6))]])
+        radius = np.abs(np.linalg.eigvals(Md)).max()
+        assert radius < 1
+        assert radius == pytest.approx(e["sampled_spectral_radius"], rel=1e-9)
         # decoupling r -> Y and ground -> Y (with dq_b = s q_b)
         w = 2j * np.pi * np.logspace(-2, 3, 300)
         Bq = np.vstack([np.zeros((6, 6)), Mi @ m.K + Mi @ Kff[:, :6], np.zeros((6, 6))])
@@ -139,7 +151,7 @@ def test_help_explains_every_option(capsys):
             assert opt in text
         if cmd != "figures":
             for opt in ("--alpha", "--omega-max", "--zeta-min", "--effort-weight",
-                        "--solver", "--controller-step"):
+                        "--effort-corner", "--controller-step"):
                 assert opt in text
 
 
@@ -169,33 +181,62 @@ def test_build_fmus_script(design_dir, tmp_path):
 def test_simulate_paper_steps_csv_matches_independent_loop(fmu_dir, tmp_path):
     """Acceptance of the master issue: the CSV's pose columns against a sampled-data loop
     written here with python-control's ZOH discretisation (ideal steps: the ground is
-    constant within a step, and each jump adds the damper impulse M^-1 D Δq_b to dq)."""
+    constant within a step, and each jump adds the damper impulse M^-1 D Δq_b to dq).
+    The plant's outputs are its state before a jump at t_k, and the controller's force
+    over [t_k, t_k+1) is the one it computed from the outputs of t_k-1."""
     out = tmp_path / "r.csv"
-    assert main(["simulate", "paper-steps", "--controller", "noninteracting", "--step", "1e-3",
+    assert main(["simulate", "paper-steps", "--controller", "noninteracting",
                  "--stop", "7", "--out", str(out), "--fmus", str(fmu_dir)]) == 0
     header = out.read_text().splitlines()[0].split(",")
     arr = np.loadtxt(out, delimiter=",", skiprows=1)
     data = {name: arr[:, i] for i, name in enumerate(header)}
     g = load_gains(fmu_dir / "gains.json")["noninteracting"]
     m = AvisModel()
-    h, n = 1e-3, 7000
+    h = CONTROLLER_STEP
+    n, n1 = round(7 / h), round(1 / h)
     Bin = np.hstack([m.B, m.Bg[:, :6]])              # inputs [U; q_b], dq_b = 0 in a step
     sysd = control.c2d(control.ss(m.A, Bin, np.eye(12), 0), h, method="zoh")
     Phi, Gam = sysd.A, sysd.B
     Lw = np.linalg.solve(m.M, m.D)
-    X, v, qb_prev = np.zeros(12), np.zeros(6), np.zeros(6)
+    X, v, qb_prev, U_held = np.zeros(12), np.zeros(6), np.zeros(6), np.zeros(6)
     poses = np.empty((n + 1, 6))
     for k in range(n + 1):
         qb = np.zeros(6)
         for i in range(6):
-            qb[i] = 0.01 if k >= (i + 1) * 1000 else 0.0
+            qb[i] = 0.01 if k >= (i + 1) * n1 else 0.0
+        poses[k] = X[:6]
+        U_next = -g.F @ X + g.G @ v + g.Kff @ np.concatenate([qb, np.zeros(6)])
         X[6:] += Lw @ (qb - qb_prev)
         qb_prev = qb
-        poses[k] = X[:6]
-        U = -g.F @ X + g.G @ v + g.Kff @ np.concatenate([qb, np.zeros(6)])
-        X = Phi @ X + Gam @ np.concatenate([U, qb])
+        X = Phi @ X + Gam @ np.concatenate([U_held, qb])
         v = v + h * (0.0 - poses[k])
+        U_held = U_next
     got = np.column_stack([data[f"plant.{a}"] for a in
                            ("x", "y", "z", "phi_x", "phi_y", "phi_z")])
     np.testing.assert_array_equal(data["time"], np.arange(n + 1) * h)
     np.testing.assert_allclose(got, poses, rtol=0, atol=1e-10 * np.abs(poses).max())
+
+
+def test_simulate_delay_and_divergence(fmu_dir, tmp_path, capsys):
+    """--delay within the certified margin stays bounded; far beyond it the run diverges:
+    exit code 1, a message naming the variable and the time, the rows up to there kept."""
+    margin = load_gains(fmu_dir / "gains.json")["noninteracting"].certificate[
+        "delay_margin_steps"]
+    out = tmp_path / "ok.csv"
+    assert main(["simulate", "paper-steps", "--stop", "2", "--delay", str(margin),
+                 "--algorithm", "jacobi", "--out", str(out), "--fmus", str(fmu_dir)]) == 0
+    bad = tmp_path / "bad.csv"
+    code = main(["simulate", "paper-steps", "--stop", "3", "--delay", "12",
+                 "--out", str(bad), "--fmus", str(fmu_dir)])
+    err = capsys.readouterr().err
+    assert code == 1
+    assert "error: the run diverged: plant." in err and "with --delay 12" in err
+    rows = np.loadtxt(bad, delimiter=",", skiprows=1)
+    assert 1 < len(rows) < round(3 / CONTROLLER_STEP) + 1
+    pose = rows[:, [header_index(bad, f"plant.{a}") for a in ("x", "y", "z")]]
+    assert np.abs(pose[:-1]).max() <= 1.0 < np.abs(rows[-1, 1:]).max()
+    assert main(["simulate", "paper-steps", "--delay", "-1", "--fmus", str(fmu_dir)]) == 2
+
+
+def header_index(path, name):
+    return path.read_text().splitlines()[0].split(",").index(name)

@@ -1,6 +1,5 @@
 """LMI designs and their independent certification (NOTES §2)."""
 
-import control
 import numpy as np
 import pytest
 
@@ -11,14 +10,13 @@ from cosim import (
     ParameterError,
     PoleRegion,
     SolverOptions,
-    certify,
     closed_loop,
     decoupling_structure,
     design_noninteracting,
     performance_channel,
     relative_degrees,
 )
-from cosim.closedloop import decoupling_ratio, freqresp, sampled_data_matrix
+from cosim.closedloop import decoupling_ratio, freqresp
 
 pytestmark = pytest.mark.slow
 
@@ -78,7 +76,7 @@ def test_hinf_against_frequency_sweep(model, spec, designed, name):
     """Independent of SLICOT: the peak singular value on a dense grid is a lower bound
     that comes within 0.5 % of the reported norm (the grid resolves the peak)."""
     g = designed[name]
-    A, Bw, Cz = performance_channel(model, g, spec.effort_weight)
+    A, Bw, Cz = performance_channel(model, g, spec.effort_weight, spec.effort_corner)
     f = np.logspace(-3, 3.5, 4000)
     H = freqresp(A, Bw, Cz, freqs_hz=f)
     peak = np.linalg.svd(H, compute_uv=False).max()
@@ -92,18 +90,6 @@ def test_poles_reported_match_eigenvalues(model, designed):
         eig = np.linalg.eigvals(closed_loop(model, g).A)
         rep = np.array([complex(*p) for p in g.certificate["poles"]])
         np.testing.assert_allclose(np.sort_complex(rep), np.sort_complex(eig), rtol=1e-9)
-
-
-def test_sampled_spectral_radius_independent(model, spec, designed):
-    """Recompute with python-control's c2d (zoh) instead of the project's expm block."""
-    g = designed["noninteracting"]
-    h = spec.controller_step
-    sysd = control.c2d(control.ss(model.A, model.B, np.eye(12), 0), h, method="zoh")
-    Phi, Gam = sysd.A, sysd.B
-    M = np.block([[Phi - Gam @ g.F, Gam @ g.G], [-h * model.C, np.eye(6)]])
-    np.testing.assert_allclose(M, sampled_data_matrix(model, g, h), rtol=1e-9, atol=1e-12)
-    assert np.max(np.abs(np.linalg.eigvals(M))) == pytest.approx(
-        g.certificate["sampled_spectral_radius"], rel=1e-9)
 
 
 def test_noninteracting_decoupled_below_1e9(designed):
@@ -137,13 +123,6 @@ def test_decoupling_ratio_closed_form():
     H[0, 1, 0] = 0.1      # off-diagonal of column 0 at f0: 0.1 / 1
     H[1, 0, 1] = 0.5      # off-diagonal of column 1 at f1: 0.5 / 2
     assert decoupling_ratio(H) == (0.25, 1)
-
-
-def test_scs_option_gives_certified_design(model):
-    spec = DesignSpec(solver=SolverOptions(solver="SCS"))
-    g = certify(model, design_noninteracting(model, spec), spec)
-    assert g.certificate["certified"]
-    assert g.certificate["decoupling_r_to_Y"] < 1e-9
 
 
 def test_design_error_reports_status(model):

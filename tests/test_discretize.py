@@ -27,15 +27,16 @@ def test_step_sequence_matches_independent_ode(model):
         qb = qb_prev_end + (rng.normal(size=6) * 1e-3 if k in (2, 5) else 0.0)  # jumps
         vb = rng.normal(size=6) * 1e-2
         f = rng.normal(size=8) * 50.0
-        dq = dq + Minv_D @ (qb - qb_prev_end)            # impulse of the jump
-        q_out, dq_out = stepper.outputs(qb)
+        # the outputs come from the state: the rate before the jump (no feedthrough)
+        q_out, dq_out = stepper.outputs()
         np.testing.assert_allclose(q_out, q, rtol=0, atol=1e-10 * max(scale, 1e-6))
         np.testing.assert_allclose(dq_out, dq, rtol=0, atol=1e-10 * max(np.abs(dq).max(), 1e-6))
+        dq = dq + Minv_D @ (qb - qb_prev_end)            # impulse of the jump
         q, dq = ode_step(model, q, dq, qb, vb, f, h)
         stepper.step(h, f, qb, vb)
         qb_prev_end = qb + vb * h
         scale = max(scale, np.abs(q).max())
-    q_out, dq_out = stepper.outputs(qb_prev_end)
+    q_out, dq_out = stepper.outputs()
     np.testing.assert_allclose(q_out, q, rtol=0, atol=1e-10 * scale)
     np.testing.assert_allclose(dq_out, dq, rtol=0, atol=1e-10 * np.abs(dq).max())
 
@@ -59,7 +60,7 @@ def test_vertical_axis_closed_form(model):
         stepper.step(h, zero8, zero6, zero6)
     t = n * h
     z = 1e-3 * np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta * wn / wd * np.sin(wd * t))
-    assert stepper.outputs(zero6)[0][2] == pytest.approx(z, rel=1e-11)
+    assert stepper.outputs()[0][2] == pytest.approx(z, rel=1e-11)
 
 
 def test_cache_tolerates_jitter(model):

@@ -7,7 +7,7 @@ import pytest
 from cosim import AvisModel, AvisParameters, PlantStepper
 from cosim.fmi import FmuInstance
 from cosim.master import simulate
-from cosim.parameters import SENSORS_D
+from cosim.parameters import CONTROLLER_STEP, SENSORS_D
 from cosim.scenarios import scenario
 from cosim.system import InstanceSpec, SystemSpec
 
@@ -73,7 +73,8 @@ def test_communication_delay(fmu_dir):
                                         {"rise_time": 0.02}),
                            InstanceSpec("controller",
                                         str(fmu_dir / "NoninteractingController.fmu"))],
-                          step=H, stop=1.2, record=["controller.f_x1", "controller.f_z1"],
+                          step=CONTROLLER_STEP, stop=1.2,
+                          record=["controller.f_x1", "controller.f_z1"],
                           delays={"controller": delay} if delay else {})
         r = simulate(spec)
         return np.column_stack([r["controller.f_x1"], r["controller.f_z1"]])
@@ -100,20 +101,20 @@ def test_payload_change_during_run(fmu_dir):
     before = PlantStepper(AvisModel())
     for _ in range(k_on):
         before.step(H, f, zero, zero)
-    q, dq = before.outputs(zero)
+    q, dq = before.outputs()
     np.testing.assert_allclose(out[k_on, :6], q, rtol=1e-13, atol=1e-20)
     after = PlantStepper(AvisModel(AvisParameters(m=288.0 + dm)))
     after.reset(q0=q, dq0=dq)
     ref = []
     for _ in range(k_on, 600):
-        ref.append(after.outputs(zero)[0])
+        ref.append(after.outputs()[0])
         after.step(H, f, zero, zero)
     ref = np.array(ref)
     np.testing.assert_allclose(out[k_on:, :6], ref, rtol=0, atol=1e-12 * np.abs(ref).max())
     # and it is not the plant without the payload (both at point 599)
     for _ in range(k_on, 599):
         before.step(H, f, zero, zero)
-    assert abs(before.outputs(zero)[0][2] - out[-1, 2]) > 1e-4
+    assert abs(before.outputs()[0][2] - out[-1, 2]) > 1e-4
 
 
 def test_bad_fault_mode_refused(fmu_dir):

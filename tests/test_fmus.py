@@ -14,7 +14,7 @@ from cosim import PlantStepper
 from cosim.control_law import SampledController
 from cosim.fmi import FmuInstance
 from cosim.ground import GROUND_NAMES, VCFloor
-from cosim.parameters import ACTUATORS, AXES, SENSORS_D, SENSORS_S
+from cosim.parameters import ACTUATORS, AXES, CONTROLLER_STEP, SENSORS_D, SENSORS_S
 
 from .reference import ode_step, quad_step, rewrite_fmu
 
@@ -68,22 +68,6 @@ def test_interface_contract_names(fmu_dir):
         assert names(ctrl, "input") == set(SENSORS_D + SENSORS_S) | set(GROUND_NAMES) | set(REFS)
 
 
-def test_declared_dependencies(fmu_dir):
-    root = _md(fmu_dir / "AvisPlant.fmu")
-    svs = list(root.find("ModelVariables"))
-    by_index = {i + 1: sv.get("name") for i, sv in enumerate(svs)}
-    deps = {by_index[int(u.get("index"))]: {by_index[int(d)] for d in u.get("dependencies").split()}
-            for u in root.find("ModelStructure/Outputs")}
-    assert deps["x"] == set() and deps["d_z4"] == set()       # no feedthrough of position
-    assert deps["v_x"] == set(GROUND) and deps["s_x1"] == set(GROUND)  # damper impulse
-    root = _md(fmu_dir / "NoninteractingController.fmu")
-    svs = list(root.find("ModelVariables"))
-    by_index = {i + 1: sv.get("name") for i, sv in enumerate(svs)}
-    u = root.find("ModelStructure/Outputs")[0]
-    got = {by_index[int(d)] for d in u.get("dependencies").split()}
-    assert got == set(SENSORS_D + SENSORS_S) | set(GROUND_NAMES)   # r only through v
-
-
 @pytest.mark.parametrize("name, gain_set, ff", [("NoninteractingController", "noninteracting",
                                                  "true"),
                                                 ("ItsController", "its", "false")])
@@ -124,14 +108,15 @@ def test_plant_matches_reference_for_any_step_sequence(fmu_dir, model):
             f = rng.normal(size=8) * 50.0
             p.fmu.setReal(vr_in, np.concatenate([f, qb, vb]).tolist())
             out = np.array(p.fmu.getReal(vr_out))
-            qr, dqr = ref.outputs(qb)
+            qr, dqr = ref.outputs()
             np.testing.assert_allclose(out[:6], qr, rtol=1e-13, atol=1e-18)
             np.testing.assert_allclose(out[6:12], dqr, rtol=1e-13, atol=1e-18)
             np.testing.assert_allclose(out[12:20], model.R @ qr, rtol=1e-13, atol=1e-18)
             np.testing.assert_allclose(out[20:], model.R @ dqr, rtol=1e-13, atol=1e-18)
-            dq = dq + Lw @ (qb - qb_end)
+            # no feedthrough: the rate is the one before this point's ground jump
             scale = max(np.abs(dq).max(), 1e-9)
             np.testing.assert_allclose(out[6:12], dq, rtol=0, atol=1e-10 * scale)
+            dq = dq + Lw @ (qb - qb_end)
             p.fmu.doStep(t, h)
             ref.step(h, f, qb, vb)
             q, dq = ode_step(model, q, dq, qb, vb, f, h)
@@ -141,12 +126,29 @@ def test_plant_matches_reference_for_any_step_sequence(fmu_dir, model):
         np.testing.assert_allclose(out, q, rtol=0, atol=1e-10 * np.abs(q).max())
 
 
-def test_velocity_feedthrough_of_ground_step(fmu_dir, model):
+def test_ground_step_acts_through_the_state(fmu_dir, model):
+    """No feedthrough: a ground step changes no output until the step that follows it;
+    then the damper impulse M^-1 D Δq_b is in the rate (plus what one step adds)."""
+    h = CONTROLLER_STEP
     with _open(fmu_dir, "AvisPlant") as p:
-        p.set("x_b", 0.01)                      # no doStep: the rate reflects the jump
+        before = np.array(p.get(RATE + list(SENSORS_S)))
+        p.set("x_b", 0.01)
+        np.testing.assert_array_equal(np.array(p.get(RATE + list(SENSORS_S))), before)
+        p.fmu.doStep(0.0, h)
         got = np.array(p.get(RATE))
-        np.testing.assert_allclose(got, np.linalg.solve(model.M, model.D)[:, 0] * 0.01,
-                                   rtol=1e-14)
+    ref = PlantStepper(model)
+    ref.step(h, np.zeros(8), [0.01, 0, 0, 0, 0, 0], np.zeros(6))
+    np.testing.assert_allclose(got, ref.outputs()[1], rtol=1e-13, atol=1e-18)
+    impulse = np.linalg.solve(model.M, model.D)[:, 0] * 0.01
+    np.testing.assert_allclose(got, impulse, rtol=0, atol=0.05 * np.abs(impulse).max())
+
+
+@pytest.mark.parametrize("name", ["AvisPlant", "NoninteractingController", "ItsController",
+                                  "GroundVibration"])
+def test_no_output_depends_on_an_input(fmu_dir, name):
+    root = ET.fromstring(zipfile.ZipFile(fmu_dir / f"{name}.fmu").read("modelDescription.xml"))
+    unknowns = root.find("ModelStructure/Outputs").findall("Unknown")
+    assert unknowns and all(u.get("dependencies") == "" for u in unknowns)
 
 
 def test_controller_law(fmu_dir, model, designed):
@@ -156,33 +158,40 @@ def test_controller_law(fmu_dir, model, designed):
     with _open(fmu_dir, "NoninteractingController") as c:
         vr_in = c.vr(list(SENSORS_D + SENSORS_S) + list(GROUND_NAMES) + REFS)
         vr_f = c.vr(list(ACTUATORS))
-        t = 0.0
-        for _ in range(4):
+        h = CONTROLLER_STEP
+        expected = np.zeros(8)                  # nothing computed before the first step
+        for k in range(5):
             d, s = rng.normal(size=8) * 1e-4, rng.normal(size=8) * 1e-3
             qb, vb = rng.normal(size=6) * 1e-4, rng.normal(size=6) * 1e-3
             r = rng.normal(size=6) * 1e-3
             c.fmu.setReal(vr_in, np.concatenate([d, s, qb, vb, r]).tolist())
+            # one step of delay: the output is the command from the previous inputs
             f = np.array(c.fmu.getReal(vr_f))
+            np.testing.assert_allclose(f, expected, rtol=1e-12,
+                                       atol=1e-12 * max(np.abs(f).max(), 1e-300))
             # the law written out: f = Ba+ (-F [R+ d; R+ s] + G v + Kff [q_b; v_b])
             Y, V = model.R_pinv @ d, model.R_pinv @ s
             U = -g.F @ np.concatenate([Y, V]) + g.G @ law.v + g.Kff @ np.concatenate([qb, vb])
-            np.testing.assert_allclose(f, model.Ba_pinv @ U, rtol=1e-12,
-                                       atol=1e-12 * np.abs(f).max())
-            c.fmu.doStep(t, 1e-3)
-            law.v = law.v + 1e-3 * (r - Y)
-            t += 1e-3
+            expected = model.Ba_pinv @ U
+            c.fmu.doStep(k * h, h)
+            law.v = law.v + h * (r - Y)
+        assert np.abs(expected).max() > 0
+        np.testing.assert_allclose(np.array(c.fmu.getReal(vr_f)), expected, rtol=1e-12,
+                                   atol=1e-12 * np.abs(expected).max())
 
 
 def test_controller_saturation_and_anti_windup(fmu_dir):
     with _open(fmu_dir, "ItsController", force_limit=5.0) as c:
         c.set("r_x", 1.0)                       # a huge reference error
+        h = CONTROLLER_STEP
         for k in range(3):
             f = np.array(c.get(list(ACTUATORS)))
             assert np.abs(f).max() <= 5.0
-            c.fmu.doStep(k * 1e-3, 1e-3)
+            c.fmu.doStep(k * h, h)
         # the integrator moved once (at t=0, unsaturated), then held
         f_held = np.array(c.get(list(ACTUATORS)))
-        c.fmu.doStep(3e-3, 1e-3)
+        assert np.abs(f_held).max() == 5.0
+        c.fmu.doStep(3 * h, h)
         np.testing.assert_array_equal(np.array(c.get(list(ACTUATORS))), f_held)
 
 
@@ -313,7 +322,7 @@ def _loop_step(src, plant, ctrl, t, h, vrs):
 
 def test_rollback_with_fmu_state(fmu_dir):
     """Save all three at t1, run to t2, restore, rerun: identical outputs (bit for bit)."""
-    h = 1e-3
+    h = CONTROLLER_STEP
     with _open(fmu_dir, "GroundVibration", "src", rise_time=0.02) as src, \
             _open(fmu_dir, "AvisPlant", "plant", sensor_noise_d=1e-7, noise_seed=4) as plant, \
             _open(fmu_dir, "NoninteractingController", "ctrl") as ctrl:
@@ -323,7 +332,7 @@ def test_rollback_with_fmu_state(fmu_dir):
                "plant_in": plant.vr(list(ACTUATORS) + list(GROUND_NAMES)),
                "plant_pose": plant.vr(POSE)}
         k = 0
-        while k < 995:
+        while k < round(0.995 / h):
             _loop_step(src, plant, ctrl, k * h, h, vrs)
             k += 1
         states = [i.fmu.getFMUstate() for i in (src, plant, ctrl)]
@@ -363,6 +372,8 @@ def test_two_controllers_each_with_own_gains(fmu_dir, designed):
             np.testing.assert_array_equal(F.reshape(6, 12), designed[name].F)
         ni.set("d_x1", 1e-3)
         its.set("d_x1", 1e-3)
+        for inst in (ni, its):
+            inst.fmu.doStep(0.0, CONTROLLER_STEP)
         assert ni.get(["f_x1"]) != its.get(["f_x1"])
 
 
@@ -399,10 +410,11 @@ def test_plant_matches_variation_of_constants_to_round_off(fmu_dir, model):
             qb = qb_end + (rng.normal(size=6) * 1e-3 if k % 4 == 1 else 0.0)
             vb = rng.normal(size=6) * 1e-3 if k % 2 else np.zeros(6)
             f = rng.normal(size=8) * 20.0
-            x[6:] += Lw @ (qb - qb_end)
             p.fmu.setReal(vr_in, np.concatenate([f, qb, vb]).tolist())
+            # outputs from the state: before this point's ground jump
             np.testing.assert_allclose(p.fmu.getReal(vr_out), x, rtol=1e-12,
-                                       atol=1e-12 * np.abs(x).max())
+                                       atol=1e-12 * max(np.abs(x).max(), 1e-300))
+            x[6:] += Lw @ (qb - qb_end)
             p.fmu.doStep(k * 1e-3, h)
             x = quad_step(model, x, qb, vb, f, h)
             qb_end = qb + vb * h
@@ -423,7 +435,7 @@ def test_step_size_jitter_is_harmless(fmu_dir):
 
 @pytest.mark.parametrize("name", ["GroundVibration", "NoninteractingController"])
 def test_other_fmus_instances_independent(fmu_dir, name):
-    h = 1e-3
+    h = CONTROLLER_STEP
     with _open(fmu_dir, name, "a", mode="sine", **{"amplitude[1]": 1e-3}) if name == \
             "GroundVibration" else _open(fmu_dir, name, "a") as a, \
             _open(fmu_dir, name, "b") as b:
@@ -463,7 +475,7 @@ def test_runs_in_libcosim(fmu_dir, model):
     f[4], f[1] = 100.0, -30.0
     for _ in range(100):
         ref.step(1e-3, f, np.zeros(6), np.zeros(6))
-    np.testing.assert_allclose(got, ref.outputs(np.zeros(6))[0], rtol=1e-12, atol=1e-18)
+    np.testing.assert_allclose(got, ref.outputs()[0], rtol=1e-12, atol=1e-18)
 
 
 def test_process_exits_cleanly_after_errors(fmu_dir):
@@ -485,7 +497,7 @@ for name in ("AvisPlant", "NoninteractingController"):
     except Exception:
         pass
     try:
-        inst.fmu.doStep(0.0, 1e-3)
+        inst.fmu.doStep(0.0, 2.5e-4)
     except Exception:
         pass
     inst.close()
@@ -570,3 +582,25 @@ def test_fmu_state_before_initialisation(fmu_dir):
         inst.fmu.doStep(0.0, 1e-3)
     finally:
         inst.close()
+
+
+def test_controller_refuses_a_step_above_max_step(fmu_dir, designed):
+    """max_step is baked from the certificate; a larger doStep is fmi2Error with a message.
+
+    fmpy's default step (0.02 s) would otherwise give a diverging loop without an error.
+    """
+    hmax = designed["noninteracting"].certificate["max_step"]
+    inst = FmuInstance(fmu_dir / "NoninteractingController.fmu", "fast").initialize()
+    try:
+        assert inst.get(["max_step"])[0] == hmax
+        inst.fmu.doStep(0.0, 0.999 * hmax)                 # inside: fine
+        with pytest.raises(FMICallException) as exc:
+            inst.fmu.doStep(0.999 * hmax, 0.02)
+        assert exc.value.status == 3
+        assert re.search(r"communicationStepSize = 0\.02 s at t = [0-9.e-]+ s exceeds "
+                         r"max_step = 0\.000\d+ s, the largest step at which the loop",
+                         " ".join(inst.messages(3)))
+    finally:
+        inst.close()
+    with _open(fmu_dir, "NoninteractingController", "unlimited", max_step=0.0) as c:
+        c.fmu.doStep(0.0, 0.02)                            # 0: no limit, at the user's risk

@@ -1,4 +1,4 @@
-"""The co-simulation master against monolithic references (NOTES §3)."""
+"""The co-simulation master against monolithic references."""
 
 import numpy as np
 import pytest
@@ -8,8 +8,11 @@ from cosim import closed_loop
 from cosim.ground import Steps
 from cosim.master import Master, MasterError, simulate
 from cosim.monolithic import sampled_loop
+from cosim.parameters import CONTROLLER_STEP
 from cosim.scenarios import scenario
 from cosim.system import InputEvent, SystemSpec
+
+from .reference import rewrite_fmu
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 POSE = ["x", "y", "z", "phi_x", "phi_y", "phi_z"]
@@ -19,17 +22,53 @@ def _pose(res, inst="plant"):
     return np.column_stack([res[f"{inst}.{n}"] for n in POSE])
 
 
+H = CONTROLLER_STEP
+N7 = round(7.0 / H)          # the 7 s of Fig. 4
+
+
 @pytest.mark.parametrize("controller", ["noninteracting", "its", "paper-its", "none"])
 def test_paper_steps_equal_monolithic(fmu_dir, designed, model, controller):
     """Same matrices, same timing: equal to round-off (1e-12 of the peak), grid exact."""
-    spec = scenario("paper-steps", fmu_dir, controller, step=1e-3, stop=7.0)
+    spec = scenario("paper-steps", fmu_dir, controller, stop=7.0)
+    assert spec.step == H
     res = simulate(spec)
-    t_ref = 0.0 + np.arange(7001) * 1e-3
-    np.testing.assert_array_equal(res.time, t_ref)
+    np.testing.assert_array_equal(res.time, 0.0 + np.arange(N7 + 1) * H)
     g = None if controller == "none" else designed[controller]
-    _, pose, _, _ = sampled_loop(model, g, Steps(), 1e-3, 7000)
+    _, pose, _, _ = sampled_loop(model, g, Steps(), H, N7)
     P = _pose(res)
     np.testing.assert_allclose(P, pose, rtol=0, atol=1e-12 * np.abs(pose).max())
+
+
+@pytest.fixture(scope="module")
+def fig4_gauss_seidel(fmu_dir):
+    return simulate(scenario("paper-steps", fmu_dir, "noninteracting", stop=7.0))
+
+
+def test_jacobi_equals_gauss_seidel_and_settles(fmu_dir, fig4_gauss_seidel):
+    """No output depends on an input, so the call order cannot matter: the whole 7 s of
+    Fig. 4 is bit-identical in Jacobi, and the loop has settled at the end."""
+    spec = scenario("paper-steps", fmu_dir, "noninteracting", stop=7.0)
+    spec.algorithm = "jacobi"
+    jac = simulate(spec)
+    np.testing.assert_array_equal(jac.data, fig4_gauss_seidel.data)
+    P = _pose(jac)
+    # settled: the last 0.5 s move less than 1 % of the largest excursion
+    tail = P[jac.time >= 6.5]
+    assert np.abs(tail - tail[-1]).max() < 0.01 * np.abs(P).max()
+    assert np.abs(P[-1]).max() < 1e-3 * 0.01
+
+
+def test_jacobi_with_a_step_of_delay_is_stable_and_equals_the_reference(
+        fmu_dir, designed, model):
+    """One more step of communication delay, as on hardware: stable, and the numpy loop
+    with the same delay agrees to round-off over the 7 s."""
+    spec = scenario("paper-steps", fmu_dir, "noninteracting", stop=7.0)
+    spec.algorithm = "jacobi"
+    spec.delays = {"controller": 1}
+    P = _pose(simulate(spec))
+    _, pose, _, _ = sampled_loop(model, designed["noninteracting"], Steps(), H, N7, delay=1)
+    np.testing.assert_allclose(P, pose, rtol=0, atol=1e-12 * np.abs(pose).max())
+    assert np.abs(P[-1]).max() < 1e-3 * 0.01
 
 
 def _continuous(model, g, rise, stop, t_eval):
@@ -71,14 +110,20 @@ def test_converges_first_order_to_continuous_loop(fmu_dir, designed, model):
 
 @pytest.mark.parametrize("freq", [2.0, 10.0, 50.0])
 def test_sine_amplitude_matches_transmissibility(fmu_dir, designed, model, freq):
-    """h = 1e-4: steady-state amplitude of z within 1 % of |T_zz(j 2 pi f)|."""
+    """Steady-state amplitude of z within 1 % of the continuous |T_zz(j 2 pi f)|.
+
+    The sampled loop lags the continuous one by about 1.5 steps (hold and the
+    controller's delay), an error of order 2 pi f h: h = 1e-4 s below 20 Hz, and
+    f h = 1.25e-3 above.
+    """
     from cosim.analysis import transmissibility
     amp = 1e-4
+    h = min(1e-4, 1.25e-3 / freq)
     period = 1.0 / freq
     n_per = max(1, int(round(0.2 / period)))
     stop = 1.0 + n_per * period
-    stop = round(stop / 1e-4) * 1e-4
-    res = simulate(scenario("sine", fmu_dir, "noninteracting", step=1e-4, stop=stop,
+    stop = round(stop / h) * h
+    res = simulate(scenario("sine", fmu_dir, "noninteracting", step=h, stop=stop,
                             freq=freq, amplitude=amp, axis="z", record=["plant.z"]))
     t, z = res.time, res["plant.z"]
     sel = t >= stop - n_per * period - 1e-12
@@ -98,64 +143,82 @@ def _cross_ratio(fmu_dir, controller, h, rise):
 
 def test_cross_axis_noninteracting_below_its(fmu_dir):
     for rise in (0.0, 0.02):
-        assert _cross_ratio(fmu_dir, "noninteracting", 1e-3, rise) < \
-            _cross_ratio(fmu_dir, "its", 1e-3, rise)
+        assert _cross_ratio(fmu_dir, "noninteracting", H, rise) < \
+            _cross_ratio(fmu_dir, "its", H, rise)
 
 
 def test_cross_axis_residue_shrinks_with_step(fmu_dir):
     """With a 20 ms rise the feedforward's residue is a sampling effect: proportional to h."""
-    r = [_cross_ratio(fmu_dir, "noninteracting", h, 0.02) for h in (1e-3, 5e-4, 2.5e-4)]
+    r = [_cross_ratio(fmu_dir, "noninteracting", h, 0.02) for h in (5e-4, 2.5e-4, 1.25e-4)]
     q = np.array(r[:-1]) / np.array(r[1:])
     assert np.all((q > 1.6) & (q < 2.5)), r
     # with ideal steps the damper impulse moves the tilt under any sampled controller
-    assert _cross_ratio(fmu_dir, "noninteracting", 1e-3, 0.0) > 10 * r[0]
+    assert _cross_ratio(fmu_dir, "noninteracting", 5e-4, 0.0) > 10 * r[0]
 
 
 def test_failure_names_where_and_keeps_results(fmu_dir):
-    spec = scenario("paper-steps", fmu_dir, "noninteracting", step=1e-3, stop=1.0)
+    spec = scenario("paper-steps", fmu_dir, "noninteracting", step=1e-3 / 2, stop=1.0)
     spec.events.append(InputEvent(0.5, "controller.r_x", float("nan")))
     with pytest.raises(MasterError) as exc:
         simulate(spec)
     e = exc.value
     assert e.instance == "controller" and e.function == "fmi2SetReal" and e.status == 3
-    assert e.step == 500 and e.time == 0.5
+    assert e.step == 1000 and e.time == 0.5
     assert "r_x = nan is not finite" in str(e)
-    assert len(e.result.data) == 500 and e.result.time[-1] == 0.499
+    assert len(e.result.data) == 1000 and e.result.time[-1] == 999 * 5e-4
 
 
-def test_algebraic_loop_refused(fmu_dir):
-    spec = scenario("paper-steps", fmu_dir, "noninteracting")
-    spec.connections["plant.x_b"] = "controller.f_x1"
+def _with_feedthrough(*inputs):
+    """Edit for a modelDescription: every output declared to depend on ``inputs``, as a
+    foreign FMU with direct feedthrough would declare it."""
+    def edit(xml: bytes) -> bytes:
+        import xml.etree.ElementTree as ET
+        root = ET.fromstring(xml)
+        index = {sv.get("name"): i + 1 for i, sv in enumerate(root.find("ModelVariables"))}
+        for u in root.find("ModelStructure/Outputs"):
+            u.set("dependencies", " ".join(str(index[f]) for f in inputs))
+        return ET.tostring(root)
+    return edit
+
+
+def _fmus_with_feedthrough(fmu_dir, out, **edits):
+    for name in ("GroundVibration", "AvisPlant", "NoninteractingController"):
+        if name in edits:
+            rewrite_fmu(fmu_dir / f"{name}.fmu", out / f"{name}.fmu", "modelDescription.xml",
+                        _with_feedthrough(*edits[name]))
+        else:
+            (out / f"{name}.fmu").write_bytes((fmu_dir / f"{name}.fmu").read_bytes())
+    return out
+
+
+def test_algebraic_loop_refused(fmu_dir, tmp_path):
+    """Our FMUs have no feedthrough; a plant and a controller that both declared some
+    would close an algebraic loop."""
+    d = _fmus_with_feedthrough(fmu_dir, tmp_path, AvisPlant=("f_x1",),
+                               NoninteractingController=("d_x1",))
     with pytest.raises(MasterError, match=r"algebraic loop through instances \['plant', "
                                           r"'controller'\]"):
-        Master(spec)
+        Master(scenario("paper-steps", d, "noninteracting"))
 
 
-def test_order_from_dependencies(fmu_dir):
+def test_order_from_dependencies(fmu_dir, tmp_path):
+    """Gauss-Seidel reads a feedthrough FMU's outputs after its sources, whatever the
+    listing; with no feedthrough (our FMUs) any order computes the same."""
+    d = _fmus_with_feedthrough(fmu_dir, tmp_path, AvisPlant=("x_b",))
+    spec = scenario("paper-steps", d, "noninteracting")
+    spec.instances.reverse()
+    order = Master(spec).order
+    assert order.index("ground") < order.index("plant")
     spec = scenario("paper-steps", fmu_dir, "noninteracting")
-    spec.instances.reverse()                        # the order must not depend on the listing
-    assert Master(spec).order == ["ground", "plant", "controller"]
-
-
-def test_jacobi_adds_one_step_delay(fmu_dir):
-    """Jacobi reads every output before setting any input: the controller acts on the
-    sensors of t_{k-1}. The extra delay vanishes as h -> 0, at first order."""
-    diffs = []
-    for h in (2e-4, 1e-4):
-        spec = scenario("paper-steps", fmu_dir, "noninteracting", step=h, stop=1.2,
-                        rise_time=0.02, record=["plant.x"])
-        gs = simulate(spec)["plant.x"]
-        spec.algorithm = "jacobi"
-        jac = simulate(spec)["plant.x"]
-        diffs.append(np.abs(jac - gs).max() / np.abs(gs).max())
-    assert 0 < diffs[1] < diffs[0]
-    assert 1.6 < diffs[0] / diffs[1] < 2.5, diffs
+    spec.instances.reverse()
+    assert Master(spec).order == ["controller", "plant", "ground"]
 
 
 def test_ambiguous_and_bad_connections(fmu_dir):
     two = SystemSpec([{"name": "g1", "fmu": str(fmu_dir / "GroundVibration.fmu")},
                       {"name": "g2", "fmu": str(fmu_dir / "GroundVibration.fmu")},
-                      {"name": "plant", "fmu": str(fmu_dir / "AvisPlant.fmu")}], stop=0.01)
+                      {"name": "plant", "fmu": str(fmu_dir / "AvisPlant.fmu")}], stop=0.01,
+                     step=1e-3)
     with pytest.raises(MasterError, match=r"input 'plant.x_b' matches outputs of \['g1', 'g2'\]"):
         Master(two)
     two.connections = {f"plant.{n}": f"g1.{n}" for n in
@@ -168,12 +231,12 @@ def test_ambiguous_and_bad_connections(fmu_dir):
 
 
 def test_record_subset_interval_and_csv(fmu_dir, tmp_path):
-    spec = scenario("paper-steps", fmu_dir, "its", step=1e-3, stop=1.5,
+    spec = scenario("paper-steps", fmu_dir, "its", step=5e-4, stop=1.5,
                     record=["plant.x", "controller.f_x1"], output_interval=0.01)
     res = simulate(spec)
     assert res.columns == ["time", "plant.x", "controller.f_x1"]
-    # recorded every 10th point of the integer grid t_k = 0 + k*h
-    np.testing.assert_array_equal(res.time, 0.0 + np.arange(0, 1501, 10) * 1e-3)
+    # recorded every 20th point of the integer grid t_k = 0 + k*h
+    np.testing.assert_array_equal(res.time, 0.0 + np.arange(0, 3001, 20) * 5e-4)
     path = res.to_csv(tmp_path / "r.csv")
     back = np.loadtxt(path, delimiter=",", skiprows=1)
     np.testing.assert_array_equal(back[:, 1], res["plant.x"])     # %.17g round-trips

@@ -1,25 +1,23 @@
-"""SSP export, run by two third-party masters: fmpy.ssp and libcosim (libcosimpy)."""
+"""SSP export, run by two third-party masters, fmpy.ssp and libcosim (libcosimpy), over
+the whole 7 s of Fig. 4: a slow instability would hide in a short run."""
 
 import numpy as np
 import pytest
 
 from cosim.master import simulate
 from cosim.scenarios import scenario
-from cosim.ssp import export_ssp, fmpy_parameter_set
+from cosim.ssp import NS, export_ssp, fmpy_parameter_set
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 
 @pytest.fixture(scope="module")
 def system(fmu_dir, tmp_path_factory):
-    spec = scenario("paper-steps", fmu_dir, "noninteracting", step=1e-3, stop=2.0,
-                    rise_time=0.02)
+    spec = scenario("paper-steps", fmu_dir, "noninteracting", stop=7.0,
+                    record=["plant.x", "plant.phi_y", "plant.z", "controller.f_x1"])
     ssp = export_ssp(spec, tmp_path_factory.mktemp("ssp") / "avis.ssp")
-    spec.algorithm = "jacobi"
-    jac = simulate(spec)
-    spec.algorithm = "gauss-seidel"
     gs = simulate(spec)
-    return spec, ssp, jac, gs
+    return spec, ssp, gs
 
 
 def test_ssd_validates_against_the_ssp_schema(system):
@@ -28,42 +26,54 @@ def test_ssd_validates_against_the_ssp_schema(system):
     assert {c.name for c in find_components(ssd.system)} == {"ground", "plant", "controller"}
 
 
-def test_fmpy_simulate_ssp_equals_our_jacobi(system):
-    """fmpy's master sets inputs, steps, then reads outputs: our Jacobi algorithm. Its row
-    k holds the outputs at t_{k+1} (read after the step) under the label t_k: identical
-    to round-off after that shift. Gauss-Seidel differs by the one-step delay."""
+def test_ssd_carries_the_step(system):
+    import xml.etree.ElementTree as ET
+    import zipfile
+    spec, ssp, _ = system
+    root = ET.fromstring(zipfile.ZipFile(ssp).read("SystemStructure.ssd"))
+    fs = root.find("ssd:DefaultExperiment/ssd:Annotations/ssc:Annotation/osp:Algorithm/"
+                   "osp:FixedStepAlgorithm", NS)
+    assert float(fs.get("baseStepSize")) == spec.step
+
+
+def test_fmpy_simulate_ssp_equals_our_master(system):
+    """fmpy's master sets inputs, steps, then reads outputs (Jacobi). No output depends
+    on an input, so it computes our trajectory; its row k holds the outputs at t_{k+1}
+    (read after the step) under the label t_k: identical to round-off after that shift."""
     from fmpy.ssp.simulation import simulate_ssp
-    spec, ssp, jac, gs = system
+    spec, ssp, gs = system
     r = simulate_ssp(str(ssp), stop_time=spec.stop, step_size=spec.step,
                      parameter_set=fmpy_parameter_set(ssp))
     n = spec.n_steps
-    for var in ("plant.x", "plant.phi_y", "controller.f_x1"):
-        ref = jac[var][1:n + 1]
+    for var in ("plant.x", "plant.phi_y", "plant.z", "controller.f_x1"):
+        ref = gs[var][1:n + 1]
         np.testing.assert_allclose(r[var][:n], ref, rtol=0, atol=1e-12 * np.abs(ref).max())
-    d = np.abs(r["plant.x"][:n] - gs["plant.x"][1:n + 1]).max()
-    assert d > 1e-3 * np.abs(gs["plant.x"]).max()
+    assert np.abs(gs["plant.z"][-1]) < 1e-5               # settled at 7 s
 
 
-def test_libcosim_runs_the_ssp_as_our_jacobi(system):
-    """libcosim's fixed-step algorithm is Jacobi too: identical to round-off, no shift."""
+def test_libcosim_runs_the_ssp_as_our_master(system):
+    """libcosim's fixed-step algorithm (Jacobi) takes the step from the SSD's annotation:
+    identical to our master to round-off over the 7 s, no shift."""
     from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimObserver import CosimObserver
 
-    spec, ssp, jac, _ = system
+    spec, ssp, gs = system
     log_output_level(CosimLogLevel.ERROR)
-    ex = CosimExecution.from_ssp_file(str(ssp), step_size=int(round(spec.step * 1e9)))
+    ex = CosimExecution.from_ssp_file(str(ssp))          # no step given: from the SSD
     idx = {(i.name.decode() if isinstance(i.name, bytes) else i.name): i.index
            for i in ex.slave_infos()}
     refs = {(v.name.decode() if isinstance(v.name, bytes) else v.name): v.reference
             for v in ex.slave_variables(idx["plant"])}
-    obs = CosimObserver.create_time_series()
+    obs = CosimObserver.create_time_series(buffer_size=spec.n_steps + 10)
     ex.add_observer(obs)
     obs.start_time_series(idx["plant"], refs["x"], CosimVariableType.REAL)
     assert ex.simulate_until(int(round(spec.stop * 1e9)))
     times, _, values = obs.time_series_real_samples(idx["plant"], refs["x"], 0, spec.n_steps)
     values = np.array(values)
-    np.testing.assert_array_equal(np.array(times), np.arange(values.size) * 1_000_000)
-    ref = jac["plant.x"][:values.size]
+    assert values.size >= spec.n_steps - 1          # libcosim keeps the points it stepped from
+    step_ns = int(round(spec.step * 1e9))
+    np.testing.assert_array_equal(np.array(times), np.arange(values.size) * step_ns)
+    ref = gs["plant.x"][:values.size]
     np.testing.assert_allclose(values, ref, rtol=0, atol=1e-12 * np.abs(ref).max())

@@ -1,0 +1,225 @@
+"""The sampled-data loop as the FMUs run it: delays, margins and the largest stable step."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from scipy.linalg import expm
+
+from .gains import GainSet
+from .model import AvisModel
+
+__all__ = ["CONTROLLER_DELAY", "SampledMargins", "plant_zoh", "delayed_loop_matrix",
+           "predictor_loop_matrix",
+           "spectral_radius", "delay_margin_steps", "gain_margin", "max_stable_step",
+           "sampled_margins"]
+
+#: Steps of computation delay of the controller FMU: its forces over
+#: ``[t_k, t_k+1)`` come from its inputs at ``t_k-1``.
+CONTROLLER_DELAY = 1
+
+
+@lru_cache(maxsize=64)
+def _zoh(A_bytes: bytes, B_bytes: bytes, n: int, m: int, h: float):
+    A = np.frombuffer(A_bytes).reshape(n, n)
+    B = np.frombuffer(B_bytes).reshape(n, m)
+    S = np.zeros((n + m, n + m))
+    S[:n, :n], S[:n, n:] = A, B
+    E = expm(S * h)
+    return E[:n, :n].copy(), E[:n, n:].copy()
+
+
+def plant_zoh(model: AvisModel, h: float):
+    """``(Phi, Gamma)``: exact discretisation of ``dX = A X + B U`` with ``U`` held over ``h``."""
+    A = np.ascontiguousarray(model.A, float)
+    B = np.ascontiguousarray(model.B, float)
+    return _zoh(A.tobytes(), B.tobytes(), A.shape[0], B.shape[1], float(h))
+
+
+def delayed_loop_matrix(model: AvisModel, gains: GainSet, h: float,
+                        delay: int = CONTROLLER_DELAY, gain: float = 1.0) -> np.ndarray:
+    """Transition matrix of the sampled loop with ``delay`` steps between sample and force.
+
+    State ``[X_k; v_k; U_{k-1}; ...; U_{k-delay}]``. The controller samples
+    ``X_k`` and computes ``U_c = -F X_k + G v_k`` and ``v_{k+1} = v_k + h (r - C X_k)``
+    (forward Euler, as the FMU); the plant holds ``gain * U_c`` from ``delay``
+    steps earlier over ``[t_k, t_k+1)``. ``gain`` scales every actuator alike
+    (the gain margin); ``delay = 0`` is the loop without computation delay.
+    """
+    if delay < 0 or int(delay) != delay:
+        raise ValueError(f"delay must be a non-negative integer number of steps, got {delay!r}")
+    delay = int(delay)
+    Phi, Gam = plant_zoh(model, h)
+    C = np.asarray(model.C, float)
+    F, G = gains.F, gains.G
+    n, m = 18, 6
+    Kc = np.hstack([-F, G])                                    # U_c = Kc [X; v]
+    Acl = np.zeros((n, n))
+    Acl[:12, :12] = Phi
+    Acl[12:, :12] = -h * C
+    Acl[12:, 12:] = np.eye(6)
+    if delay == 0:
+        Acl[:12, :] += gain * Gam @ Kc
+        return Acl
+    N = n + m * delay
+    M = np.zeros((N, N))
+    M[:n, :n] = Acl
+    M[:12, N - m:] = gain * Gam                                # the oldest command acts now
+    M[n:n + m, :n] = Kc                                        # newest command from [X; v]
+    for i in range(1, delay):                                  # shift the buffer
+        M[n + m * i:n + m * (i + 1), n + m * (i - 1):n + m * i] = np.eye(m)
+    return M
+
+
+def predictor_loop_matrix(model: AvisModel, gains: GainSet, h: float,
+                          extra: int = 0, gain: float = 1.0) -> np.ndarray:
+    """The loop with a one-step state predictor in the controller (the route not taken).
+
+    At ``t_k`` the controller predicts ``X_k+1 = Phi X_k + Gamma U_sent`` from its
+    last command and sends ``U = -F X_k+1 + G v_k+1``, which the plant applies
+    over ``[t_k+1, t_k+2)``; ``extra`` more steps of communication delay make the
+    plant apply it that much later, and ``gain`` scales every actuator alike. For
+    ``extra = 0``, ``gain = 1`` and the nominal plant the loop equals the loop
+    without delay. State ``[X; v; U_k-1 .. U_k-1-extra]``.
+    """
+    if extra < 0 or int(extra) != extra:
+        raise ValueError(f"extra must be a non-negative integer number of steps, got {extra!r}")
+    extra = int(extra)
+    Phi, Gam = plant_zoh(model, h)
+    C = np.asarray(model.C, float)
+    F, G = gains.F, gains.G
+    m, nb = 6, 1 + extra
+    N = 18 + m * nb
+    M = np.zeros((N, N))
+    M[:12, :12] = Phi
+    M[:12, N - m:] = gain * Gam                                # the oldest command acts
+    M[12:18, :12] = -h * C
+    M[12:18, 12:18] = np.eye(6)
+    # U = -F (Phi X + Gam U_sent) + G (v - h C X), U_sent the newest buffered command
+    b0 = slice(18, 18 + m)
+    M[b0, :12] = -F @ Phi - h * G @ C
+    M[b0, 12:18] = G
+    M[b0, b0] = -F @ Gam
+    for i in range(1, nb):
+        M[18 + m * i:18 + m * (i + 1), 18 + m * (i - 1):18 + m * i] = np.eye(m)
+    return M
+
+
+def spectral_radius(model: AvisModel, gains: GainSet, h: float,
+                    delay: int = CONTROLLER_DELAY, gain: float = 1.0,
+                    predictor: bool = False) -> float:
+    """Largest eigenvalue magnitude of the loop (< 1: stable).
+
+    :func:`delayed_loop_matrix`, or with ``predictor`` :func:`predictor_loop_matrix`
+    with ``delay - 1`` extra steps (the predictor covers the first step).
+    """
+    M = (predictor_loop_matrix(model, gains, h, delay - CONTROLLER_DELAY, gain) if predictor
+         else delayed_loop_matrix(model, gains, h, delay, gain))
+    return float(np.max(np.abs(np.linalg.eigvals(M))))
+
+
+def delay_margin_steps(model: AvisModel, gains: GainSet, h: float,
+                       own_delay: int = CONTROLLER_DELAY, max_extra: int = 20,
+                       predictor: bool = False) -> int:
+    """Extra communication delay [steps] on top of ``own_delay`` that keeps the loop stable.
+
+    The loop must be stable for every extra delay ``0..margin``; ``-1`` means it
+    is unstable already with ``own_delay``.
+    """
+    margin = -1
+    for extra in range(max_extra + 1):
+        if spectral_radius(model, gains, h, own_delay + extra, predictor=predictor) >= 1.0:
+            break
+        margin = extra
+    return margin
+
+
+def _boundary(stable, lo: float, hi: float, iters: int = 40) -> float:
+    """Bisection between a stable ``lo`` and an unstable ``hi`` (either order)."""
+    for _ in range(iters):
+        mid = np.sqrt(lo * hi)
+        if stable(mid):
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+def gain_margin(model: AvisModel, gains: GainSet, h: float,
+                delay: int = CONTROLLER_DELAY, limit: float = 100.0,
+                predictor: bool = False) -> tuple[float, float]:
+    """Uniform actuator-gain range ``(lo, hi)`` around 1 that keeps the loop stable.
+
+    Found by bisection on the spectral radius, to a relative 1e-10; a bound
+    that reaches ``1/limit`` or ``limit`` is reported as that value. ``(nan, nan)``
+    if the nominal loop is unstable.
+    """
+    def stable(k):
+        return spectral_radius(model, gains, h, delay, k, predictor) < 1.0
+
+    if not stable(1.0):
+        return float("nan"), float("nan")
+    # march out by factors of 1.25 to the first unstable point, then bisect
+    out = []
+    for direction in (1.0 / 1.25, 1.25):
+        k = 1.0
+        while True:
+            nxt = k * direction
+            if not (1.0 / limit <= nxt <= limit):
+                out.append(1.0 / limit if direction < 1 else limit)
+                break
+            if not stable(nxt):
+                out.append(_boundary(stable, k, nxt))
+                break
+            k = nxt
+    return float(out[0]), float(out[1])
+
+
+def max_stable_step(model: AvisModel, gains: GainSet, delay: int = CONTROLLER_DELAY,
+                    h_min: float = 1e-5, h_max: float = 0.1) -> float:
+    """Largest communication step ``h`` such that every step in ``[h_min, h]`` is stable.
+
+    Scanned on a logarithmic grid of 5 % steps from ``h_min``, then refined by
+    bisection to a relative 1e-9 below the first unstable grid point.
+    """
+    def stable(h):
+        return spectral_radius(model, gains, h, delay) < 1.0
+
+    if not stable(h_min):
+        return 0.0
+    h = h_min
+    while h < h_max:
+        nxt = min(h * 1.05, h_max)
+        if not stable(nxt):
+            return float(_boundary(stable, h, nxt, iters=30))
+        h = nxt
+    return float(h_max)
+
+
+@dataclass(frozen=True)
+class SampledMargins:
+    """Certificate of the loop as co-simulated at step ``h`` with the controller's delay."""
+
+    h: float
+    delay: int
+    spectral_radius: float
+    delay_margin_steps: int
+    gain_margin: tuple
+    max_step: float
+
+    def to_dict(self) -> dict:
+        return {"controller_step": self.h, "controller_delay_steps": self.delay,
+                "sampled_spectral_radius": self.spectral_radius,
+                "delay_margin_steps": self.delay_margin_steps,
+                "gain_margin": list(self.gain_margin), "max_step": self.max_step}
+
+
+def sampled_margins(model: AvisModel, gains: GainSet, h: float,
+                    delay: int = CONTROLLER_DELAY) -> SampledMargins:
+    """All figures of :class:`SampledMargins` for one gain set."""
+    return SampledMargins(h, delay, spectral_radius(model, gains, h, delay),
+                          delay_margin_steps(model, gains, h, delay),
+                          gain_margin(model, gains, h, delay),
+                          max_stable_step(model, gains, delay))
