@@ -35,8 +35,9 @@ _UNITS = {**{n: "m" for n in SENSORS_D}, **{n: "m/s" for n in SENSORS_S},
           **dict(zip(GROUND_NAMES, POSE_UNITS + RATE_UNITS, strict=True)),
           **dict(zip(REF_NAMES, POSE_UNITS, strict=True))}
 
-#: Defaults, after NOTES §5: active tables isolate from about 0.7 Hz up with no
-#: resonance amplification, settle fast, and the passive table amplifies 4-9x.
+#: Defaults, after vendor figures for isolation tables: active tables isolate from
+#: about 0.7 Hz up with no resonance amplification, settle fast, and the passive table
+#: amplifies 4-9x.
 DEFAULT_REQUIREMENTS = {
     "stability": {"max_pose": 0.05, "settled_fraction": 0.01},
     "attenuation": {"frequencies_hz": [1.0, 2.0, 5.0, 10.0], "min_dB": [10.0, 10.0, 0.0, 0.0],
@@ -53,7 +54,7 @@ class BenchError(CosimError, ValueError):
 
 
 def check_interface(path) -> list[str]:
-    """Problems of a controller FMU's interface against NOTES §4 (empty: it fits).
+    """Problems of a controller FMU's interface against the project's interface (empty: it fits).
 
     Every sensor (``d_*``, ``s_*``), ground (``x_b`` ... ``omega_zb``, for the
     feedforward) and reference (``r_*``) signal must be a Real input, every
@@ -181,8 +182,8 @@ def run_bench(controller_fmu, fmu_dir, out_dir, scenarios=SCENARIOS, requirement
     controller_fmu = Path(controller_fmu)
     problems = check_interface(controller_fmu)
     if problems:
-        raise BenchError(f"{controller_fmu.name} does not fit the interface (NOTES §4): "
-                         + "; ".join(problems))
+        raise BenchError(f"{controller_fmu.name} does not fit the interface (README, "
+                         "The FMUs: Interface): " + "; ".join(problems))
     req = requirements or load_requirements()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

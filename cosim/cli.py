@@ -179,8 +179,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="output folder (default ./sweep)")
 
     b = sub.add_parser("bench", help="controller-in-the-loop bench of a controller FMU",
-                       description="Check a controller FMU's interface against NOTES §4 "
-                                   "(reporting what is missing or mistyped, with units, "
+                       description="Check a controller FMU's interface against the "
+                                   "project's interface (reporting what is missing or "
+                                   "mistyped, with units, "
                                    "before anything runs), run it in closed loop with our "
                                    "plant and ground source through the standard scenarios, "
                                    "and write DIR/report.md and DIR/report.html with pass or "

@@ -107,7 +107,7 @@ def write_summary(out_dir, fmu_dir, step=CONTROLLER_STEP) -> list[Path]:
               "x ground step with a 20 ms rise: peak phi_y [rad] per peak x [m]. The "
               "feedforward cancels the cross-axis ground forces in continuous time; what is "
               "left is a sampling effect and shrinks in proportion to h. With ideal steps the "
-              "damper impulse moves phi_y under any sampled controller (NOTES §5).", "",
+              "damper impulse moves phi_y under any sampled controller.", "",
               "| h [s] | phi_y / x |", "|---|---|"]
     lines += [f"| {h:g} | {r:.4g} |" for h, r in ratios]
     lines.append("")

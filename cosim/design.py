@@ -129,7 +129,7 @@ def design_noninteracting(model: AvisModel, spec: DesignSpec = DesignSpec()) -> 
     After ``F = Δ^-1 (A* + F̄ S_a)`` each output obeys
     ``ddy_i = u_i + kappa_i e_i`` with ``u_i = -f_i0 y_i - f_i1 dy_i + g_i v_i``
     and ``kappa_i = K_ii / M_ii``: six ``(y_i, dy_i, v_i)`` chains. The LMI has
-    ``Q`` and ``Z`` block-diagonal per axis (3x3 and 1x3 blocks, NOTES §2), so
+    ``Q`` and ``Z`` block-diagonal per axis (3x3 and 1x3 blocks, README "Theory"), so
     the gains are diagonal and decoupling is exact by construction. The effort
     output ``rho diag(K)^-1 U`` with ``U = K q + D dq + M u`` links the axes
     that the springs couple, so the LMI splits into independent groups

@@ -20,7 +20,7 @@ def ground_state_matrices(model: AvisModel):
     Returns ``(A, Bf, E, Lw)`` with ``dz/dt = A z + Bf f + E q_b`` and
     ``dq = w + Lw q_b``. In these coordinates ``dq_b`` does not appear, so a step
     of ``q_b`` leaves ``z`` continuous and makes ``dq`` jump by ``Lw Δq_b``:
-    the damper impulse of NOTES §1 is transmitted exactly.
+    the damper impulse of README "Theory" is transmitted exactly.
     """
     Lw = model.ground_velocity_gain
     E = np.vstack([Lw, model.Minv @ model.K - Lw @ Lw])

@@ -14,13 +14,13 @@ __all__ = ["PAPER_STEPS", "step_schedule", "GroundSignal", "Steps", "Sine", "Chi
            "VCFloor", "Table", "VC_CLASSES", "GROUND_NAMES", "third_octave_bands",
            "make_ground_signal", "MODES"]
 
-#: Fig. 4 (NOTES §5): 0.01 m or 0.01 rad in x, y, z, phi_x, phi_y, phi_z at t = 1..6 s.
+#: Fig. 4: 0.01 m or 0.01 rad in x, y, z, phi_x, phi_y, phi_z at t = 1..6 s.
 PAPER_STEPS = tuple((float(i + 1), i, 0.01) for i in range(6))
 
-#: Output names of the ground source, pose then rates (NOTES §4).
+#: Output names of the ground source, pose then rates (README "The FMUs").
 GROUND_NAMES = GROUND_POSE + GROUND_RATE
 
-#: Vibration criteria: RMS velocity per one-third-octave band, 1-80 Hz [m/s] (NOTES §5).
+#: Vibration criteria: RMS velocity per one-third-octave band, 1-80 Hz [m/s].
 VC_CLASSES = {"VC-A": 50e-6, "VC-B": 25e-6, "VC-C": 12.5e-6, "VC-D": 6.25e-6,
               "VC-E": 3.12e-6, "VC-F": 1.56e-6, "VC-G": 0.78e-6, "ISO-OR": 100e-6}
 
@@ -53,7 +53,7 @@ def step_schedule(t, steps=PAPER_STEPS, rise_time: float = 0.0):
 
     Each step ``(t_on, axis, amplitude)`` is a raised cosine of duration
     ``rise_time`` starting at ``t_on``; ``rise_time = 0`` is an ideal step
-    (rate zero, the impulse is left to the plant, NOTES §1). The rate is the
+    (rate zero, the impulse is left to the plant, README "Theory"). The rate is the
     exact derivative of the pose. Returns two arrays of shape ``(len(t), 6)``.
     """
     if not (np.isfinite(rise_time) and rise_time >= 0):

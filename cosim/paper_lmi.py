@@ -1,4 +1,4 @@
-"""The paper's LMI (29) as printed, to show why it cannot be used (NOTES §2)."""
+"""The paper's LMI (29) as printed, to show why it cannot be used (README "Theory")."""
 
 from __future__ import annotations
 

@@ -20,12 +20,12 @@ CONTROLLER_STEP = 2.5e-4
 
 #: Generalised coordinates of the top plate, in the order of ``q``.
 AXES = ("x", "y", "z", "phi_x", "phi_y", "phi_z")
-#: Top-plate rates, in the order of ``dq`` (NOTES §4).
+#: Top-plate rates, in the order of ``dq`` (README "The FMUs").
 RATES = ("v_x", "v_y", "v_z", "omega_x", "omega_y", "omega_z")
-#: Ground (bottom-plate) pose and rate (NOTES §4).
+#: Ground (bottom-plate) pose and rate (README "The FMUs").
 GROUND_POSE = ("x_b", "y_b", "z_b", "phi_xb", "phi_yb", "phi_zb")
 GROUND_RATE = ("v_xb", "v_yb", "v_zb", "omega_xb", "omega_yb", "omega_zb")
-#: Pose references of the controller (NOTES §4).
+#: Pose references of the controller (README "The FMUs").
 REFERENCES = ("r_x", "r_y", "r_z", "r_phi_x", "r_phi_y", "r_phi_z")
 #: Units of a pose and of a rate, per axis.
 POSE_UNITS = ("m", "m", "m", "rad", "rad", "rad")
@@ -34,9 +34,9 @@ RATE_UNITS = ("m/s", "m/s", "m/s", "rad/s", "rad/s", "rad/s")
 AXIS_WORDS = ("x", "y", "z", "rotation about x", "rotation about y", "rotation about z")
 #: Actuator names, in the order of ``f`` (paper Eq. 4).
 ACTUATORS = ("f_x1", "f_x2", "f_y1", "f_y2", "f_z1", "f_z2", "f_z3", "f_z4")
-#: Displacement sensor names (NOTES §4).
+#: Displacement sensor names (README "The FMUs").
 SENSORS_D = ("d_x1", "d_x2", "d_y1", "d_y2", "d_z1", "d_z2", "d_z3", "d_z4")
-#: Velocity sensor names (NOTES §4).
+#: Velocity sensor names (README "The FMUs").
 SENSORS_S = ("s_x1", "s_x2", "s_y1", "s_y2", "s_z1", "s_z2", "s_z3", "s_z4")
 
 _SCALARS_POSITIVE = ("m", "Jxx", "Jyy", "Jzz")
@@ -54,7 +54,7 @@ class AvisParameters:
 
     All lengths are distances from the top plate's centre of mass, in metres.
     Springs sit at ``(±a, ±b, -c)`` in the order (a,-b), (a,b), (-a,b), (-a,-b)
-    (NOTES §1).
+    (README "Theory").
 
     Parameters
     ----------
@@ -66,16 +66,16 @@ class AvisParameters:
         Spring attachment offsets along x, y and (downwards) z [m].
     spring_stiffness : array_like, shape (4, 3)
         Stiffness ``(k_x, k_y, k_z)`` of each of the four springs [N/m].
-        Default 14180 N/m for every entry (the text's reading, NOTES §1).
+        Default 14180 N/m for every entry (the text's reading, README "Theory").
     spring_damping : array_like, shape (4, 3)
         Damping ``(c_x, c_y, c_z)`` of each spring [N s/m]. Default 100.
     l_xy, l_xz : float
         x actuators sit at ``y = ∓l_xy``, ``z = -(c + l_xz)`` [m].
     l_yx, l_yz : float
         y actuators sit at ``x = ±l_yx``, ``z = -(c + l_yz)`` [m]. Table 1
-        prints ``l_yx`` as ``l_xx`` (NOTES §1).
+        prints ``l_yx`` as ``l_xx`` (README "Theory").
     l_zx, l_zy : float
-        z actuators sit at ``(±l_zx, ±l_zy)`` in the order z1..z4 of NOTES §1.
+        z actuators sit at ``(±l_zx, ±l_zy)`` in the order z1..z4 of README "Theory".
     L_xy, L_xz, L_yx, L_yz, L_zx, L_zy : float or None
         Sensor offsets in the same convention as the actuators, except that the
         ``z`` offsets are measured from the centre of mass (``L_xz = c + l_xz``

@@ -1,4 +1,4 @@
-"""The paper's scenarios as system definitions over the built FMUs (NOTES §5)."""
+"""The paper's scenarios as system definitions over the built FMUs (README "Co-simulation")."""
 
 from __future__ import annotations
 

@@ -52,8 +52,8 @@ def test_missing_feedforward_inputs_refused_before_running(fmu_dir, tmp_path):
                    {"x_b": "xb", "omega_zb": "wzb"})
     problems = check_interface(bad)
     assert problems == ["missing input 'x_b' [m]", "missing input 'omega_zb' [rad/s]"]
-    with pytest.raises(BenchError, match=r"NoFF.fmu does not fit the interface \(NOTES §4\): "
-                                         r"missing input 'x_b' \[m\]"):
+    with pytest.raises(BenchError, match=r"NoFF.fmu does not fit the interface \(README, The "
+                                         r"FMUs: Interface\): missing input 'x_b' \[m\]"):
         run_bench(bad, fmu_dir, tmp_path / "out")
     assert not (tmp_path / "out").exists()                 # nothing ran
     assert main(["bench", str(bad), "--fmus", str(fmu_dir), "--out", str(tmp_path)]) == 2

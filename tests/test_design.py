@@ -1,4 +1,4 @@
-"""LMI designs and their independent certification (NOTES §2)."""
+"""LMI designs and their independent certification."""
 
 import numpy as np
 import pytest
@@ -17,6 +17,7 @@ from cosim import (
     relative_degrees,
 )
 from cosim.closedloop import decoupling_ratio, freqresp
+from cosim.design import certify
 
 pytestmark = pytest.mark.slow
 
@@ -96,7 +97,7 @@ def test_noninteracting_decoupled_below_1e9(designed):
     c = designed["noninteracting"].certificate
     assert c["decoupling_r_to_Y"] < 1e-9
     assert c["decoupling_ground_to_Y_feedforward"] < 1e-9
-    # without feedforward the springs still couple ground to the tilts (NOTES §2)
+    # without feedforward the springs still couple ground to the tilts (README "Theory")
     assert c["decoupling_ground_to_Y_no_feedforward"] > 0.1
 
 
@@ -107,7 +108,7 @@ def test_its_visibly_coupled(designed):
 
 
 def test_paper_presets_stable_with_notes_figures(designed):
-    """NOTES §2: printed gains are stable; r->Y coupling ~0.5 % (32) and ~17 % (35)."""
+    """README "Theory": printed gains are stable; r->Y coupling ~0.5 % (32) and ~17 % (35)."""
     pn, pi = designed["paper-noninteracting"].certificate, designed["paper-its"].certificate
     for c in (pn, pi):
         assert c["stable"] and c["sampled_spectral_radius"] < 1.0
@@ -153,3 +154,19 @@ def test_design_on_other_parameters():
     ni = sets[0].certificate
     assert ni["certified"] and ni["decoupling_r_to_Y"] < 1e-9
     assert ni["decoupling_ground_to_Y_feedforward"] < 1e-9
+
+
+def test_objective_separates_designs(model, spec, designed):
+    """The design channel ranks designs: the printed gains, and an LMI design detuned by
+    a tighter pole region, score clearly worse than the default LMI design. (With the
+    effort weighed at DC every design with integral action scored rho alike.)"""
+    best = designed["noninteracting"].certificate["hinf"]
+    assert designed["paper-noninteracting"].certificate["hinf"] > 1.5 * best
+    detuned_spec = DesignSpec(region=PoleRegion(15.0, 400.0, 0.7))
+    detuned = certify(model, design_noninteracting(model, detuned_spec), spec, strict=False)
+    assert detuned.certificate["hinf"] > 1.2 * best
+    # the ranking is the isolation's: the detuned set transmits more at 5 Hz on every axis
+    from cosim.analysis import transmissibility
+    T = [np.abs(np.diagonal(transmissibility(closed_loop(model, g), [5.0])[0]))
+         for g in (designed["noninteracting"], detuned)]
+    assert np.all(T[1] > T[0])

@@ -55,7 +55,7 @@ def test_every_variable_has_unit_and_description(fmu_dir, name):
 
 
 def test_interface_contract_names(fmu_dir):
-    """NOTES §4: identical names connect the FMUs."""
+    """README "The FMUs": identical names connect the FMUs."""
     def names(name, causality):
         return {sv.get("name") for sv in _md(fmu_dir / f"{name}.fmu").find("ModelVariables")
                 if sv.get("causality") == causality}

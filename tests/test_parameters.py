@@ -14,7 +14,7 @@ def test_table1_defaults():
                                                                0.29, 0.015)
     np.testing.assert_array_equal(p.spring_stiffness, np.full((4, 3), 14180.0))
     np.testing.assert_array_equal(p.spring_damping, np.full((4, 3), 100.0))
-    # sensors default to their actuators (NOTES §1)
+    # sensors default to their actuators (README "Theory")
     assert p.L_xz == pytest.approx(p.c + p.l_xz)
     assert p.L_yz == pytest.approx(p.c + p.l_yz)
     assert (p.L_xy, p.L_yx, p.L_zx, p.L_zy) == (p.l_xy, p.l_yx, p.l_zx, p.l_zy)

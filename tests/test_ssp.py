@@ -77,3 +77,29 @@ def test_libcosim_runs_the_ssp_as_our_master(system):
     np.testing.assert_array_equal(np.array(times), np.arange(values.size) * step_ns)
     ref = gs["plant.x"][:values.size]
     np.testing.assert_allclose(values, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+
+
+def test_fmpy_default_step_is_refused(system):
+    """fmpy's default step (0.02 s here) is far above the certified max_step: the
+    controller refuses the step with fmi2Error, instead of a diverging result.
+
+    In a process of its own: fmpy's simulate_ssp does not free the instances of a run
+    that failed, and in a process that has run libcosim too that can crash the
+    interpreter (pythonfmu's teardown).
+    """
+    import subprocess
+    import sys
+    _, ssp, _ = system
+    script = f"""
+from fmpy.fmi1 import FMICallException
+from fmpy.ssp.simulation import simulate_ssp
+from cosim.ssp import fmpy_parameter_set
+try:
+    simulate_ssp({str(ssp)!r}, stop_time=2.0, parameter_set=fmpy_parameter_set({str(ssp)!r}))
+except FMICallException as exc:
+    print("refused:", exc)
+"""
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=300)
+    assert "refused: fmi2DoStep failed with status 3" in proc.stdout, proc.stderr[-2000:]
+    assert "communicationStepSize = 0.02 s at t = 0 s exceeds max_step" in proc.stdout
