@@ -1,24 +1,40 @@
 """6-DoF active vibration isolation table: model, noninteracting LMI control, FMI co-simulation."""
 
-from .closedloop import ClosedLoop, closed_loop, open_loop, performance_channel
-from .design import DesignSpec, certify, design_all, design_its, design_noninteracting
-from .discretize import PlantDiscretizer, PlantStepper
-from .errors import CertificationError, CosimError, DesignError, ParameterError
-from .gains import GAIN_SET_NAMES, GainSet, load_gains, save_gains
-from .lmi import PoleRegion, SolverOptions
-from .model import AvisModel
-from .noninteracting import decoupling_structure, ground_feedforward, relative_degrees
-from .parameters import AXES, AvisParameters
-from .presets import paper_its, paper_noninteracting
+from importlib import import_module
 
-__all__ = [
-    "AXES", "AvisModel", "AvisParameters", "CertificationError", "ClosedLoop", "CosimError",
-    "DesignError", "DesignSpec", "GAIN_SET_NAMES", "GainSet", "ParameterError",
-    "PlantDiscretizer", "PlantStepper", "PoleRegion", "SolverOptions", "certify",
-    "closed_loop", "decoupling_structure", "design_all", "design_its",
-    "design_noninteracting", "ground_feedforward", "load_gains", "open_loop",
-    "paper_its", "paper_noninteracting", "performance_channel", "relative_degrees",
-    "save_gains",
-]
+# Top-level names load their module on first use (PEP 562): a co-simulation, a dask
+# worker or an FMU host imports cosim.master without the LMI stack (cvxpy, slycot).
+_LAZY = {
+    "ClosedLoop": "closedloop", "closed_loop": "closedloop", "open_loop": "closedloop",
+    "performance_channel": "closedloop",
+    "DesignSpec": "design", "certify": "design", "design_all": "design",
+    "design_its": "design", "design_noninteracting": "design",
+    "PlantDiscretizer": "discretize", "PlantStepper": "discretize",
+    "CertificationError": "errors", "CosimError": "errors", "DesignError": "errors",
+    "ParameterError": "errors",
+    "GAIN_SET_NAMES": "gains", "GainSet": "gains", "load_gains": "gains",
+    "save_gains": "gains",
+    "PoleRegion": "lmi", "SolverOptions": "lmi",
+    "AvisModel": "model",
+    "decoupling_structure": "noninteracting", "ground_feedforward": "noninteracting",
+    "relative_degrees": "noninteracting",
+    "AXES": "parameters", "AvisParameters": "parameters",
+    "paper_its": "presets", "paper_noninteracting": "presets",
+}
+
+__all__ = sorted(_LAZY)
 
 __version__ = "0.1.0"
+
+
+def __getattr__(name):
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'cosim' has no attribute {name!r}")
+    value = getattr(import_module(f".{module}", __name__), name)
+    globals()[name] = value                 # later lookups skip this function
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))
