@@ -31,13 +31,16 @@ from .parameters import AXES
 from .presets import paper_its, paper_noninteracting
 from .sampled import CONTROLLER_DELAY, sampled_margins
 
-Z_SCALE = 0.05
 __all__ = ["DesignSpec", "design_noninteracting", "design_its", "certify", "design_all",
            "DECOUPLING_BAND_HZ"]
 
 #: Band over which decoupling figures are evaluated [Hz].
 DECOUPLING_BAND_HZ = (0.01, 1000.0)
 
+#: The performance output enters the LMIs in units of ``rho / Z_SCALE``, which puts
+#: the optimal ``gamma`` near 1: Clarabel reports 'optimal_inaccurate' on the
+#: unscaled problem (gamma ~ 3e-3) for some groups, and a 1 % looser optimum on others.
+Z_SCALE = 0.05
 
 
 @dataclass(frozen=True)

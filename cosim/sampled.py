@@ -38,6 +38,34 @@ def plant_zoh(model: AvisModel, h: float):
     return _zoh(A.tobytes(), B.tobytes(), A.shape[0], B.shape[1], float(h))
 
 
+def _steps(name: str, value) -> int:
+    if value < 0 or int(value) != value:
+        raise ValueError(f"{name} must be a non-negative integer number of steps, "
+                         f"got {value!r}")
+    return int(value)
+
+
+def _loop_with_buffer(model: AvisModel, h: float, n_buf: int, gain: float):
+    """``(M, Phi, Gam, C)``: plant, integrator and a buffer of ``n_buf`` commands.
+
+    State ``[X; v; U_1 .. U_n_buf]``, the newest command first; the oldest acts on
+    the plant (times ``gain``) and the buffer shifts. The caller fills in how the
+    newest command is computed (rows ``18:24``).
+    """
+    Phi, Gam = plant_zoh(model, h)
+    C = np.asarray(model.C, float)
+    m, N = 6, 18 + 6 * n_buf
+    M = np.zeros((N, N))
+    M[:12, :12] = Phi
+    if n_buf:
+        M[:12, N - m:] = gain * Gam
+    M[12:18, :12] = -h * C
+    M[12:18, 12:18] = np.eye(6)
+    for i in range(1, n_buf):
+        M[18 + m * i:18 + m * (i + 1), 18 + m * (i - 1):18 + m * i] = np.eye(m)
+    return M, Phi, Gam, C
+
+
 def delayed_loop_matrix(model: AvisModel, gains: GainSet, h: float,
                         delay: int = CONTROLLER_DELAY, gain: float = 1.0) -> np.ndarray:
     """Transition matrix of the sampled loop with ``delay`` steps between sample and force.
@@ -48,28 +76,14 @@ def delayed_loop_matrix(model: AvisModel, gains: GainSet, h: float,
     steps earlier over ``[t_k, t_k+1)``. ``gain`` scales every actuator alike
     (the gain margin); ``delay = 0`` is the loop without computation delay.
     """
-    if delay < 0 or int(delay) != delay:
-        raise ValueError(f"delay must be a non-negative integer number of steps, got {delay!r}")
-    delay = int(delay)
-    Phi, Gam = plant_zoh(model, h)
-    C = np.asarray(model.C, float)
-    F, G = gains.F, gains.G
-    n, m = 18, 6
-    Kc = np.hstack([-F, G])                                    # U_c = Kc [X; v]
-    Acl = np.zeros((n, n))
-    Acl[:12, :12] = Phi
-    Acl[12:, :12] = -h * C
-    Acl[12:, 12:] = np.eye(6)
+    delay = _steps("delay", delay)
+    Kc = np.hstack([-gains.F, gains.G])                        # U_c = Kc [X; v]
     if delay == 0:
-        Acl[:12, :] += gain * Gam @ Kc
-        return Acl
-    N = n + m * delay
-    M = np.zeros((N, N))
-    M[:n, :n] = Acl
-    M[:12, N - m:] = gain * Gam                                # the oldest command acts now
-    M[n:n + m, :n] = Kc                                        # newest command from [X; v]
-    for i in range(1, delay):                                  # shift the buffer
-        M[n + m * i:n + m * (i + 1), n + m * (i - 1):n + m * i] = np.eye(m)
+        M, Phi, Gam, C = _loop_with_buffer(model, h, 0, gain)
+        M[:12, :] += gain * Gam @ Kc
+        return M
+    M, *_ = _loop_with_buffer(model, h, delay, gain)
+    M[18:24, :18] = Kc
     return M
 
 
@@ -84,26 +98,13 @@ def predictor_loop_matrix(model: AvisModel, gains: GainSet, h: float,
     ``extra = 0``, ``gain = 1`` and the nominal plant the loop equals the loop
     without delay. State ``[X; v; U_k-1 .. U_k-1-extra]``.
     """
-    if extra < 0 or int(extra) != extra:
-        raise ValueError(f"extra must be a non-negative integer number of steps, got {extra!r}")
-    extra = int(extra)
-    Phi, Gam = plant_zoh(model, h)
-    C = np.asarray(model.C, float)
+    extra = _steps("extra", extra)
+    M, Phi, Gam, C = _loop_with_buffer(model, h, 1 + extra, gain)
     F, G = gains.F, gains.G
-    m, nb = 6, 1 + extra
-    N = 18 + m * nb
-    M = np.zeros((N, N))
-    M[:12, :12] = Phi
-    M[:12, N - m:] = gain * Gam                                # the oldest command acts
-    M[12:18, :12] = -h * C
-    M[12:18, 12:18] = np.eye(6)
     # U = -F (Phi X + Gam U_sent) + G (v - h C X), U_sent the newest buffered command
-    b0 = slice(18, 18 + m)
-    M[b0, :12] = -F @ Phi - h * G @ C
-    M[b0, 12:18] = G
-    M[b0, b0] = -F @ Gam
-    for i in range(1, nb):
-        M[18 + m * i:18 + m * (i + 1), 18 + m * (i - 1):18 + m * i] = np.eye(m)
+    M[18:24, :12] = -F @ Phi - h * G @ C
+    M[18:24, 12:18] = G
+    M[18:24, 18:24] = -F @ Gam
     return M
 
 

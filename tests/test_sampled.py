@@ -92,3 +92,15 @@ def test_one_step_of_delay_destabilises_the_printed_gains_at_1ms(model, designed
     g = designed["paper-noninteracting"]
     assert _radius(model, g, 1e-3, 0) < 1.0
     assert _radius(model, g, 1e-3, 1) > 1.0
+
+
+def test_predictor_restores_the_undelayed_loop(model, designed):
+    """The route compared in design.md: for the nominal plant a one-step predictor gives
+    the poles of the loop without delay (plus zeros for the buffer)."""
+    from cosim.sampled import predictor_loop_matrix
+    g, h = designed["noninteracting"], 2.5e-4
+    undelayed = np.linalg.eigvals(delayed_loop_matrix(model, g, h, 0))
+    pred = np.linalg.eigvals(predictor_loop_matrix(model, g, h, 0))
+    nonzero = pred[np.abs(pred) > 1e-9]
+    np.testing.assert_allclose(np.sort_complex(nonzero), np.sort_complex(undelayed),
+                               rtol=1e-7, atol=1e-9)
