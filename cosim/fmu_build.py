@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parent.parent
 FMU_SRC = ROOT / "fmu_src"
 #: Modules of ``cosim`` bundled into every FMU: numpy/scipy only, no cvxpy or plotting.
 CORE_MODULES = ("errors", "parameters", "model", "discretize", "gains", "control_law",
-                "ground", "faults", "fmu_slave")
+                "ground", "faults", "fmu_state", "fmu_slave")
 #: The four FMUs: model identifier -> (template script, module name)
 FMU_NAMES = {
     "AvisPlant": ("avis_plant.py", "avis_plant"),
@@ -28,6 +28,10 @@ FMU_NAMES = {
     "NoninteractingController": ("avis_controller.py", "noninteracting_controller"),
     "ItsController": ("avis_controller.py", "its_controller"),
 }
+
+
+#: File in the FMU's resources naming the Python it was built with (read by the gateway).
+PYTHON_FILE = "python.txt"
 
 
 class FmuBuildError(CosimError, RuntimeError):
@@ -49,6 +53,8 @@ def _stage(identifier: str, baked: dict, stage: Path) -> tuple[Path, Path, Path]
         shutil.copy2(ROOT / "cosim" / f"{name}.py", core / f"{name}.py")
     baked_path = stage / BAKED_FILE
     baked_path.write_text(json.dumps(baked, indent=1))
+    # the Python the FMU was built with, for C hosts without one (the gateway starts it)
+    (stage / PYTHON_FILE).write_text(sys.executable + "\n")
     return script, core, baked_path
 
 
@@ -70,7 +76,8 @@ def build_fmu(identifier: str, out_dir, baked: dict, gateway: bool = True) -> Pa
         stage = Path(tmp)
         script, core, baked_path = _stage(identifier, baked, stage)
         try:
-            path = FmuBuilder.build_FMU(script, dest=out_dir, project_files=[core, baked_path],
+            path = FmuBuilder.build_FMU(script, dest=out_dir,
+                                        project_files=[core, baked_path, stage / PYTHON_FILE],
                                         canGetAndSetFMUstate=True, canSerializeFMUstate=True)
         finally:
             _forget(module)

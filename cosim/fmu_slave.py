@@ -6,11 +6,12 @@ the numerical core (model, discretisation, control law, ground signals).
 
 from __future__ import annotations
 
+import copy
 import json
 import math
-import pickle
 from pathlib import Path
-from xml.etree.ElementTree import Element, SubElement
+from xml.etree.ElementTree import Element, ParseError, SubElement
+from xml.etree.ElementTree import parse as parse_xml
 
 import numpy as np
 from pythonfmu import (
@@ -24,6 +25,8 @@ from pythonfmu import (
     String,
 )
 from pythonfmu.enums import Fmi2Status
+
+from .fmu_state import StateFormatError, check_like, decode_state, encode_state
 
 __all__ = ["ArraySlave", "UNIT_DEFINITIONS", "BAKED_FILE", "unit_ratio", "GATEWAY_VARIABLE"]
 
@@ -217,6 +220,12 @@ class ArraySlave(Fmi2Slave):
         return json.loads(path.read_text())
 
     # --- errors ---------------------------------------------------------------------
+    def refuse(self, message: str) -> None:
+        """Log ``message`` at fmi2Error for the current call only: the call fails (the
+        gateway reads the error counter), the instance goes on as before."""
+        self._flags[1] += 1
+        self.log(message, Fmi2Status.error)
+
     def fail(self, message: str) -> None:
         """Log ``message`` at fmi2Error and put the instance in the error state.
 
@@ -384,35 +393,76 @@ class ArraySlave(Fmi2Slave):
         pass
 
     # --- FMU state: registered values and the internal numpy state -----------------
-    def _get_fmu_state(self):
+    @property
+    def fmu_guid(self) -> str:
+        """The GUID in this FMU's modelDescription.xml ("" where it cannot be read)."""
+        guid = getattr(self, "_fmu_guid", None)
+        if guid is None:
+            guid = ""
+            if self.resources is not None:
+                try:
+                    md = parse_xml(Path(self.resources).parent / "modelDescription.xml")
+                    guid = md.getroot().get("guid", "")
+                except (OSError, ParseError):
+                    pass
+            self._fmu_guid = guid
+        return guid
+
+    def _state_tree(self) -> dict:
         if self._params_dirty:
             self._refresh()          # the internal objects exist only once parameters apply
         others = {attr: getattr(self, attr) for attr in self._other_attrs.values()}
         internal = (None if self.error_message is not None
-                    else pickle.loads(pickle.dumps(self.internal_state())))
+                    else copy.deepcopy(self.internal_state()))
         return {"real": self.real.copy(), "others": others, "internal": internal,
-                "flags": (self.error_message, self.initialised)}
+                "flags": [self.error_message, self.initialised]}
+
+    def _get_fmu_state(self):
+        return {"model": type(self).__name__, "guid": self.fmu_guid, "tree": self._state_tree()}
 
     def _set_fmu_state(self, state):
-        self.real[:] = state["real"]
-        for attr, value in state["others"].items():
+        own = type(self).__name__
+        try:
+            if not isinstance(state, dict):
+                raise StateFormatError("not an FMU state")
+            if "invalid" in state:
+                raise StateFormatError(state["invalid"])
+            if state.get("model") != own or state.get("guid", "") != self.fmu_guid:
+                raise StateFormatError(
+                    f"it is a state of {state.get('model')!r} (GUID {state.get('guid')!r}), "
+                    f"not of {own!r} (GUID {self.fmu_guid!r})")
+            tree = state["tree"]
+            check_like(tree, self._state_tree())
+        except StateFormatError as exc:
+            return self.refuse(f"setFMUstate: state refused: {exc}; the instance keeps its "
+                               "own state")
+        self.real[:] = tree["real"]
+        for attr, value in tree["others"].items():
             setattr(self, attr, value)      # valid when the state was taken
-        self.error_message, self.initialised = state["flags"]
+        self.error_message, self.initialised = tree["flags"]
         self._params_dirty = False
         msg = self.apply_parameters()
         if msg is not None:
             self.fail(msg)
-        if state["internal"] is not None and self.error_message is None:
-            self.set_internal_state(pickle.loads(pickle.dumps(state["internal"])))
+        if tree["internal"] is not None and self.error_message is None:
+            self.set_internal_state(copy.deepcopy(tree["internal"]))
         self._stale = True
 
     @staticmethod
     def _fmu_state_to_bytes(state) -> bytes:
-        return pickle.dumps(state)
+        return encode_state(state["model"], state["guid"], state["tree"])
 
     @staticmethod
-    def _fmu_state_from_bytes(state: bytes):
-        return pickle.loads(state)
+    def _fmu_state_from_bytes(data: bytes):
+        # called on the class, without an instance: never raise (that would be fmi2Fatal);
+        # bytes that do not decode are refused when the host sets the state
+        try:
+            model, guid, tree = decode_state(data)
+        except StateFormatError as exc:
+            return {"invalid": str(exc)}
+        except Exception as exc:  # noqa: BLE001 - any malformation of foreign bytes
+            return {"invalid": f"corrupt FMU state ({type(exc).__name__}: {exc})"}
+        return {"model": model, "guid": guid, "tree": tree}
 
     # --- model description ----------------------------------------------------------
     def to_xml(self, model_options=None):

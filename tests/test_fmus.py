@@ -604,3 +604,64 @@ def test_controller_refuses_a_step_above_max_step(fmu_dir, designed):
         inst.close()
     with _open(fmu_dir, "NoninteractingController", "unlimited", max_step=0.0) as c:
         c.fmu.doStep(0.0, 0.02)                            # 0: no limit, at the user's risk
+
+
+def _state_bytes(fmu_dir, name, steps=3):
+    with _open(fmu_dir, name, "src") as src:
+        for k in range(steps):
+            src.fmu.doStep(k * CONTROLLER_STEP, CONTROLLER_STEP)
+        return bytes(src.fmu.serializeFMUstate(src.fmu.getFMUstate()))
+
+
+def _crafted_pickle(marker):
+    import pickle
+
+    class Evil:
+        def __reduce__(self):
+            import os
+            return (os.system, (f"touch {marker}",))
+    return pickle.dumps({"real": Evil()})
+
+
+@pytest.mark.parametrize("case", ["foreign", "truncated", "random", "pickle", "tampered",
+                                  "version"])
+def test_bad_state_bytes_are_refused_cleanly(fmu_dir, tmp_path, case):
+    """Another FMU's state (the ITS controller's into the noninteracting one), truncated,
+    random, a pickle that would run a command, an array reference beyond the bytes, an
+    unknown format version: setFMUstate returns fmi2Error with a message, no code runs,
+    and the instance keeps its state and goes on."""
+    from cosim.fmu_state import MAGIC
+    marker = tmp_path / "pwned"
+    good = _state_bytes(fmu_dir, "NoninteractingController")
+    data = {"foreign": lambda: _state_bytes(fmu_dir, "ItsController"),
+            "truncated": lambda: good[:len(good) // 2],
+            "random": lambda: np.random.default_rng(3).bytes(len(good)),
+            "pickle": lambda: _crafted_pickle(marker),
+            "tampered": lambda: good.replace(b'"__array__":["<f8",[', b'"__array__":["<f8",[9', 1),
+            "version": lambda: MAGIC + (7).to_bytes(4, "little") + good[len(MAGIC) + 4:]}[case]()
+    with _open(fmu_dir, "NoninteractingController", "dst") as c:
+        c.set("r_z", 1e-3)
+        c.fmu.doStep(0.0, CONTROLLER_STEP)
+        before = c.get(list(ACTUATORS))
+        state = c.fmu.deSerializeFMUstate(data)
+        with pytest.raises(FMICallException) as exc:
+            c.fmu.setFMUstate(state)
+        assert exc.value.status == 3                      # fmi2Error, not fatal
+        msg = " ".join(c.messages(3))
+        assert "setFMUstate: state refused:" in msg and "keeps its own state" in msg
+        c.fmu.freeFMUstate(state)
+        assert c.get(list(ACTUATORS)) == before
+        c.fmu.doStep(CONTROLLER_STEP, CONTROLLER_STEP)   # and it goes on
+    assert not marker.exists()
+    if case == "foreign":
+        assert "a state of 'ItsController'" in msg and "not of 'NoninteractingController'" in msg
+
+
+def test_state_format_header(fmu_dir):
+    from cosim.fmu_state import MAGIC, VERSION, decode_state
+    data = _state_bytes(fmu_dir, "AvisPlant")
+    assert data.startswith(MAGIC) and int.from_bytes(data[8:12], "little") == VERSION
+    model, guid, tree = decode_state(data)
+    md = _md(fmu_dir / "AvisPlant.fmu")
+    assert model == "AvisPlant" and guid == md.get("guid")
+    assert tree["internal"]["z"].shape == (12,) and tree["internal"]["qb_end"].shape == (6,)

@@ -17,6 +17,27 @@
  * call (a non-finite value, a parameter, stale outputs, state, steps) goes to
  * pythonfmu as before. The addresses are read again after fmi2Reset, which
  * replaces the Python object.
+ *
+ * Python. pythonfmu's binary does not link libpython, so a C or C++ host would
+ * need LD_PRELOAD and PYTHONHOME. In a host without Python the gateway starts one
+ * itself, before it loads pythonfmu's binary: the first of $AVIS_FMU_PYTHON, the
+ * Python the FMU was built with (resources/python.txt) and python3 on PATH whose
+ * probe imports numpy and scipy; its libpython is loaded RTLD_GLOBAL and
+ * initialised with that Python's home and sys.path, and never finalised. pythonfmu
+ * then finds Python running and leaves its lifetime alone, so no interpreter
+ * teardown runs at process exit (pythonfmu's, with numpy loaded, could abort the
+ * process). pythonfmu's binary stays loaded once loaded (its C++ unique symbols
+ * pin it anyway). Its exit-time code has an ordering bug: the ELF destructor
+ * finalizePythonInterpreter() assigns to a static shared_ptr that the C++
+ * static destructors, run earlier by exit(), have already destroyed, which
+ * corrupts the heap (a later free() aborts the process). So the gateway calls
+ * finalizePythonInterpreter() itself from an exit handler registered after the
+ * binary's static constructors, which therefore runs before their destructors;
+ * the destructors then find the pointer empty.
+ *
+ * Arguments. fmi2Instantiate refuses, with NULL and a logged message, a type other
+ * than co-simulation, a resource location that is not this FMU's resources folder,
+ * and a GUID other than the one in the FMU's modelDescription.xml.
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
@@ -25,6 +46,8 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
 
 #include "fmi2Functions.h"
 
@@ -63,19 +86,221 @@ static struct {
 } inner;
 
 static void *inner_lib = NULL;
-static int live_instances = 0;
 static pthread_mutex_t lib_lock = PTHREAD_MUTEX_INITIALIZER;
 
-/* Unload pythonfmu's library with the last instance, as a host that loaded it
- * directly would: left loaded, its destructor would run at process exit, while
- * the Python interpreter is being torn down. */
-static void unload_inner(void)
+/* --- Python ------------------------------------------------------------------------ */
+
+typedef int py_is_initialized_fn(void);
+typedef void py_initialize_ex_fn(int);
+typedef void *py_save_thread_fn(void);
+
+static int python_running(void)
 {
-    if (inner_lib != NULL) {
-        dlclose(inner_lib);
-        inner_lib = NULL;
-        memset(&inner, 0, sizeof inner);
+    py_is_initialized_fn *is_init = (py_is_initialized_fn *)dlsym(RTLD_DEFAULT,
+                                                                  "Py_IsInitialized");
+    return is_init != NULL && is_init();
+}
+
+/* What a candidate Python reports: its shared libpython, home and sys.path; the probe
+ * fails (non-zero exit) unless numpy and scipy import. */
+static const char PROBE[] =
+    "import os, sys, sysconfig; import numpy, scipy; "
+    "d = sysconfig.get_config_var(\"LIBDIR\") or \"\"; "
+    "n = sysconfig.get_config_var(\"INSTSONAME\") or \"\"; "
+    "print(\"lib=\" + os.path.join(d, n)); print(\"home=\" + sys.base_prefix); "
+    "print(\"path=\" + os.pathsep.join(p for p in sys.path if p))";
+
+static void chomp(char *line)
+{
+    size_t n = strlen(line);
+    while (n > 0 && (line[n - 1] == '\n' || line[n - 1] == '\r')) line[--n] = '\0';
+}
+
+static int probe(const char *exe, char *lib, char *home, char *path, size_t n,
+                 char *why, size_t nw)
+{
+    char cmd[8192], line[16384], last[256] = "";
+    FILE *p;
+    int rc;
+    if (strchr(exe, '\'') != NULL) {
+        snprintf(why, nw, "a quote in the path");
+        return 0;
     }
+    snprintf(cmd, sizeof cmd, "'%s' -c '%s' 2>&1", exe, PROBE);
+    p = popen(cmd, "r");
+    if (p == NULL) {
+        snprintf(why, nw, "cannot run it");
+        return 0;
+    }
+    lib[0] = home[0] = path[0] = '\0';
+    while (fgets(line, sizeof line, p) != NULL) {
+        chomp(line);
+        if (strncmp(line, "lib=", 4) == 0) snprintf(lib, n, "%s", line + 4);
+        else if (strncmp(line, "home=", 5) == 0) snprintf(home, n, "%s", line + 5);
+        else if (strncmp(line, "path=", 5) == 0) snprintf(path, n, "%s", line + 5);
+        else if (line[0] != '\0') snprintf(last, sizeof last, "%s", line);
+    }
+    rc = pclose(p);
+    if (rc != 0 || lib[0] == '\0' || home[0] == '\0') {
+        if (WIFEXITED(rc) && WEXITSTATUS(rc) == 127) snprintf(why, nw, "not found");
+        else snprintf(why, nw, "%s", last[0] ? last : "probe failed");
+        return 0;
+    }
+    return 1;
+}
+
+/* Load libpython globally and initialise it with the candidate's home and sys.path;
+ * release the GIL, as pythonfmu takes it per call. Never finalised. */
+static int start_python(const char *lib, const char *home, const char *path, char *why,
+                        size_t nw)
+{
+    void *h = dlopen(lib, RTLD_NOW | RTLD_GLOBAL);
+    py_is_initialized_fn *is_init;
+    py_initialize_ex_fn *init_ex;
+    py_save_thread_fn *save_thread;
+    const char *names[2] = {"PYTHONHOME", "PYTHONPATH"};
+    const char *values[2] = {home, path};
+    char *old[2];
+    int i;
+    if (h == NULL) {
+        snprintf(why, nw, "cannot load %s: %s", lib, dlerror());
+        return 0;
+    }
+    is_init = (py_is_initialized_fn *)dlsym(h, "Py_IsInitialized");
+    init_ex = (py_initialize_ex_fn *)dlsym(h, "Py_InitializeEx");
+    save_thread = (py_save_thread_fn *)dlsym(h, "PyEval_SaveThread");
+    if (is_init == NULL || init_ex == NULL || save_thread == NULL) {
+        snprintf(why, nw, "%s is not a libpython", lib);
+        return 0;
+    }
+    if (is_init()) return 1;
+    /* the variables are read once, by the initialisation; the host's are restored */
+    for (i = 0; i < 2; i++) {
+        const char *v = getenv(names[i]);
+        old[i] = v ? strdup(v) : NULL;
+        setenv(names[i], values[i], 1);
+    }
+    init_ex(0);
+    for (i = 0; i < 2; i++) {
+        if (old[i]) setenv(names[i], old[i], 1);
+        else unsetenv(names[i]);
+        free(old[i]);
+    }
+    if (!is_init()) {
+        snprintf(why, nw, "%s did not initialise", lib);
+        return 0;
+    }
+    save_thread();
+    return 1;
+}
+
+static void read_first_line(const char *file, char *out, size_t n)
+{
+    FILE *f = fopen(file, "r");
+    out[0] = '\0';
+    if (f == NULL) return;
+    if (fgets(out, (int)n, f) == NULL) out[0] = '\0';
+    fclose(f);
+    chomp(out);
+}
+
+static int ensure_python(const char *resources, char *err, size_t n)
+{
+    char recorded[4096], file[4200], lib[4096], home[4096], path[16384], why[512];
+    char tried[8192] = "";
+    const char *env = getenv("AVIS_FMU_PYTHON");
+    const char *cand[3], *label[3] = {"$AVIS_FMU_PYTHON", "the Python the FMU was built with",
+                                      "python3 on PATH"};
+    int i;
+    if (python_running()) return 1;
+    snprintf(file, sizeof file, "%s/python.txt", resources);
+    read_first_line(file, recorded, sizeof recorded);
+    cand[0] = env && env[0] ? env : NULL;
+    cand[1] = recorded[0] ? recorded : NULL;
+    cand[2] = "python3";
+    for (i = 0; i < 3; i++) {
+        size_t used = strlen(tried);
+        if (cand[i] == NULL) {
+            snprintf(tried + used, sizeof tried - used, "%s%s (%s)", used ? "; " : "",
+                     label[i], i == 0 ? "unset" : "not recorded");
+            continue;
+        }
+        if (probe(cand[i], lib, home, path, sizeof lib, why, sizeof why) &&
+            start_python(lib, home, path, why, sizeof why))
+            return 1;
+        snprintf(tried + used, sizeof tried - used, "%s%s%s%s (%s)", used ? "; " : "",
+                 label[i], i < 2 ? " " : "", i < 2 ? cand[i] : "", why);
+    }
+    snprintf(err, n, "fmi2 gateway: found no Python 3 that imports numpy and scipy to run "
+                     "this FMU; tried %s. Set AVIS_FMU_PYTHON to such a python3 executable.",
+             tried);
+    return 0;
+}
+
+/* --- arguments --------------------------------------------------------------------- */
+
+static int hexval(char ch)
+{
+    if (ch >= '0' && ch <= '9') return ch - '0';
+    if (ch >= 'a' && ch <= 'f') return ch - 'a' + 10;
+    if (ch >= 'A' && ch <= 'F') return ch - 'A' + 10;
+    return -1;
+}
+
+/* The folder of a file: URI (file:///dir, file://localhost/dir, file:/dir), decoded. */
+static int uri_to_dir(const char *uri, char *out, size_t n)
+{
+    const char *p = uri;
+    size_t k = 0;
+    struct stat st;
+    if (p == NULL) return 0;
+    if (strncmp(p, "file://localhost/", 17) == 0) p += 16;
+    else if (strncmp(p, "file://", 7) == 0) p += 7;
+    else if (strncmp(p, "file:", 5) == 0) p += 5;
+    else return 0;
+    if (*p != '/') return 0;
+    for (; *p && k + 1 < n; p++) {
+        if (*p == '%' && hexval(p[1]) >= 0 && hexval(p[2]) >= 0) {
+            out[k++] = (char)(hexval(p[1]) * 16 + hexval(p[2]));
+            p += 2;
+        } else {
+            out[k++] = *p;
+        }
+    }
+    out[k] = '\0';
+    while (k > 1 && out[k - 1] == '/') out[--k] = '\0';
+    return stat(out, &st) == 0 && S_ISDIR(st.st_mode);
+}
+
+/* The guid attribute of ../modelDescription.xml, or "" if it cannot be read. */
+static void fmu_guid(const char *resources, char *out, size_t n)
+{
+    char file[4200], buf[8192];
+    FILE *f;
+    size_t got;
+    char *a, *b;
+    out[0] = '\0';
+    snprintf(file, sizeof file, "%s/../modelDescription.xml", resources);
+    f = fopen(file, "r");
+    if (f == NULL) return;
+    got = fread(buf, 1, sizeof buf - 1, f);
+    fclose(f);
+    buf[got] = '\0';
+    a = strstr(buf, " guid=\"");
+    if (a == NULL) return;
+    a += 7;
+    b = strchr(a, '"');
+    if (b == NULL || (size_t)(b - a) >= n) return;
+    memcpy(out, a, (size_t)(b - a));
+    out[b - a] = '\0';
+}
+
+static void (*release)(void) = NULL;
+
+static void release_pythonfmu(void)
+{
+    if (release != NULL) release();
+    release = NULL;
 }
 
 static int load_inner(char *err, size_t n)
@@ -103,6 +328,9 @@ static int load_inner(char *err, size_t n)
 #define LOOKUP(name) inner.name = (name##TYPE *)dlsym(inner_lib, #name);
     INNER_FUNCTIONS(LOOKUP)
 #undef LOOKUP
+    release = (void (*)(void))dlsym(inner_lib, "finalizePythonInterpreter");
+    /* in glibc a library's exit handler also runs when the library is unloaded */
+    if (release != NULL) atexit(release_pythonfmu);
     if (inner.fmi2Instantiate == NULL || inner.fmi2DoStep == NULL) {
         snprintf(err, n, "fmi2 gateway: %s lacks the FMI 2.0 functions", path);
         dlclose(inner_lib);
@@ -185,22 +413,58 @@ static void handshake(Gateway *g)
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 const char *fmi2GetVersion(void) { return fmi2Version; }
 
+static void refuse(const fmi2CallbackFunctions *functions, fmi2String name, const char *msg)
+{
+    if (functions->logger)
+        functions->logger(functions->componentEnvironment, name, fmi2Error, "logStatusError",
+                          "%s", msg);
+}
+
 fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String guid,
                               fmi2String resources, const fmi2CallbackFunctions *functions,
                               fmi2Boolean visible, fmi2Boolean loggingOn)
 {
-    char err[4400];
+    char err[12000], dir[4096], own[256];
     Gateway *g;
     if (functions == NULL) return NULL;
+    if (fmuType != fmi2CoSimulation) {
+        snprintf(err, sizeof err, "fmi2Instantiate: fmuType %d is not fmi2CoSimulation (%d); "
+                 "this FMU supports co-simulation only", (int)fmuType, (int)fmi2CoSimulation);
+        refuse(functions, instanceName, err);
+        return NULL;
+    }
+    if (!uri_to_dir(resources, dir, sizeof dir)) {
+        snprintf(err, sizeof err, "fmi2Instantiate: fmuResourceLocation '%s' is not a file: "
+                 "URI of an existing folder; expected the resources folder of the extracted "
+                 "FMU", resources ? resources : "(null)");
+        refuse(functions, instanceName, err);
+        return NULL;
+    }
+    snprintf(err, sizeof err, "%s/slavemodule.txt", dir);
+    {
+        struct stat st;
+        if (stat(err, &st) != 0) {
+            snprintf(err, sizeof err, "fmi2Instantiate: fmuResourceLocation '%s' is not this "
+                     "FMU's resources folder (it has no slavemodule.txt)", resources);
+            refuse(functions, instanceName, err);
+            return NULL;
+        }
+    }
+    fmu_guid(dir, own, sizeof own);
+    if (own[0] != '\0' && (guid == NULL || strcmp(guid, own) != 0)) {
+        snprintf(err, sizeof err, "fmi2Instantiate: GUID '%s' does not match this FMU's GUID "
+                 "'%s'", guid ? guid : "(null)", own);
+        refuse(functions, instanceName, err);
+        return NULL;
+    }
     pthread_mutex_lock(&lib_lock);
-    if (!load_inner(err, sizeof err)) {
+    if (!ensure_python(dir, err, sizeof err) || !load_inner(err, sizeof err)) {
         pthread_mutex_unlock(&lib_lock);
         if (functions->logger)
             functions->logger(functions->componentEnvironment, instanceName, fmi2Fatal,
                               "logStatusFatal", "%s", err);
         return NULL;
     }
-    live_instances++;              /* reserve: the library stays loaded meanwhile */
     pthread_mutex_unlock(&lib_lock);
     g = (Gateway *)calloc(1, sizeof *g);
     if (g != NULL) {
@@ -215,9 +479,6 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     }
     if (g == NULL || g->inner == NULL) {
         free(g);
-        pthread_mutex_lock(&lib_lock);
-        if (--live_instances == 0) unload_inner();
-        pthread_mutex_unlock(&lib_lock);
         return NULL;
     }
     handshake(g);
@@ -229,9 +490,6 @@ void fmi2FreeInstance(fmi2Component c)
     if (c == NULL) return;
     if (inner.fmi2FreeInstance) inner.fmi2FreeInstance(G->inner);
     free(G);
-    pthread_mutex_lock(&lib_lock);
-    if (--live_instances == 0) unload_inner();
-    pthread_mutex_unlock(&lib_lock);
 }
 
 /* The host's switch applies to what the gateway forwards; pythonfmu keeps logging to

@@ -1,0 +1,132 @@
+"""The FMUs in a C host with no environment: load, step, FMU state, bad state bytes, exit.
+
+``tests/host/fmi2_host.c`` is compiled with the system C compiler; each run gets an
+empty environment (no LD_PRELOAD, PYTHONHOME, PYTHONPATH or PATH), as a C or C++
+simulator started by a user would, and must exit 0.
+"""
+
+import os
+import shutil
+import subprocess
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+
+import pytest
+
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+
+HOST_SRC = Path(__file__).parent / "host" / "fmi2_host.c"
+FMUS = ["AvisPlant", "GroundVibration", "NoninteractingController", "ItsController"]
+RUNS = 20
+
+
+@pytest.fixture(scope="module")
+def host(tmp_path_factory):
+    import fmpy
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        pytest.skip("no C compiler")
+    out = tmp_path_factory.mktemp("host") / "fmi2_host"
+    include = Path(fmpy.__file__).parent / "c-code"
+    subprocess.run([cc, "-O1", "-Wall", "-Werror", f"-I{include}", "-o", str(out),
+                    str(HOST_SRC), "-ldl"], check=True)
+    return out
+
+
+@pytest.fixture(scope="module")
+def unzipped(fmu_dir, tmp_path_factory):
+    """``{identifier: (folder, guid, output value references)}``."""
+    out = {}
+    for name in FMUS:
+        d = tmp_path_factory.mktemp(name)
+        zipfile.ZipFile(fmu_dir / f"{name}.fmu").extractall(d)
+        root = ET.parse(d / "modelDescription.xml").getroot()
+        vrs = [sv.get("valueReference") for sv in root.find("ModelVariables")
+               if sv.get("causality") == "output"]
+        out[name] = (d, root.get("guid"), ",".join(vrs))
+    return out
+
+
+def _run(args, env=None, timeout=120):
+    return subprocess.run([str(a) for a in args], env={} if env is None else env,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.mark.parametrize("name", FMUS)
+def test_c_host_with_no_environment(host, unzipped, tmp_path, name):
+    """Load, step, save and restore the state (get/set and serialise/deserialise, both
+    continuing bit-identically), refuse random bytes as a state with fmi2Error and go
+    on, free, unload and exit 0: 20 runs of 20, with an empty environment."""
+    d, guid, vrs = unzipped[name]
+    bad = tmp_path / "random.bin"
+    bad.write_bytes(os.urandom(4000))
+    for i in range(RUNS):
+        r = _run([host, d, name, guid, 20, 2.5e-4, vrs, bad])
+        assert r.returncode == 0, (i, r.returncode, r.stderr[-2000:])
+        assert r.stdout.startswith(f"ok {name}")
+        assert "setFMUstate: state refused: not an FMU state of this project" in r.stderr
+
+
+def _instantiate(host, unzipped, guid=None, fmu_type=1, uri=None, env=None):
+    d, own, _ = unzipped["AvisPlant"]
+    uri = f"file://{d}/resources" if uri is None else uri
+    return _run([host, "--instantiate", d, "AvisPlant", own if guid is None else guid,
+                 fmu_type, uri], env=env)
+
+
+def test_instantiate_accepts_the_right_arguments(host, unzipped):
+    r = _instantiate(host, unzipped)
+    assert r.returncode == 1 and r.stdout.strip() == "instantiated", r.stderr[-2000:]
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"guid": "00000000-0000-0000-0000-000000000000"},
+     r"GUID '00000000-0000-0000-0000-000000000000' does not match this FMU's GUID"),
+    ({"fmu_type": 0}, r"fmuType 0 is not fmi2CoSimulation \(1\)"),
+    ({"uri": ""}, r"fmuResourceLocation '' is not a file: URI of an existing folder"),
+    ({"uri": "file:///nonexistent/resources"},
+     r"fmuResourceLocation 'file:///nonexistent/resources' is not a file: URI"),
+    ({"uri": "UNZIP"}, r"is not this FMU's resources folder \(it has no slavemodule.txt\)"),
+])
+def test_instantiate_refuses_bad_arguments(host, unzipped, kwargs, message):
+    """NULL and one logged message, never a crash."""
+    import re
+    if kwargs.get("uri") == "UNZIP":
+        kwargs = {"uri": f"file://{unzipped['AvisPlant'][0]}"}
+    r = _instantiate(host, unzipped, **kwargs)
+    assert r.returncode == 0 and r.stdout.strip() == "refused", (r.returncode, r.stderr)
+    assert re.search(message, r.stderr), r.stderr
+
+
+def test_no_usable_python_is_one_message(host, unzipped, tmp_path):
+    """Without a Python that imports numpy and scipy, instantiation returns NULL and
+    says what it tried and what is needed."""
+    src = unzipped["AvisPlant"][0]
+    d = tmp_path / "plant"
+    shutil.copytree(src, d)
+    (d / "resources" / "python.txt").write_text("/nonexistent/bin/python3\n")
+    empty = tmp_path / "bin"
+    empty.mkdir()
+    r = _run([host, "--instantiate", d, "AvisPlant", unzipped["AvisPlant"][1], 1,
+              f"file://{d}/resources"],
+             env={"PATH": str(empty), "AVIS_FMU_PYTHON": "/also/nonexistent/python3"})
+    assert r.returncode == 0 and r.stdout.strip() == "refused", r.stderr
+    log = r.stderr
+    assert "found no Python 3 that imports numpy and scipy" in log
+    assert "$AVIS_FMU_PYTHON /also/nonexistent/python3 (not found)" in log
+    assert "the Python the FMU was built with /nonexistent/bin/python3 (not found)" in log
+    assert "python3 on PATH (not found)" in log
+    assert "Set AVIS_FMU_PYTHON" in log
+
+
+def test_override_names_the_python(host, unzipped, tmp_path):
+    """$AVIS_FMU_PYTHON comes first: the recorded Python is not needed."""
+    import sys
+    src = unzipped["AvisPlant"][0]
+    d = tmp_path / "plant"
+    shutil.copytree(src, d)
+    (d / "resources" / "python.txt").write_text("/nonexistent/bin/python3\n")
+    r = _run([host, "--instantiate", d, "AvisPlant", unzipped["AvisPlant"][1], 1,
+              f"file://{d}/resources"], env={"AVIS_FMU_PYTHON": sys.executable})
+    assert r.returncode == 1 and r.stdout.strip() == "instantiated", r.stderr[-2000:]
