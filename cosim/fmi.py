@@ -3,10 +3,41 @@
 from __future__ import annotations
 
 import functools
+import itertools
 from dataclasses import dataclass, field
 from pathlib import Path
 
 __all__ = ["FmuInstance", "extracted", "LogRecord"]
+
+# fmpy formats an FMU's variadic log call in a native proxy that forwards to one global
+# Python callback, the one named by the latest addLoggerProxy call. So every instance
+# registers the same dispatcher, which lives as long as the process (a freed callback
+# there crashes the next FMU that logs), and it routes each message by the instance's
+# componentEnvironment key to that instance's own log.
+_LOGS: dict[int, FmuInstance] = {}
+_KEYS = itertools.count(1)
+_DISPATCH = None
+
+
+def _dispatch(env, instance, status, category, message):
+    inst = _LOGS.get(env or 0)
+    text = (message or b"").decode(errors="replace")
+    name = (instance or b"").decode(errors="replace")
+    if inst is None:                  # an FMU instantiated elsewhere (fmpy's defaults)
+        print(f"[{name}] {text}")
+        return
+    rec = LogRecord(name, status, (category or b"").decode(errors="replace"), text)
+    inst.log.append(rec)
+    if inst.echo:
+        print(f"[{rec.instance}] {rec.message}")
+
+
+def _dispatcher():
+    global _DISPATCH
+    if _DISPATCH is None:
+        from fmpy.fmi2 import fmi2CallbackLoggerTYPE
+        _DISPATCH = fmi2CallbackLoggerTYPE(_dispatch)
+    return _DISPATCH
 
 
 @functools.lru_cache(maxsize=32)
@@ -52,7 +83,6 @@ class FmuInstance:
             fmi2CallbackAllocateMemoryTYPE,
             fmi2CallbackFreeMemoryTYPE,
             fmi2CallbackFunctions,
-            fmi2CallbackLoggerTYPE,
         )
         self.md, unzip = extracted(self.path)
         self.vars = {v.name: v for v in self.md.modelVariables}
@@ -61,25 +91,24 @@ class FmuInstance:
                              modelIdentifier=self.md.coSimulation.modelIdentifier,
                              instanceName=self.name)
 
-        def logger(env, instance, status, category, message):
-            rec = LogRecord(instance.decode(), status, (category or b"").decode(),
-                            message.decode(errors="replace"))
-            self.log.append(rec)
-            if self.echo:
-                print(f"[{rec.instance}] {rec.message}")
-
+        self._key = next(_KEYS)
         cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(logger)
+        cb.logger = _dispatcher()
         cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        cb.componentEnvironment = self._key
         try:
             from fmpy.logging import addLoggerProxy
             addLoggerProxy(byref(cb))
         except ImportError:
             pass
         self._callbacks = cb        # keep alive as long as the instance
-        self._logger = logger
-        self.fmu.instantiate(callbacks=cb, loggingOn=True)
+        _LOGS[self._key] = self
+        try:
+            self.fmu.instantiate(callbacks=cb, loggingOn=True)
+        except Exception:
+            _LOGS.pop(self._key, None)
+            raise
         self._alive = True
 
     # --- lifecycle ------------------------------------------------------------------
@@ -99,6 +128,7 @@ class FmuInstance:
             except Exception:   # noqa: BLE001 - an instance in error may refuse; free anyway
                 pass
             self.fmu.freeInstance()
+            _LOGS.pop(self._key, None)
 
     def __enter__(self):
         return self

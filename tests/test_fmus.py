@@ -665,3 +665,21 @@ def test_state_format_header(fmu_dir):
     md = _md(fmu_dir / "AvisPlant.fmu")
     assert model == "AvisPlant" and guid == md.get("guid")
     assert tree["internal"]["z"].shape == (12,) and tree["internal"]["qb_end"].shape == (6,)
+
+
+def test_each_instance_gets_its_own_log_messages(fmu_dir):
+    """fmpy formats log calls in one global proxy; the messages still reach the instance
+    that logged them, not the latest one created."""
+    a = FmuInstance(fmu_dir / "AvisPlant.fmu", "first").initialize()
+    b = FmuInstance(fmu_dir / "AvisPlant.fmu", "second").initialize()
+    try:
+        with pytest.raises(FMICallException):
+            a.set("f_x1", float("inf"))
+        assert any("f_x1 = inf is not finite" in m for m in a.messages(3))
+        assert not b.messages(3)
+    finally:
+        b.close()
+        a.close()
+    # an FMU instantiated with fmpy's own callbacks after ours were freed still logs safely
+    from fmpy import simulate_fmu
+    simulate_fmu(str(fmu_dir / "GroundVibration.fmu"), stop_time=1e-3, step_size=2.5e-4)

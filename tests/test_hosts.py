@@ -68,6 +68,16 @@ def test_c_host_with_no_environment(host, unzipped, tmp_path, name):
         assert "setFMUstate: state refused: not an FMU state of this project" in r.stderr
 
 
+def test_c_host_two_fmus_two_instances_each(host, unzipped):
+    """Two FMUs in one process, two instances of each: 20 runs, each exits 0."""
+    (d1, g1, _), (d2, g2, _) = unzipped["AvisPlant"], unzipped["NoninteractingController"]
+    for i in range(RUNS):
+        r = _run([host, "--two", d1, "AvisPlant", g1, d2, "NoninteractingController", g2,
+                  20, 2.5e-4])
+        assert r.returncode == 0, (i, r.returncode, r.stderr[-2000:])
+        assert r.stdout.strip() == "ok two FMUs, four instances"
+
+
 def _instantiate(host, unzipped, guid=None, fmu_type=1, uri=None, env=None):
     d, own, _ = unzipped["AvisPlant"]
     uri = f"file://{d}/resources" if uri is None else uri

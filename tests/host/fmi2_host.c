@@ -3,10 +3,12 @@
  *
  *   fmi2_host UNZIPDIR MODEL_IDENTIFIER GUID STEPS H OUT_VRS [BAD_STATE_FILE]
  *   fmi2_host --instantiate UNZIPDIR MODEL_IDENTIFIER GUID TYPE RESOURCE_URI
+ *   fmi2_host --two DIR1 ID1 GUID1 DIR2 ID2 GUID2 STEPS H
  *
  * The second form only instantiates, with the given fmi2Type (0 model exchange,
  * 1 co-simulation) and resource location, and exits 0 when fmi2Instantiate
- * returned NULL (refused), 1 when it returned an instance.
+ * returned NULL (refused), 1 when it returned an instance. The third loads two FMUs
+ * into one process, two instances of each, steps all four, frees them and exits 0.
  *
  * Loads UNZIPDIR/binaries/linux64/MODEL_IDENTIFIER.so, instantiates, initialises and
  * takes STEPS steps of H; saves the FMU state (get and serialise), takes STEPS more
@@ -85,9 +87,64 @@ static int instantiate_only(int argc, char **argv)
     return 1;
 }
 
+static int two_fmus(int argc, char **argv)
+{
+    fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
+    fmi2Component c[4];
+    fmi2DoStepTYPE *step[2];
+    fmi2FreeInstanceTYPE *free_instance[2];
+    void *lib[2];
+    char path[4096], uri[4200];
+    int steps, f, i;
+    double h;
+    if (argc != 10) return 2;
+    steps = atoi(argv[8]);
+    h = atof(argv[9]);
+    for (f = 0; f < 2; f++) {
+        const char *dir = argv[2 + 3 * f], *id = argv[3 + 3 * f], *guid = argv[4 + 3 * f];
+        fmi2InstantiateTYPE *instantiate;
+        fmi2SetupExperimentTYPE *setup;
+        fmi2EnterInitializationModeTYPE *enter;
+        fmi2ExitInitializationModeTYPE *exit_init;
+        snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", dir, id);
+        lib[f] = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+        if (lib[f] == NULL) {
+            fprintf(stderr, "host: cannot load %s: %s\n", path, dlerror());
+            return 10;
+        }
+        instantiate = sym(lib[f], "fmi2Instantiate");
+        setup = sym(lib[f], "fmi2SetupExperiment");
+        enter = sym(lib[f], "fmi2EnterInitializationMode");
+        exit_init = sym(lib[f], "fmi2ExitInitializationMode");
+        step[f] = sym(lib[f], "fmi2DoStep");
+        free_instance[f] = sym(lib[f], "fmi2FreeInstance");
+        snprintf(uri, sizeof uri, "file://%s/resources", dir);
+        for (i = 0; i < 2; i++) {
+            fmi2Component x = instantiate(i ? "second" : "first", fmi2CoSimulation, guid, uri,
+                                          &cb, fmi2False, fmi2False);
+            if (x == NULL) {
+                fprintf(stderr, "host: fmi2Instantiate of %s returned NULL\n", id);
+                return 12;
+            }
+            CHECK(setup(x, fmi2False, 0.0, 0.0, fmi2False, 0.0), "fmi2SetupExperiment");
+            CHECK(enter(x), "fmi2EnterInitializationMode");
+            CHECK(exit_init(x), "fmi2ExitInitializationMode");
+            c[2 * f + i] = x;
+        }
+    }
+    for (long k = 0; k < steps; k++)
+        for (i = 0; i < 4; i++) CHECK(step[i / 2](c[i], k * h, h, fmi2True), "fmi2DoStep");
+    for (i = 0; i < 4; i++) free_instance[i / 2](c[i]);
+    dlclose(lib[1]);
+    dlclose(lib[0]);
+    printf("ok two FMUs, four instances\n");
+    return 0;
+}
+
 int main(int argc, char **argv)
 {
     if (argc > 1 && strcmp(argv[1], "--instantiate") == 0) return instantiate_only(argc, argv);
+    if (argc > 1 && strcmp(argv[1], "--two") == 0) return two_fmus(argc, argv);
     if (argc < 7) {
         fprintf(stderr, "usage: %s UNZIPDIR ID GUID STEPS H OUT_VRS [BAD_STATE_FILE]\n",
                 argv[0]);
