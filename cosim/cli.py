@@ -273,7 +273,7 @@ def _ensure_fmus(fmus: Path) -> None:
               "ItsController.fmu"]
     if not all((fmus / n).exists() for n in needed):
         print(f"building the FMUs into {fmus} (design included) ...", file=sys.stderr)
-        build_all(fmus)
+        build_all(fmus, only_missing=True)     # another process may be building them
 
 
 def _sweep(args) -> int:

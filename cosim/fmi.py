@@ -7,7 +7,7 @@ import itertools
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["FmuInstance", "extracted", "LogRecord"]
+__all__ = ["FmuInstance", "extracted", "LogRecord", "EXTRACTED"]
 
 # fmpy formats an FMU's variadic log call in a native proxy that forwards to one global
 # Python callback, the one named by the latest addLoggerProxy call. So every instance
@@ -40,10 +40,26 @@ def _dispatcher():
     return _DISPATCH
 
 
+#: Folders this process extracted FMUs into; removed at exit.
+EXTRACTED: list[str] = []
+
+
+def _remove_extracted():
+    import shutil
+    for d in EXTRACTED:
+        shutil.rmtree(d, ignore_errors=True)   # loaded libraries stay mapped until exit
+    EXTRACTED.clear()
+
+
 @functools.lru_cache(maxsize=32)
 def _extract(path: str, mtime: float):
     from fmpy import extract, read_model_description
-    return read_model_description(path), extract(path)
+    md, unzip = read_model_description(path), extract(path)
+    if not EXTRACTED:
+        import atexit
+        atexit.register(_remove_extracted)
+    EXTRACTED.append(str(unzip))
+    return md, unzip
 
 
 def extracted(path):

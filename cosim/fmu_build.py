@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import os
 import shutil
 import sys
 import tempfile
@@ -95,25 +96,51 @@ def _controller_baked(g: GainSet, params: dict, feedforward: bool) -> dict:
             "max_step": float(g.certificate.get("max_step", 0.0))}
 
 
-def build_all(out_dir, gains_path=None, gateway: bool = True) -> list[Path]:
-    """Build the four FMUs, validate them, and return their paths."""
-    from fmpy.validation import validate_fmu
+def build_all(out_dir, gains_path=None, gateway: bool = True,
+              only_missing: bool = False) -> list[Path]:
+    """Build the four FMUs, validate them, and return their paths.
+
+    The FMUs are built in a private folder inside ``out_dir`` and renamed into
+    place one by one, under a lock on ``out_dir/.build.lock``: two processes that
+    build into the same folder at once (two first runs) serialise, and nobody sees
+    a half-written FMU. ``only_missing`` returns the existing FMUs if all four are
+    there once the lock is held.
+    """
+    import fcntl
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    with open(out_dir / ".build.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        finals = [out_dir / f"{identifier}.fmu" for identifier in FMU_NAMES]
+        if only_missing and all(p.exists() for p in finals):
+            return finals
+        stage = Path(tempfile.mkdtemp(prefix=".build-", dir=out_dir))
+        try:
+            paths = _build_all(stage, out_dir, gains_path, gateway)
+            for path in paths + [stage / "gains.json"]:
+                os.replace(path, out_dir / path.name)
+        finally:
+            shutil.rmtree(stage, ignore_errors=True)
+        return finals
+
+
+def _build_all(stage: Path, out_dir: Path, gains_path, gateway: bool) -> list[Path]:
+    from fmpy.validation import validate_fmu
+
     if gains_path is None:
         from .design import design_all
         sets, _ = design_all()
         gains = {g.name: g for g in sets}
         params = AvisParameters().to_dict()
-        gains_path = save_gains(out_dir / "gains.json", sets, params)
+        save_gains(stage / "gains.json", sets, params)
+        gains_path = stage / "gains.json"
     else:
         gains = load_gains(gains_path)
         entry = json.loads(Path(gains_path).read_text())
         params = next(iter(entry.values())).get("model", AvisParameters().to_dict())
         # the FMU folder carries the gains it was built from
-        if Path(gains_path).resolve() != (out_dir / "gains.json").resolve():
-            shutil.copy2(gains_path, out_dir / "gains.json")
+        shutil.copy2(gains_path, stage / "gains.json")
     for name in ("noninteracting", "its"):
         if name not in gains:
             raise FmuBuildError(f"gain set {name!r} missing from {str(gains_path)!r}")
@@ -125,7 +152,7 @@ def build_all(out_dir, gains_path=None, gateway: bool = True) -> list[Path]:
     }
     paths = []
     for identifier in FMU_NAMES:
-        path = build_fmu(identifier, out_dir, baked[identifier], gateway=gateway)
+        path = build_fmu(identifier, stage, baked[identifier], gateway=gateway)
         problems = validate_fmu(str(path))
         if problems:
             raise FmuBuildError(f"{path.name} does not validate: " + "; ".join(problems))

@@ -40,18 +40,32 @@ def compile_gateway() -> Path | None:
 
 
 def install_gateway(fmu_path, identifier: str) -> bool:
-    """Rename ``binaries/linux64/<id>.so`` to ``<id>_pythonfmu.so`` and add the gateway."""
+    """Rename ``binaries/linux64/<id>.so`` to ``<id>_pythonfmu.so`` and add the gateway.
+
+    Idempotent: an FMU that has the gateway already is left as it is. The binary to
+    rename must be pythonfmu's; anything else is refused with ``RuntimeError``.
+    """
     lib = compile_gateway()
     if lib is None:
         return False
     fmu_path = Path(fmu_path)
     target = f"binaries/linux64/{identifier}.so"
-    tmp = fmu_path.with_suffix(".fmu.tmp")
+    renamed = f"binaries/linux64/{identifier}_pythonfmu.so"
+    with zipfile.ZipFile(fmu_path) as src:
+        names = src.namelist()
+        if renamed in names:
+            return True
+        if target not in names:
+            raise RuntimeError(f"{fmu_path} has no {target} to put the gateway in front of")
+        if b"PySlaveInstance" not in src.read(target):
+            raise RuntimeError(f"{target} in {fmu_path} is not pythonfmu's binary; "
+                               "refusing to rename it")
+    tmp = fmu_path.with_suffix(f".fmu.{os.getpid()}.tmp")
     with zipfile.ZipFile(fmu_path) as src, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as dst:
         for item in src.infolist():
             data = src.read(item.filename)
             if item.filename == target:
-                dst.writestr(f"binaries/linux64/{identifier}_pythonfmu.so", data)
+                dst.writestr(renamed, data)
             else:
                 dst.writestr(item, data)
         dst.write(lib, target)

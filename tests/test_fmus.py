@@ -683,3 +683,30 @@ def test_each_instance_gets_its_own_log_messages(fmu_dir):
     # an FMU instantiated with fmpy's own callbacks after ours were freed still logs safely
     from fmpy import simulate_fmu
     simulate_fmu(str(fmu_dir / "GroundVibration.fmu"), stop_time=1e-3, step_size=2.5e-4)
+
+
+def test_two_first_builds_at_once(fmu_dir, tmp_path):
+    """Two processes building into the same empty folder at once (two first runs): the
+    lock serialises them, each FMU has pythonfmu's binary once and the gateway once, and
+    the FMUs run. Installing the gateway twice changes nothing."""
+    import subprocess
+    import sys
+
+    from cosim.fmu_gateway import install_gateway
+    out = tmp_path / "fmus"
+    code = ("import sys; from cosim.fmu_build import build_all; "
+            f"build_all({str(out)!r}, {str(fmu_dir / 'gains.json')!r}, only_missing=True)")
+    procs = [subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE, text=True)
+             for _ in range(2)]
+    for p in procs:
+        assert p.wait(timeout=600) == 0, p.stderr.read()[-2000:]
+    for name in ("AvisPlant", "GroundVibration", "NoninteractingController", "ItsController"):
+        entries = zipfile.ZipFile(out / f"{name}.fmu").namelist()
+        assert entries.count(f"binaries/linux64/{name}.so") == 1
+        assert entries.count(f"binaries/linux64/{name}_pythonfmu.so") == 1
+        before = (out / f"{name}.fmu").read_bytes()
+        assert install_gateway(out / f"{name}.fmu", name)
+        assert (out / f"{name}.fmu").read_bytes() == before
+    assert not list(out.glob(".build-*"))
+    with _open(out, "AvisPlant") as p:
+        p.fmu.doStep(0.0, CONTROLLER_STEP)

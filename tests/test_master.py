@@ -255,3 +255,23 @@ def test_session_reuses_instances_with_identical_results(fmu_dir):
     for f, r in zip(fresh, reused, strict=True):
         np.testing.assert_array_equal(f, r)
     assert not np.array_equal(fresh[0], fresh[1])
+
+
+def test_extracted_fmus_are_removed_at_exit(fmu_dir):
+    """A run leaves no unpacked FMUs behind in the temporary folder."""
+    import subprocess
+    import sys
+    from pathlib import Path
+    code = f"""
+from cosim.fmi import EXTRACTED
+from cosim.master import simulate
+from cosim.scenarios import scenario
+simulate(scenario("paper-steps", {str(fmu_dir)!r}, "noninteracting", stop=0.01))
+print("\\n".join(EXTRACTED))
+"""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    dirs = r.stdout.split()
+    assert len(dirs) == 3
+    assert not any(Path(d).exists() for d in dirs)
