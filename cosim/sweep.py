@@ -192,10 +192,52 @@ def _columns(sweep: SweepSpec) -> list[str]:
 
 
 def _read_done(path: Path) -> dict[str, dict]:
+    """Finished runs by key; a row that a kill or a full disk tore is dropped (rerun)."""
     if not path.exists():
         return {}
     with path.open(newline="") as fh:
-        return {r["key"]: r for r in csv.DictReader(fh)}
+        reader = csv.DictReader(fh)
+        n = len(reader.fieldnames or [])
+        out = {}
+        for r in reader:
+            if None in r or len(r) != n or any(v is None for v in r.values()) \
+                    or r.get("status") not in ("ok", "failed"):
+                continue
+            out[r["key"]] = r
+        return out
+
+
+def _write_table(path: Path, cols, rows) -> None:
+    """Write ``runs.csv`` through a temporary file and an atomic rename: a failure while
+    writing leaves the previous table as it was."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with tmp.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=cols, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+    os.replace(tmp, path)
+
+
+def _definition(sweep: SweepSpec) -> dict:
+    """The sweep as plain JSON (what a resumed sweep must equal)."""
+    return json.loads(json.dumps({
+        "scenario": sweep.scenario, "controllers": list(sweep.controllers),
+        "vary": sweep.vary, "sample": sweep.sample, "runs": sweep.runs, "seed": sweep.seed,
+        "scenario_kwargs": sweep.scenario_kwargs}))
+
+
+def _check_resume(out: Path, sweep: SweepSpec) -> None:
+    stored = out / "sweep.json"
+    if not stored.exists():
+        raise ParameterError(f"--resume: {out} has a runs.csv but no sweep.json, so it "
+                             "cannot be checked to be the same sweep; run without --resume "
+                             "to start over")
+    old, new = json.loads(stored.read_text()), _definition(sweep)
+    diff = [f"{k}: {old.get(k)!r} there, {new.get(k)!r} here"
+            for k in sorted(set(old) | set(new)) if old.get(k) != new.get(k)]
+    if diff:
+        raise ParameterError(f"--resume: {out / 'runs.csv'} holds a different sweep ("
+                             + "; ".join(diff) + "); use another --out or drop --resume")
 
 
 def run_sweep(sweep: SweepSpec, fmu_dir, out_dir, scheduler: str | None = None,
@@ -215,14 +257,20 @@ def run_sweep(sweep: SweepSpec, fmu_dir, out_dir, scheduler: str | None = None,
     csv_path = out / "runs.csv"
     cols = _columns(sweep)
     runs = expand_runs(sweep)
+    resume = resume and csv_path.exists()
+    if resume:
+        _check_resume(out, sweep)
     done = _read_done(csv_path) if resume else {}
+    if resume:                       # the good rows only: a torn last line goes
+        _write_table(csv_path, cols, sorted(done.values(), key=lambda r: int(r["run_id"])))
+    (out / "sweep.json").write_text(json.dumps(_definition(sweep), indent=1) + "\n")
     todo = [r for r in runs if r.key not in done]
     traj = None
     if trajectories:
         traj = out / "trajectories"
         traj.mkdir(exist_ok=True)
         traj = str(traj)
-    mode = "a" if (resume and csv_path.exists()) else "w"
+    mode = "a" if resume else "w"
     fh = csv_path.open(mode, newline="")
     writer = csv.DictWriter(fh, fieldnames=cols, extrasaction="ignore")
     if mode == "w":
@@ -273,10 +321,7 @@ def run_sweep(sweep: SweepSpec, fmu_dir, out_dir, scheduler: str | None = None,
         fh.close()
     rows = sorted(_read_done(csv_path).values(), key=lambda r: int(r["run_id"]))
     # rewrite sorted by run id, so that a sweep's table does not depend on the scheduling
-    with csv_path.open("w", newline="") as fh2:
-        w = csv.DictWriter(fh2, fieldnames=cols)
-        w.writeheader()
-        w.writerows(rows)
+    _write_table(csv_path, cols, rows)
     _write_parquet(rows, cols, out / "runs.parquet")
     failed = sum(1 for r in rows if r["status"] != "ok")
     return rows, failed

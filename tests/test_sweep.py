@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from cosim.cli import main
+from cosim.errors import ParameterError
 from cosim.metrics import band_rms, vc_class_reached
 from cosim.sweep import SweepSpec, expand_runs, parse_sample, parse_vary, run_sweep
 
@@ -63,6 +64,38 @@ def test_resume_skips_finished_runs(fmu_dir, tmp_path):
     assert failed == 0 and len(again) == 3
     assert again[0]["error"] == "kept from the first pass"     # not run again
     assert again[2]["status"] == "ok" and again[2]["peak_x"] == rows[2]["peak_x"]
+
+
+def test_resume_after_a_torn_last_line(fmu_dir, tmp_path):
+    """A kill mid-write leaves half a row: resume drops it, reruns that run, keeps the
+    others, and the final table is whole (before: every new run was lost)."""
+    sweep = SweepSpec("paper-steps", ["noninteracting"],
+                      vary={"plant.m": [250.0, 270.0, 288.0, 300.0, 320.0]},
+                      scenario_kwargs={"stop": 1.05})
+    run_sweep(sweep, fmu_dir, tmp_path, scheduler="serial", progress=False)
+    lines = (tmp_path / "runs.csv").read_text().splitlines(keepends=True)
+    torn = "".join(lines[:3]) + lines[3][:len(lines[3]) // 2]       # header, 2 rows, half
+    (tmp_path / "runs.csv").write_text(torn)
+    again, failed = run_sweep(sweep, fmu_dir, tmp_path, scheduler="serial", resume=True,
+                              progress=False)
+    assert failed == 0 and [int(r["run_id"]) for r in again] == [0, 1, 2, 3, 4]
+    table = _rows(tmp_path / "runs.csv")
+    assert len(table) == 5 and all(r["status"] == "ok" for r in table)
+    assert not list(tmp_path.glob(".runs.csv.*.tmp"))
+
+
+def test_resume_refuses_a_different_sweep(fmu_dir, tmp_path):
+    sweep = SweepSpec("paper-steps", ["its"], sample={"plant.m": ("uniform", 250.0, 350.0)},
+                      runs=2, seed=1, scenario_kwargs={"stop": 1.05})
+    run_sweep(sweep, fmu_dir, tmp_path, scheduler="serial", progress=False)
+    before = (tmp_path / "runs.csv").read_text()
+    other = SweepSpec("paper-steps", ["its"], sample={"plant.m": ("uniform", 250.0, 350.0)},
+                      runs=2, seed=2, scenario_kwargs={"stop": 1.2})
+    with pytest.raises(ParameterError, match=r"holds a different sweep \(scenario_kwargs: "
+                                             r"\{'stop': 1.05\} there, \{'stop': 1.2\} "
+                                             r"here; seed: 1 there, 2 here\)"):
+        run_sweep(other, fmu_dir, tmp_path, scheduler="serial", resume=True, progress=False)
+    assert (tmp_path / "runs.csv").read_text() == before       # untouched
 
 
 def test_same_seed_same_table(fmu_dir, tmp_path):
