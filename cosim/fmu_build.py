@@ -33,6 +33,8 @@ FMU_NAMES = {
 
 #: File in the FMU's resources naming the Python it was built with (read by the gateway).
 PYTHON_FILE = "python.txt"
+#: File in the FMU's resources holding the FMU's GUID (read by the gateway and the slave).
+GUID_FILE = "guid.txt"
 
 
 class FmuBuildError(CosimError, RuntimeError):
@@ -84,10 +86,23 @@ def build_fmu(identifier: str, out_dir, baked: dict, gateway: bool = True) -> Pa
             _forget(module)
             importlib.invalidate_caches()
     path = Path(path)
+    _bake_guid(path)
     if gateway:
         from .fmu_gateway import install_gateway
         install_gateway(path, identifier)
     return path
+
+
+def _bake_guid(fmu: Path) -> None:
+    """Copy the GUID pythonfmu wrote into modelDescription.xml to ``resources/guid.txt``:
+    hosts that extract only binaries and resources (fmpy's simulate_fmu) leave the XML
+    out, and the gateway and the slave check GUIDs against it."""
+    import xml.etree.ElementTree as ET
+    import zipfile
+    with zipfile.ZipFile(fmu) as z:
+        guid = ET.fromstring(z.read("modelDescription.xml")).get("guid")
+    with zipfile.ZipFile(fmu, "a") as z:
+        z.writestr(f"resources/{GUID_FILE}", guid + "\n")
 
 
 def _controller_baked(g: GainSet, params: dict, feedforward: bool) -> dict:

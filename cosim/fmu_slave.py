@@ -28,7 +28,12 @@ from pythonfmu.enums import Fmi2Status
 
 from .fmu_state import StateFormatError, check_like, decode_state, encode_state
 
-__all__ = ["ArraySlave", "UNIT_DEFINITIONS", "BAKED_FILE", "unit_ratio", "GATEWAY_VARIABLE"]
+__all__ = ["ArraySlave", "UNIT_DEFINITIONS", "BAKED_FILE", "unit_ratio", "GATEWAY_VARIABLE",
+           "TIME_RTOL"]
+
+#: A communication point within this of the instance's time (relative to the time or the
+#: step, whichever is larger) is the same point: hosts accumulate times in floating point.
+TIME_RTOL = 1e-9
 
 #: Name of the String variable (value reference 0) through which the gateway finds
 #: the slave's value array.
@@ -116,6 +121,9 @@ class ArraySlave(Fmi2Slave):
         self._ridx_list.append(-1)
         self.error_message: str | None = None
         self.initialised = False
+        # FMI 2.0 co-simulation state machine, and the time of the next communication point
+        self._fmi_state = "instantiated"
+        self._time = 0.0
         self._stale = True
         self._params_dirty = True
 
@@ -183,6 +191,7 @@ class ArraySlave(Fmi2Slave):
             # the gateway checks finiteness only: inputs with a lower bound stay in Python
             if v.causality == _C.input and i >= 0 and not np.isfinite(self._lo[i]):
                 self._fast_in[v.value_reference] = 1
+        self._fast_in_all = self._fast_in.copy()
         outs = [self._ridx[v.value_reference] for v in self.vars.values()
                 if v.causality == _C.output and self._ridx[v.value_reference] >= 0]
         self._out_slice = slice(min(outs), max(outs) + 1) if outs else slice(0, 0)
@@ -272,6 +281,8 @@ class ArraySlave(Fmi2Slave):
         return self.real[plan[1]].tolist()
 
     def set_real(self, vrs, values):
+        if self._fmi_state == "terminated":
+            return self.refuse("setReal: illegal call sequence: the instance is terminated")
         plan = self._plan(vrs)
         if not plan[2]:
             return self.fail(f"setReal: value references {list(vrs)} include a "
@@ -325,9 +336,45 @@ class ArraySlave(Fmi2Slave):
         """Validate a non-Real parameter; return an error message or ``None``."""
         return None
 
+    # --- FMI 2.0 call sequence ---------------------------------------------------------
+    _STATE_WORDS = {"instantiated": "instantiated", "initialization": "in initialization mode",
+                    "step": "stepping", "terminated": "terminated"}
+
+    def _illegal(self, call: str, allowed: str) -> bool:
+        """Refuse ``call`` if the state is not ``allowed``; True when refused."""
+        if self._fmi_state == allowed:
+            return False
+        self.refuse(f"{call}: illegal call sequence: the instance is "
+                    f"{self._STATE_WORDS[self._fmi_state]}, {call} is allowed only when "
+                    f"{self._STATE_WORDS[allowed]}")
+        return True
+
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        if self._illegal("fmi2SetupExperiment", "instantiated"):
+            return
+        if not math.isfinite(start_time):
+            return self.refuse(f"fmi2SetupExperiment: startTime = {start_time!r}; expected a "
+                               "finite time")
+        self._time = float(start_time)
+        self.experiment(self._time)
+
+    def enter_initialization_mode(self):
+        if self._illegal("fmi2EnterInitializationMode", "instantiated"):
+            return
+        self._fmi_state = "initialization"
+
     def exit_initialization_mode(self):
+        if self._illegal("fmi2ExitInitializationMode", "initialization"):
+            return
+        self._fmi_state = "step"
         self.initialised = True
         self._refresh()
+
+    def terminate(self):
+        if self._illegal("fmi2Terminate", "step"):
+            return
+        self._fmi_state = "terminated"
+        self._fast_in[:] = 0          # setReal now goes to Python, which refuses it
 
     def _refresh(self):
         if self._params_dirty:
@@ -347,6 +394,17 @@ class ArraySlave(Fmi2Slave):
         self._stale = False
 
     def do_step(self, current_time, step_size):
+        if self._illegal("fmi2DoStep", "step"):
+            return False
+        if not math.isfinite(current_time):
+            self.refuse(f"doStep: currentCommunicationPoint = {current_time!r}; expected a "
+                        "finite time")
+            return False
+        if abs(current_time - self._time) > TIME_RTOL * max(abs(self._time), step_size):
+            self.refuse(f"doStep: currentCommunicationPoint = {current_time:.12g} s, but this "
+                        f"instance is at t = {self._time:.12g} s; it steps from where the "
+                        "last step ended (restore an FMU state to go back)")
+            return False
         if self.error_message is not None:
             self.log(f"doStep refused at t = {current_time!r}: {self.error_message}",
                      Fmi2Status.error)
@@ -363,6 +421,7 @@ class ArraySlave(Fmi2Slave):
         if msg is not None:
             self.fail(msg)
             return False
+        self._time = current_time + step_size
         self._stale = True
         if self.eager_outputs:
             self._refresh()          # fresh for the next getReal, served by the gateway
@@ -380,6 +439,9 @@ class ArraySlave(Fmi2Slave):
         """Rebuild whatever depends on parameters; return an error message or None."""
         return None
 
+    def experiment(self, start_time: float) -> None:
+        """The experiment's start time, from fmi2SetupExperiment."""
+
     def update_outputs(self) -> None:
         raise NotImplementedError
 
@@ -395,16 +457,19 @@ class ArraySlave(Fmi2Slave):
     # --- FMU state: registered values and the internal numpy state -----------------
     @property
     def fmu_guid(self) -> str:
-        """The GUID in this FMU's modelDescription.xml ("" where it cannot be read)."""
+        """This FMU's GUID, from resources/guid.txt or modelDescription.xml ("" if neither)."""
         guid = getattr(self, "_fmu_guid", None)
         if guid is None:
             guid = ""
             if self.resources is not None:
-                try:
-                    md = parse_xml(Path(self.resources).parent / "modelDescription.xml")
-                    guid = md.getroot().get("guid", "")
-                except (OSError, ParseError):
-                    pass
+                try:            # baked by the build; the XML where a host extracted it
+                    guid = (Path(self.resources) / "guid.txt").read_text().strip()
+                except OSError:
+                    try:
+                        md = parse_xml(Path(self.resources).parent / "modelDescription.xml")
+                        guid = md.getroot().get("guid", "")
+                    except (OSError, ParseError):
+                        pass
             self._fmu_guid = guid
         return guid
 
@@ -415,7 +480,8 @@ class ArraySlave(Fmi2Slave):
         internal = (None if self.error_message is not None
                     else copy.deepcopy(self.internal_state()))
         return {"real": self.real.copy(), "others": others, "internal": internal,
-                "flags": [self.error_message, self.initialised]}
+                "flags": [self.error_message, self.initialised],
+                "clock": [self._fmi_state, float(self._time)]}
 
     def _get_fmu_state(self):
         return {"model": type(self).__name__, "guid": self.fmu_guid, "tree": self._state_tree()}
@@ -427,29 +493,63 @@ class ArraySlave(Fmi2Slave):
                 raise StateFormatError("not an FMU state")
             if "invalid" in state:
                 raise StateFormatError(state["invalid"])
-            if state.get("model") != own or state.get("guid", "") != self.fmu_guid:
+            if not self.fmu_guid:
+                raise StateFormatError("this FMU's GUID cannot be read from its "
+                                       "modelDescription.xml, so no state can be checked")
+            if state.get("model") != own or state.get("guid") != self.fmu_guid:
                 raise StateFormatError(
                     f"it is a state of {state.get('model')!r} (GUID {state.get('guid')!r}), "
                     f"not of {own!r} (GUID {self.fmu_guid!r})")
             tree = state["tree"]
-            check_like(tree, self._state_tree())
+            snapshot = self._state_tree()
+            check_like(tree, snapshot)
+            self._check_values(tree)
         except StateFormatError as exc:
             return self.refuse(f"setFMUstate: state refused: {exc}; the instance keeps its "
                                "own state")
+        try:
+            self._apply_tree(tree)
+        except Exception as exc:  # noqa: BLE001 - a state that does not fit, whatever breaks
+            self._apply_tree(snapshot)
+            return self.refuse(f"setFMUstate: state refused: it does not fit this instance "
+                               f"({type(exc).__name__}: {exc}); the instance keeps its own "
+                               "state")
+
+    def _check_values(self, tree) -> None:
+        """What the structure check cannot see: the values a valid state can hold."""
+        err = tree["flags"][0]
+        if not (err is None or isinstance(err, str)) or not isinstance(tree["flags"][1], bool):
+            raise StateFormatError("malformed flags")
+        if tree["clock"][0] not in self._STATE_WORDS:
+            raise StateFormatError(f"unknown FMI state {tree['clock'][0]!r}")
+        if not math.isfinite(tree["clock"][1]):
+            raise StateFormatError(f"time {tree['clock'][1]!r} is not finite")
+        if not np.isfinite(tree["real"]).all():
+            raise StateFormatError("a Real value is not finite")
+        for name, attr in self._other_attrs.items():
+            msg = self.check_other(name, tree["others"][attr])
+            if msg is not None:
+                raise StateFormatError(msg)
+
+    def _apply_tree(self, tree) -> None:
         self.real[:] = tree["real"]
         for attr, value in tree["others"].items():
             setattr(self, attr, value)      # valid when the state was taken
         self.error_message, self.initialised = tree["flags"]
+        self._fmi_state, self._time = tree["clock"]
+        self._fast_in[:] = 0 if self._fmi_state == "terminated" else self._fast_in_all
         self._params_dirty = False
         msg = self.apply_parameters()
         if msg is not None:
-            self.fail(msg)
+            raise StateFormatError(msg)
         if tree["internal"] is not None and self.error_message is None:
             self.set_internal_state(copy.deepcopy(tree["internal"]))
         self._stale = True
 
     @staticmethod
     def _fmu_state_to_bytes(state) -> bytes:
+        if "invalid" in state:          # refused bytes serialise as they came: never raise
+            return state.get("bytes", b"")
         return encode_state(state["model"], state["guid"], state["tree"])
 
     @staticmethod
@@ -459,9 +559,10 @@ class ArraySlave(Fmi2Slave):
         try:
             model, guid, tree = decode_state(data)
         except StateFormatError as exc:
-            return {"invalid": str(exc)}
+            return {"invalid": str(exc), "bytes": bytes(data)}
         except Exception as exc:  # noqa: BLE001 - any malformation of foreign bytes
-            return {"invalid": f"corrupt FMU state ({type(exc).__name__}: {exc})"}
+            return {"invalid": f"corrupt FMU state ({type(exc).__name__})",
+                    "bytes": bytes(data)}
         return {"model": model, "guid": guid, "tree": tree}
 
     # --- model description ----------------------------------------------------------

@@ -11,6 +11,7 @@ decoded state against a template of the receiving instance's own state.
 from __future__ import annotations
 
 import json
+import math
 import struct
 
 import numpy as np
@@ -22,6 +23,8 @@ MAGIC = b"AVISFMUS"
 VERSION = 1
 _DTYPES = ("<f8", "<i8", "|u1", "|b1")      # the only array types a state holds
 _HEAD = struct.Struct("<II")
+_MAX_DIMS = 8
+_MAX_DEPTH = 32
 
 
 class StateFormatError(ValueError):
@@ -59,23 +62,36 @@ def encode_state(model: str, guid: str, tree) -> bytes:
     return MAGIC + _HEAD.pack(VERSION, len(header)) + header + bytes(payload)
 
 
-def _unpack(node, payload: memoryview):
+def _unpack(node, payload: memoryview, depth: int = 0):
+    if depth > _MAX_DEPTH:
+        raise StateFormatError("the state header nests too deep")
+    if isinstance(node, str):
+        try:
+            node.encode("utf-8")          # JSON admits lone surrogates; C hosts cannot
+        except UnicodeEncodeError:
+            raise StateFormatError("a string of the state is not valid Unicode") from None
+        return node
     if isinstance(node, dict):
         if set(node) == {"__array__"}:
             ref = node["__array__"]
+            def count_ok(n):
+                return isinstance(n, int) and not isinstance(n, bool) and 0 <= n <= len(payload)
             if not (isinstance(ref, list) and len(ref) == 4 and ref[0] in _DTYPES
-                    and isinstance(ref[1], list)
-                    and all(isinstance(n, int) and n >= 0 for n in ref[1])
-                    and all(isinstance(n, int) and n >= 0 for n in ref[2:])):
+                    and isinstance(ref[1], list) and len(ref[1]) <= _MAX_DIMS
+                    and all(count_ok(n) for n in ref[1]) and all(count_ok(n) for n in ref[2:])):
                 raise StateFormatError("malformed array reference in the state header")
             dt, shape, off, nbytes = ref
-            count = int(np.prod(shape, dtype=np.int64))
+            count = math.prod(shape)
             if count * np.dtype(dt).itemsize != nbytes or off + nbytes > len(payload):
                 raise StateFormatError("an array of the state lies outside its bytes")
-            return np.frombuffer(payload[off:off + nbytes], dtype=dt).reshape(shape).copy()
-        return {k: _unpack(v, payload) for k, v in node.items()}
+            a = np.frombuffer(payload[off:off + nbytes], dtype=dt).reshape(shape).copy()
+            if dt == "|b1" and np.any(a.view(np.uint8) > 1):
+                raise StateFormatError("a Boolean array of the state holds other bytes")
+            return a
+        return {_unpack(k, payload, depth + 1): _unpack(v, payload, depth + 1)
+                for k, v in node.items()}
     if isinstance(node, list):
-        return [_unpack(v, payload) for v in node]
+        return [_unpack(v, payload, depth + 1) for v in node]
     return node
 
 
@@ -95,15 +111,17 @@ def decode_state(data: bytes) -> tuple[str, str, object]:
                                f"{len(data) - n0} follow")
     try:
         head = json.loads(data[n0:n0 + n].decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise StateFormatError(f"corrupt FMU state header ({exc})") from None
+    except (ValueError, RecursionError, MemoryError) as exc:   # JSON, UTF-8, huge ints
+        raise StateFormatError(f"corrupt FMU state header ({type(exc).__name__})") from None
     if not (isinstance(head, dict) and isinstance(head.get("model"), str)
             and isinstance(head.get("guid"), str) and "state" in head):
         raise StateFormatError("corrupt FMU state header (no model, GUID and state)")
     try:
         tree = _unpack(head["state"], memoryview(data)[n0 + n:])
-    except (TypeError, ValueError) as exc:
-        raise StateFormatError(f"corrupt FMU state ({exc})") from None
+    except StateFormatError:
+        raise
+    except (TypeError, ValueError, OverflowError, RecursionError, MemoryError) as exc:
+        raise StateFormatError(f"corrupt FMU state ({type(exc).__name__})") from None
     return head["model"], head["guid"], tree
 
 
@@ -111,10 +129,12 @@ def check_like(state, template, path: str = "state") -> None:
     """Raise StateFormatError unless ``state`` has the structure, types and array shapes
     of ``template`` (the receiving instance's own state)."""
     if isinstance(template, np.ndarray):
-        if not (isinstance(state, np.ndarray) and state.shape == template.shape):
-            got = state.shape if isinstance(state, np.ndarray) else type(state).__name__
-            raise StateFormatError(f"{path}: expected an array of shape {template.shape}, "
-                                   f"got {got}")
+        if not (isinstance(state, np.ndarray) and state.shape == template.shape
+                and state.dtype == template.dtype):
+            got = (f"{state.dtype} {state.shape}" if isinstance(state, np.ndarray)
+                   else type(state).__name__)
+            raise StateFormatError(f"{path}: expected a {template.dtype} array of shape "
+                                   f"{template.shape}, got {got}")
         return
     if isinstance(template, dict):
         if not isinstance(state, dict) or set(state) != set(template):

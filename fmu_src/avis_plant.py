@@ -127,8 +127,8 @@ class AvisPlant(Fmi2Slave):
                     f"{sorted(_faults.FAULT_MODES)} ({', '.join(_faults.FAULT_MODES.values())})")
         return None
 
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        self.t = float(start_time)
+    def experiment(self, start_time):
+        self.t = start_time
 
     # parameters -> model
     def apply_parameters(self):

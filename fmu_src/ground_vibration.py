@@ -84,8 +84,8 @@ class GroundVibration(Fmi2Slave):
                     f"{list(_ground.VC_CLASSES)}")
         return None
 
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        self.t = float(start_time)
+    def experiment(self, start_time):
+        self.t = start_time
 
     def apply_parameters(self):
         r = self.real

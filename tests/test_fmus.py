@@ -405,6 +405,7 @@ def test_plant_matches_variation_of_constants_to_round_off(fmu_dir, model):
     with _open(fmu_dir, "AvisPlant") as p:
         vr_in = p.vr(list(ACTUATORS) + GROUND + GROUND_RATE)
         vr_out = p.vr(POSE + RATE)
+        t = 0.0
         for k in range(12):
             h = [1e-3, 2e-3, 5e-4][k % 3]
             qb = qb_end + (rng.normal(size=6) * 1e-3 if k % 4 == 1 else 0.0)
@@ -415,7 +416,8 @@ def test_plant_matches_variation_of_constants_to_round_off(fmu_dir, model):
             np.testing.assert_allclose(p.fmu.getReal(vr_out), x, rtol=1e-12,
                                        atol=1e-12 * max(np.abs(x).max(), 1e-300))
             x[6:] += Lw @ (qb - qb_end)
-            p.fmu.doStep(k * 1e-3, h)
+            p.fmu.doStep(t, h)
+            t += h
             x = quad_step(model, x, qb, vb, f, h)
             qb_end = qb + vb * h
 
@@ -710,3 +712,130 @@ def test_two_first_builds_at_once(fmu_dir, tmp_path):
     assert not list(out.glob(".build-*"))
     with _open(out, "AvisPlant") as p:
         p.fmu.doStep(0.0, CONTROLLER_STEP)
+
+
+def _raw(fmu_dir, name="AvisPlant"):
+    """An instantiated FMU with no call made yet (fmpy's FMU2Slave, our logger)."""
+    return FmuInstance(fmu_dir / f"{name}.fmu", "raw")
+
+
+@pytest.mark.parametrize("calls, bad, match", [
+    ([], lambda f: f.doStep(0.0, 1e-4),
+     r"fmi2DoStep: illegal call sequence: the instance is instantiated"),
+    (["setup", "enter"], lambda f: f.doStep(0.0, 1e-4),
+     r"fmi2DoStep: illegal call sequence: the instance is in initialization mode"),
+    ([], lambda f: f.exitInitializationMode(),
+     r"fmi2ExitInitializationMode: illegal call sequence: the instance is instantiated"),
+    (["setup", "enter"], lambda f: f.enterInitializationMode(),
+     r"fmi2EnterInitializationMode: illegal call sequence: the instance is in "
+     r"initialization mode"),
+    (["setup", "enter", "exit"], lambda f: f.setupExperiment(startTime=0.0),
+     r"fmi2SetupExperiment: illegal call sequence: the instance is stepping"),
+    (["setup", "enter", "exit", "terminate"], lambda f: f.doStep(0.0, 1e-4),
+     r"fmi2DoStep: illegal call sequence: the instance is terminated"),
+    (["setup", "enter", "exit", "terminate"], lambda f: f.setReal([1], [1.0]),
+     r"setReal: illegal call sequence: the instance is terminated"),
+])
+def test_fmi_call_sequence_is_enforced(fmu_dir, calls, bad, match):
+    """The FMI 2.0 co-simulation state machine: a call in the wrong state is fmi2Error
+    with "illegal call sequence" and the state (each returned OK before)."""
+    inst = _raw(fmu_dir)
+    f = inst.fmu
+    try:
+        for c in calls:
+            {"setup": lambda: f.setupExperiment(startTime=0.0),
+             "enter": f.enterInitializationMode, "exit": f.exitInitializationMode,
+             "terminate": f.terminate}[c]()
+        with pytest.raises(FMICallException) as exc:
+            bad(f)
+        assert exc.value.status == 3
+        assert re.search(match, " ".join(inst.messages(3))), inst.messages(3)
+    finally:
+        inst.close()                 # a second fmi2Terminate is refused, and ignored there
+
+
+@pytest.mark.parametrize("t, match", [
+    (float("nan"), r"currentCommunicationPoint = nan; expected a finite time"),
+    (float("inf"), r"currentCommunicationPoint = inf; expected a finite time"),
+    (5e-4, r"currentCommunicationPoint = 0.0005 s, but this instance is at t = 0.00025 s"),
+    (0.0, r"currentCommunicationPoint = 0 s, but this instance is at t = 0.00025 s"),
+])
+def test_communication_point_must_be_the_instance_time(fmu_dir, t, match):
+    """A point that jumps forward or back, or is not finite, is refused; the instance
+    goes on from its own time. Accumulated times in floating point are accepted."""
+    h = CONTROLLER_STEP
+    with _open(fmu_dir, "AvisPlant") as p:
+        p.fmu.doStep(0.0, h)
+        with pytest.raises(FMICallException) as exc:
+            p.fmu.doStep(t, h)
+        assert exc.value.status == 3
+        assert re.search(match, " ".join(p.messages(3))), p.messages(3)
+        t_acc = h
+        for _ in range(1000):          # t += h drifts in the last digits: still accepted
+            p.fmu.doStep(t_acc, h)
+            t_acc += h
+
+
+def _tampered_state(fmu_dir, name, edit):
+    """A state of ``name`` decoded, changed by ``edit(tree)`` and encoded again."""
+    from cosim.fmu_state import decode_state, encode_state
+    model, guid, tree = decode_state(_state_bytes(fmu_dir, name))
+    edit(tree)
+    return encode_state(model, guid, tree)
+
+
+@pytest.mark.parametrize("name, edit, match", [
+    ("GroundVibration", lambda t: t["others"].update(mode="\ud800"), r"not valid Unicode"),
+    ("AvisPlant", lambda t: t["internal"].update(z=t["internal"]["z"].astype(np.int64)),
+     r"expected a float64 array of shape \(12,\), got int64"),
+    ("AvisPlant", lambda t: t["others"].update(noise_seed=-1), r"does not fit this instance"),
+    ("AvisPlant", lambda t: t["internal"]["rng"].update(bit_generator="MT19937"),
+     r"does not fit this instance"),
+    ("AvisPlant", lambda t: t["others"].update(sensor_fault_1=99),
+     r"sensor_fault\[1\] = 99 is unknown"),
+    ("AvisPlant", lambda t: t["real"].__setitem__(slice(None), np.nan),
+     r"a Real value is not finite"),
+    ("AvisPlant", lambda t: t["flags"].__setitem__(0, {"x": 1}), r"malformed flags"),
+])
+def test_states_that_decode_but_do_not_fit_are_refused(fmu_dir, name, edit, match):
+    """Well-formed bytes whose values this instance cannot take: fmi2Error, never Fatal,
+    and the instance keeps its own state (its outputs and its next step unchanged)."""
+    data = _tampered_state(fmu_dir, name, edit)
+    with _open(fmu_dir, name, "dst") as c:
+        c.fmu.doStep(0.0, CONTROLLER_STEP)
+        out = [v.name for v in c.md.modelVariables if v.causality == "output"][:4]
+        before = c.get(out)
+        state = c.fmu.deSerializeFMUstate(data)
+        with pytest.raises(FMICallException) as exc:
+            c.fmu.setFMUstate(state)
+        assert exc.value.status == 3
+        assert re.search(match, " ".join(c.messages(3))), c.messages(3)
+        c.fmu.freeFMUstate(state)
+        assert c.get(out) == before
+        c.fmu.doStep(CONTROLLER_STEP, CONTROLLER_STEP)
+
+
+def test_a_refused_state_serialises_without_fatal(fmu_dir):
+    with _open(fmu_dir, "AvisPlant") as c:
+        state = c.fmu.deSerializeFMUstate(b"not a state")
+        assert bytes(c.fmu.serializeFMUstate(state)) == b"not a state"
+        c.fmu.freeFMUstate(state)
+        c.fmu.doStep(0.0, CONTROLLER_STEP)
+
+
+def test_decode_state_raises_only_state_format_errors():
+    from cosim.fmu_state import MAGIC, StateFormatError, decode_state, encode_state
+
+    def framed(header: bytes, payload=b""):
+        return MAGIC + (1).to_bytes(4, "little") + len(header).to_bytes(4, "little") \
+            + header + payload
+    cases = [framed(b'{"model":"A","guid":"g","state":{"__array__":["<f8",[0,' +
+                    str(2 ** 70).encode() + b'],0,0]}}'),
+             framed(b"[" * 100000),
+             framed(b'{"model":"A","guid":"g","state":' + b"1" * 5000 + b"}"),
+             framed(b'{"model":"A","guid":"g","state":{"__array__":["<f8",[-1],0,8]}}', b"x" * 8),
+             framed(b'{"model":"A","guid":"g","state":{"__array__":["|b1",[1],0,1]}}', b"\x07"),
+             encode_state("A", "g", {"s": "ok"})[:-3]]
+    for data in cases:
+        with pytest.raises(StateFormatError):
+            decode_state(data)

@@ -30,7 +30,7 @@ def host(tmp_path_factory):
     out = tmp_path_factory.mktemp("host") / "fmi2_host"
     include = Path(fmpy.__file__).parent / "c-code"
     subprocess.run([cc, "-O1", "-Wall", "-Werror", f"-I{include}", "-o", str(out),
-                    str(HOST_SRC), "-ldl"], check=True)
+                    str(HOST_SRC), "-ldl", "-lpthread"], check=True)
     return out
 
 
@@ -76,6 +76,33 @@ def test_c_host_two_fmus_two_instances_each(host, unzipped):
                   20, 2.5e-4])
         assert r.returncode == 0, (i, r.returncode, r.stderr[-2000:])
         assert r.stdout.strip() == "ok two FMUs, four instances"
+
+
+def test_c_host_instantiates_three_fmus_at_once(host, unzipped):
+    """One thread per FMU, all instantiating together: one Python for the process, started
+    once (each FMU's gateway has statics of its own; a lock on a file named after the
+    process makes them agree)."""
+    args = []
+    for name in ("AvisPlant", "GroundVibration", "NoninteractingController"):
+        d, guid, _ = unzipped[name]
+        args += [d, name, guid]
+    for i in range(10):
+        r = _run([host, "--parallel", *args])
+        assert r.returncode == 0, (i, r.returncode, r.stderr[-2000:])
+        assert r.stdout.strip() == "ok 3 FMUs in parallel"
+
+
+@pytest.mark.parametrize("form", ["file:{d}/resources", "file://localhost{d}/resources",
+                                  "file://{q}/resources"])
+def test_instantiate_accepts_every_file_uri_form(host, unzipped, tmp_path, form):
+    """file:/..., file://localhost/... and percent-encoded names (fmpy encodes '+' and
+    spaces) all reach the same folder; pythonfmu gets it in the one form it reads."""
+    from urllib.parse import quote
+    d = tmp_path / "c++ dir"
+    shutil.copytree(unzipped["AvisPlant"][0], d)
+    r = _run([host, "--instantiate", d, "AvisPlant", unzipped["AvisPlant"][1], 1,
+              form.format(d=d, q=quote(str(d)))])
+    assert r.returncode == 1 and r.stdout.strip() == "instantiated", r.stderr[-2000:]
 
 
 def _instantiate(host, unzipped, guid=None, fmu_type=1, uri=None, env=None):

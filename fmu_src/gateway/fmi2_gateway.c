@@ -46,8 +46,12 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <errno.h>
+#include <fcntl.h>
+#include <sys/file.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
+#include <unistd.h>
 
 #include "fmi2Functions.h"
 
@@ -116,33 +120,59 @@ static void chomp(char *line)
     while (n > 0 && (line[n - 1] == '\n' || line[n - 1] == '\r')) line[--n] = '\0';
 }
 
-static int probe(const char *exe, char *lib, char *home, char *path, size_t n,
-                 char *why, size_t nw)
+#define PY_LIB_MAX 4096
+#define PY_PATH_MAX 65536
+
+/* Copy ``src`` into ``dst`` of size ``n``; 0 if it does not fit. */
+static int fits(char *dst, size_t n, const char *src)
 {
-    char cmd[8192], line[16384], last[256] = "";
+    return (size_t)snprintf(dst, n, "%s", src) < n;
+}
+
+static int probe(const char *exe, char *lib, char *home, char *path, char *why, size_t nw)
+{
+    char *cmd, *line, last[256] = "";
     FILE *p;
-    int rc;
-    if (strchr(exe, '\'') != NULL) {
-        snprintf(why, nw, "a quote in the path");
+    int rc, ok = 1;
+    if (strchr(exe, '\'') != NULL || strlen(exe) > PY_LIB_MAX - 16) {
+        snprintf(why, nw, "a quote in the path, or a path too long");
         return 0;
     }
-    snprintf(cmd, sizeof cmd, "'%s' -c '%s' 2>&1", exe, PROBE);
+    cmd = (char *)malloc(PY_LIB_MAX + sizeof PROBE + 64);
+    line = (char *)malloc(PY_PATH_MAX + 16);
+    if (cmd == NULL || line == NULL) {
+        free(cmd);
+        free(line);
+        snprintf(why, nw, "out of memory");
+        return 0;
+    }
+    /* -E: the host's own PYTHONHOME or PYTHONPATH must not steer the candidate */
+    snprintf(cmd, PY_LIB_MAX + sizeof PROBE + 64, "'%s' -E -c '%s' 2>&1", exe, PROBE);
     p = popen(cmd, "r");
+    free(cmd);
     if (p == NULL) {
+        free(line);
         snprintf(why, nw, "cannot run it");
         return 0;
     }
     lib[0] = home[0] = path[0] = '\0';
-    while (fgets(line, sizeof line, p) != NULL) {
+    while (fgets(line, PY_PATH_MAX + 16, p) != NULL) {
         chomp(line);
-        if (strncmp(line, "lib=", 4) == 0) snprintf(lib, n, "%s", line + 4);
-        else if (strncmp(line, "home=", 5) == 0) snprintf(home, n, "%s", line + 5);
-        else if (strncmp(line, "path=", 5) == 0) snprintf(path, n, "%s", line + 5);
+        if (strncmp(line, "lib=", 4) == 0) ok &= fits(lib, PY_LIB_MAX, line + 4);
+        else if (strncmp(line, "home=", 5) == 0) ok &= fits(home, PY_LIB_MAX, line + 5);
+        else if (strncmp(line, "path=", 5) == 0) ok &= fits(path, PY_PATH_MAX, line + 5);
         else if (line[0] != '\0') snprintf(last, sizeof last, "%s", line);
     }
+    free(line);
     rc = pclose(p);
+    /* a host that ignores SIGCHLD reaps the child itself: judge by what was printed */
+    if (rc == -1 && lib[0] != '\0' && home[0] != '\0' && path[0] != '\0') rc = 0;
+    if (!ok) {
+        snprintf(why, nw, "its library path, home or sys.path is too long");
+        return 0;
+    }
     if (rc != 0 || lib[0] == '\0' || home[0] == '\0') {
-        if (WIFEXITED(rc) && WEXITSTATUS(rc) == 127) snprintf(why, nw, "not found");
+        if (rc != -1 && WIFEXITED(rc) && WEXITSTATUS(rc) == 127) snprintf(why, nw, "not found");
         else snprintf(why, nw, "%s", last[0] ? last : "probe failed");
         return 0;
     }
@@ -204,15 +234,60 @@ static void read_first_line(const char *file, char *out, size_t n)
     chomp(out);
 }
 
+/* Python is one per process, but every FMU has a gateway of its own (its own statics):
+ * the FMUs of one process agree through a lock on a file named after the process. */
+static int lock_python(void)
+{
+    char name[256];
+    const char *dir = getenv("TMPDIR");
+    int fd;
+    snprintf(name, sizeof name, "%s/avis-fmu-python-%ld.lock",
+             dir && dir[0] && strlen(dir) < 200 ? dir : "/tmp", (long)getpid());
+    fd = open(name, O_RDWR | O_CREAT | O_CLOEXEC, 0600);
+    if (fd >= 0 && flock(fd, LOCK_EX) != 0) {
+        close(fd);
+        fd = -1;
+    }
+    return fd;
+}
+
+static void unlock_python(int fd, int started)
+{
+    char name[256];
+    const char *dir = getenv("TMPDIR");
+    if (fd < 0) return;
+    if (started) {   /* Python runs now: later callers see it without the lock */
+        snprintf(name, sizeof name, "%s/avis-fmu-python-%ld.lock",
+                 dir && dir[0] && strlen(dir) < 200 ? dir : "/tmp", (long)getpid());
+        unlink(name);
+    }
+    flock(fd, LOCK_UN);
+    close(fd);
+}
+
 static int ensure_python(const char *resources, char *err, size_t n)
 {
-    char recorded[4096], file[4200], lib[4096], home[4096], path[16384], why[512];
-    char tried[8192] = "";
+    char recorded[PY_LIB_MAX], file[4200], why[512];
+    char *lib, *home, *path, *tried;
     const char *env = getenv("AVIS_FMU_PYTHON");
     const char *cand[3], *label[3] = {"$AVIS_FMU_PYTHON", "the Python the FMU was built with",
                                       "python3 on PATH"};
-    int i;
+    size_t ntried = 8192;
+    int i, fd, started = 0;
     if (python_running()) return 1;
+    fd = lock_python();
+    if (python_running()) {          /* another FMU of this process started it meanwhile */
+        unlock_python(fd, 0);
+        return 1;
+    }
+    lib = (char *)malloc(PY_LIB_MAX);
+    home = (char *)malloc(PY_LIB_MAX);
+    path = (char *)malloc(PY_PATH_MAX);
+    tried = (char *)calloc(1, ntried);
+    if (lib == NULL || home == NULL || path == NULL || tried == NULL) {
+        snprintf(err, n, "fmi2 gateway: out of memory");
+        goto done;
+    }
     snprintf(file, sizeof file, "%s/python.txt", resources);
     read_first_line(file, recorded, sizeof recorded);
     cand[0] = env && env[0] ? env : NULL;
@@ -221,20 +296,28 @@ static int ensure_python(const char *resources, char *err, size_t n)
     for (i = 0; i < 3; i++) {
         size_t used = strlen(tried);
         if (cand[i] == NULL) {
-            snprintf(tried + used, sizeof tried - used, "%s%s (%s)", used ? "; " : "",
+            snprintf(tried + used, ntried - used, "%s%s (%s)", used ? "; " : "",
                      label[i], i == 0 ? "unset" : "not recorded");
             continue;
         }
-        if (probe(cand[i], lib, home, path, sizeof lib, why, sizeof why) &&
-            start_python(lib, home, path, why, sizeof why))
-            return 1;
-        snprintf(tried + used, sizeof tried - used, "%s%s%s%s (%s)", used ? "; " : "",
+        if (probe(cand[i], lib, home, path, why, sizeof why) &&
+            start_python(lib, home, path, why, sizeof why)) {
+            started = 1;
+            goto done;
+        }
+        snprintf(tried + used, ntried - used, "%s%s%s%s (%s)", used ? "; " : "",
                  label[i], i < 2 ? " " : "", i < 2 ? cand[i] : "", why);
     }
     snprintf(err, n, "fmi2 gateway: found no Python 3 that imports numpy and scipy to run "
                      "this FMU; tried %s. Set AVIS_FMU_PYTHON to such a python3 executable.",
              tried);
-    return 0;
+done:
+    free(lib);
+    free(home);
+    free(path);
+    free(tried);
+    unlock_python(fd, started);
+    return started;
 }
 
 /* --- arguments --------------------------------------------------------------------- */
@@ -267,12 +350,16 @@ static int uri_to_dir(const char *uri, char *out, size_t n)
             out[k++] = *p;
         }
     }
+    if (*p != '\0') return 0;                 /* did not fit */
     out[k] = '\0';
     while (k > 1 && out[k - 1] == '/') out[--k] = '\0';
+    /* pythonfmu decodes the URI itself, %20 only: a '%' in the folder is ambiguous */
+    if (strchr(out, '%') != NULL) return 0;
     return stat(out, &st) == 0 && S_ISDIR(st.st_mode);
 }
 
-/* The guid attribute of ../modelDescription.xml, or "" if it cannot be read. */
+/* The FMU's GUID: resources/guid.txt (baked by the build), else the guid attribute of
+ * ../modelDescription.xml; "" if neither can be read. */
 static void fmu_guid(const char *resources, char *out, size_t n)
 {
     char file[4200], buf[8192];
@@ -280,6 +367,9 @@ static void fmu_guid(const char *resources, char *out, size_t n)
     size_t got;
     char *a, *b;
     out[0] = '\0';
+    snprintf(file, sizeof file, "%s/guid.txt", resources);
+    read_first_line(file, out, n);
+    if (out[0] != '\0') return;
     snprintf(file, sizeof file, "%s/../modelDescription.xml", resources);
     f = fopen(file, "r");
     if (f == NULL) return;
@@ -328,15 +418,16 @@ static int load_inner(char *err, size_t n)
 #define LOOKUP(name) inner.name = (name##TYPE *)dlsym(inner_lib, #name);
     INNER_FUNCTIONS(LOOKUP)
 #undef LOOKUP
-    release = (void (*)(void))dlsym(inner_lib, "finalizePythonInterpreter");
-    /* in glibc a library's exit handler also runs when the library is unloaded */
-    if (release != NULL) atexit(release_pythonfmu);
     if (inner.fmi2Instantiate == NULL || inner.fmi2DoStep == NULL) {
         snprintf(err, n, "fmi2 gateway: %s lacks the FMI 2.0 functions", path);
         dlclose(inner_lib);
         inner_lib = NULL;
+        memset(&inner, 0, sizeof inner);
         return 0;
     }
+    release = (void (*)(void))dlsym(inner_lib, "finalizePythonInterpreter");
+    /* in glibc a library's exit handler also runs when the library is unloaded */
+    if (release != NULL) atexit(release_pythonfmu);
     return 1;
 }
 
@@ -424,7 +515,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                               fmi2String resources, const fmi2CallbackFunctions *functions,
                               fmi2Boolean visible, fmi2Boolean loggingOn)
 {
-    char err[12000], dir[4096], own[256];
+    char err[12000], dir[4096], own[256], uri[4200];
     Gateway *g;
     if (functions == NULL) return NULL;
     if (fmuType != fmi2CoSimulation) {
@@ -451,7 +542,14 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         }
     }
     fmu_guid(dir, own, sizeof own);
-    if (own[0] != '\0' && (guid == NULL || strcmp(guid, own) != 0)) {
+    if (own[0] == '\0') {
+        snprintf(err, sizeof err, "fmi2Instantiate: cannot read the GUID of this FMU from "
+                 "%s/guid.txt or %s/../modelDescription.xml; is this the FMU's resources "
+                 "folder?", dir, dir);
+        refuse(functions, instanceName, err);
+        return NULL;
+    }
+    if (guid == NULL || strcmp(guid, own) != 0) {
         snprintf(err, sizeof err, "fmi2Instantiate: GUID '%s' does not match this FMU's GUID "
                  "'%s'", guid ? guid : "(null)", own);
         refuse(functions, instanceName, err);
@@ -474,7 +572,9 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         g->mine.componentEnvironment = g;
         g->host_logging = loggingOn == fmi2True;
         /* pythonfmu always logs to us; we forward by the host's setting (errors always) */
-        g->inner = inner.fmi2Instantiate(instanceName, fmuType, guid, resources, &g->mine,
+        /* pythonfmu strips "file://" and decodes %20 only: give it the folder as checked */
+        snprintf(uri, sizeof uri, "file://%s", dir);
+        g->inner = inner.fmi2Instantiate(instanceName, fmuType, guid, uri, &g->mine,
                                          visible, fmi2True);
     }
     if (g == NULL || g->inner == NULL) {
@@ -580,7 +680,22 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s)
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *size)
 { FORWARD(fmi2SerializedFMUstateSize, s, size); }
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t n)
-{ FORWARD(fmi2SerializeFMUstate, s, b, n); }
+{
+    /* pythonfmu copies as many bytes as the host says: give it the state's own size */
+    size_t size = 0;
+    if (G->dead) return fmi2Fatal;
+    if (inner.fmi2SerializedFMUstateSize == NULL ||
+        inner.fmi2SerializedFMUstateSize(G->inner, s, &size) != fmi2OK)
+        return fmi2Error;
+    if (n < size) {
+        if (G->outer.logger)
+            G->outer.logger(G->outer.componentEnvironment, "", fmi2Error, "logStatusError",
+                            "fmi2SerializeFMUstate: a buffer of %zu bytes is too small for "
+                            "the state's %zu bytes", n, size);
+        return fmi2Error;
+    }
+    FORWARD(fmi2SerializeFMUstate, s, b, size);
+}
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n,
                                    fmi2FMUstate *s)
 { FORWARD(fmi2DeSerializeFMUstate, b, n, s); }

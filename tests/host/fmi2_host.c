@@ -4,11 +4,14 @@
  *   fmi2_host UNZIPDIR MODEL_IDENTIFIER GUID STEPS H OUT_VRS [BAD_STATE_FILE]
  *   fmi2_host --instantiate UNZIPDIR MODEL_IDENTIFIER GUID TYPE RESOURCE_URI
  *   fmi2_host --two DIR1 ID1 GUID1 DIR2 ID2 GUID2 STEPS H
+ *   fmi2_host --parallel DIR1 ID1 GUID1 [DIR ID GUID ...]
  *
  * The second form only instantiates, with the given fmi2Type (0 model exchange,
  * 1 co-simulation) and resource location, and exits 0 when fmi2Instantiate
  * returned NULL (refused), 1 when it returned an instance. The third loads two FMUs
  * into one process, two instances of each, steps all four, frees them and exits 0.
+ * The fourth instantiates each FMU on a thread of its own, all at once, steps each
+ * ten times and exits 0 when all succeeded.
  *
  * Loads UNZIPDIR/binaries/linux64/MODEL_IDENTIFIER.so, instantiates, initialises and
  * takes STEPS steps of H; saves the FMU state (get and serialise), takes STEPS more
@@ -20,6 +23,7 @@
  * failed and exits non-zero.
  */
 #include <dlfcn.h>
+#include <pthread.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -141,8 +145,66 @@ static int two_fmus(int argc, char **argv)
     return 0;
 }
 
+typedef struct {
+    const char *dir, *id, *guid;
+    int ok;
+} Job;
+
+static pthread_barrier_t barrier;
+
+static void *parallel_job(void *arg)
+{
+    Job *j = (Job *)arg;
+    char path[4096], uri[4200];
+    fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
+    snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", j->dir, j->id);
+    void *lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    if (lib == NULL) return NULL;
+    fmi2InstantiateTYPE *instantiate = sym(lib, "fmi2Instantiate");
+    fmi2SetupExperimentTYPE *setup = sym(lib, "fmi2SetupExperiment");
+    fmi2EnterInitializationModeTYPE *enter = sym(lib, "fmi2EnterInitializationMode");
+    fmi2ExitInitializationModeTYPE *exit_init = sym(lib, "fmi2ExitInitializationMode");
+    fmi2DoStepTYPE *do_step = sym(lib, "fmi2DoStep");
+    fmi2FreeInstanceTYPE *free_instance = sym(lib, "fmi2FreeInstance");
+    snprintf(uri, sizeof uri, "file://%s/resources", j->dir);
+    pthread_barrier_wait(&barrier);             /* all instantiate at once */
+    fmi2Component c = instantiate(j->id, fmi2CoSimulation, j->guid, uri, &cb, fmi2False,
+                                  fmi2False);
+    if (c == NULL) return NULL;
+    int ok = setup(c, fmi2False, 0.0, 0.0, fmi2False, 0.0) == fmi2OK && enter(c) == fmi2OK
+             && exit_init(c) == fmi2OK;
+    for (int k = 0; ok && k < 10; k++) ok = do_step(c, k * 2.5e-4, 2.5e-4, fmi2True) == fmi2OK;
+    free_instance(c);
+    j->ok = ok;
+    return NULL;
+}
+
+static int parallel(int argc, char **argv)
+{
+    int n = (argc - 2) / 3;
+    Job jobs[8];
+    pthread_t th[8];
+    if (n < 1 || n > 8 || (argc - 2) % 3 != 0) return 2;
+    pthread_barrier_init(&barrier, NULL, (unsigned)n);
+    for (int i = 0; i < n; i++) {
+        jobs[i] = (Job){argv[2 + 3 * i], argv[3 + 3 * i], argv[4 + 3 * i], 0};
+        pthread_create(&th[i], NULL, parallel_job, &jobs[i]);
+    }
+    int ok = 1;
+    for (int i = 0; i < n; i++) {
+        pthread_join(th[i], NULL);
+        if (!jobs[i].ok) {
+            fprintf(stderr, "host: %s failed on its thread\n", jobs[i].id);
+            ok = 0;
+        }
+    }
+    if (ok) printf("ok %d FMUs in parallel\n", n);
+    return ok ? 0 : 50;
+}
+
 int main(int argc, char **argv)
 {
+    if (argc > 1 && strcmp(argv[1], "--parallel") == 0) return parallel(argc, argv);
     if (argc > 1 && strcmp(argv[1], "--instantiate") == 0) return instantiate_only(argc, argv);
     if (argc > 1 && strcmp(argv[1], "--two") == 0) return two_fmus(argc, argv);
     if (argc < 7) {
@@ -244,7 +306,8 @@ int main(int argc, char **argv)
             return 40;
         }
         /* and the instance goes on */
-        CHECK(do_step(c, (k + 3 * steps) * h, h, fmi2True), "fmi2DoStep after bad state");
+        /* the last rerun ended at (k + steps) h */
+        CHECK(do_step(c, (k + steps) * h, h, fmi2True), "fmi2DoStep after bad state");
     }
     CHECK(terminate(c), "fmi2Terminate");
     free_instance(c);
