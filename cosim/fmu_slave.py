@@ -116,7 +116,7 @@ class ArraySlave(Fmi2Slave):
                     initial=Fmi2Initial.calculated,
                     description="internal: memory layout for the FMI status gateway's fast "
                                 "path (addresses valid for this instance only)",
-                    getter=self._gateway)
+                    getter=self._gateway, setter=self._refuse_layout)
         self._register(hs, GATEWAY_VARIABLE, False, False)
         self._ridx_list.append(-1)
         self.error_message: str | None = None
@@ -214,6 +214,10 @@ class ArraySlave(Fmi2Slave):
         return (f"{self.real.ctypes.data:#x} {self._ridx.ctypes.data:#x} "
                 f"{self._fast_in.ctypes.data:#x} {self._ridx.size} "
                 f"{self._flags.ctypes.data:#x}")
+
+    def _refuse_layout(self, value) -> None:
+        self.refuse(f"setString: {GATEWAY_VARIABLE} is internal to this FMU and cannot be "
+                    "set")
 
     def name_of_real(self, i) -> str:
         return self._names[self._vr_of_real[i]]

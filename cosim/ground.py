@@ -186,10 +186,15 @@ class Table(GroundSignal):
     def __init__(self, path):
         path = Path(str(path))
         try:
-            with path.open(newline="") as fh:
+            # utf-8-sig: a byte-order mark (Excel's "CSV UTF-8") is dropped
+            with path.open(newline="", encoding="utf-8-sig") as fh:
                 rows = list(csv.reader(fh))
         except OSError as exc:
             raise ParameterError(f"table_file {str(path)!r} cannot be read: {exc}") from None
+        except (UnicodeDecodeError, csv.Error) as exc:
+            where = f" at byte {exc.start}" if isinstance(exc, UnicodeDecodeError) else ""
+            raise ParameterError(f"table_file {str(path)!r} is not a UTF-8 CSV text file "
+                                 f"(undecodable{where}); save it as CSV UTF-8") from None
         if not rows or "time" not in [c.strip() for c in rows[0]]:
             raise ParameterError(f"table_file {str(path)!r} must start with a header row "
                                  f"holding 'time' and any of {list(GROUND_NAMES)}")

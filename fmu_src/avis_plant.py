@@ -122,6 +122,8 @@ class AvisPlant(Fmi2Slave):
         self.payload_done = False
 
     def check_other(self, name, value):
+        if name == "noise_seed" and not (isinstance(value, int) and value >= 0):
+            return f"noise_seed = {value!r} is out of range; expected a non-negative integer"
         if name.startswith("sensor_fault[") and value not in _faults.FAULT_MODES:
             return (f"{name} = {value!r} is unknown; expected one of "
                     f"{sorted(_faults.FAULT_MODES)} ({', '.join(_faults.FAULT_MODES.values())})")

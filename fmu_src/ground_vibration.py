@@ -77,6 +77,8 @@ class GroundVibration(Fmi2Slave):
         self.t = 0.0
 
     def check_other(self, name, value):
+        if name == "seed" and not (isinstance(value, int) and value >= 0):
+            return f"seed = {value!r} is out of range; expected a non-negative integer"
         if name == "mode" and value not in _ground.MODES:
             return f"mode = {value!r} is unknown; expected one of {list(_ground.MODES)}"
         if name == "vc_class" and value not in _ground.VC_CLASSES:

@@ -839,3 +839,45 @@ def test_decode_state_raises_only_state_format_errors():
     for data in cases:
         with pytest.raises(StateFormatError):
             decode_state(data)
+
+
+@pytest.mark.parametrize("name, start, match", [
+    ("AvisPlant", {"noise_seed": -1},
+     r"noise_seed = -1 is out of range; expected a non-negative integer"),
+    ("GroundVibration", {"seed": -3}, r"seed = -3 is out of range"),
+    ("GroundVibration", {"mode": "table", "table_file": "LATIN1"},
+     r"is not a UTF-8 CSV text file \(undecodable at byte \d+\); save it as CSV UTF-8"),
+    ("GroundVibration", {"mode": "table", "table_file": "ZIP"},
+     r"is not a UTF-8 CSV text file"),
+])
+def test_bad_values_are_errors_not_fatal(fmu_dir, tmp_path, name, start, match):
+    """fmi2Error with a short message; these were fmi2Fatal (the instance died) before."""
+    if start.get("table_file") == "LATIN1":
+        f = tmp_path / "latin1.csv"
+        f.write_bytes("time,x_b\n0,0\n1,0.001 µ\n".encode("latin-1"))
+        start = {**start, "table_file": str(f)}
+    elif start.get("table_file") == "ZIP":
+        start = {**start, "table_file": str(fmu_dir / "AvisPlant.fmu")}
+    err, messages = _error_case(fmu_dir, name, _init, **start)
+    assert err.status == 3, messages
+    assert re.search(match, messages), messages
+    assert len(messages) < 400                      # no kilobytes of the file in it
+
+
+def test_a_table_with_a_byte_order_mark_is_read(fmu_dir, tmp_path):
+    """Excel's "CSV UTF-8" starts with a byte-order mark."""
+    f = tmp_path / "bom.csv"
+    f.write_bytes("\ufefftime,z_b\n0,0\n1,0.002\n".encode("utf-8"))
+    with _open(fmu_dir, "GroundVibration", mode="table", table_file=str(f)) as g:
+        for k in range(4):
+            g.fmu.doStep(k * 0.25, 0.25)
+        assert g.get(["z_b"])[0] == pytest.approx(0.002)
+
+
+def test_set_string_on_the_gateway_layout_is_an_error(fmu_dir):
+    with _open(fmu_dir, "AvisPlant") as p:
+        with pytest.raises(FMICallException) as exc:
+            p.fmu.setString([0], ["0x1 0x2 0x3 4 0x5"])
+        assert exc.value.status == 3
+        assert "_gateway_layout is internal to this FMU" in " ".join(p.messages(3))
+        p.fmu.doStep(0.0, CONTROLLER_STEP)
