@@ -91,6 +91,14 @@ class GroundVibration(Fmi2Slave):
 
     def apply_parameters(self):
         r = self.real
+        # an FMU state restore applies the parameters again: keep a signal built from the
+        # same ones (a long table is not parsed again)
+        key = (self.mode, self.vc_class, self.seed, self.table_file,
+               b"".join(r[i].tobytes() for i in (self.p_st, self.p_sa, self.p_rise, self.p_amp,
+                                                  self.p_freq, self.p_ph, self.p_f0, self.p_f1,
+                                                  self.p_T, self.p_hf)))
+        if key == getattr(self, "_signal_key", None):
+            return None
         try:
             self.signal = _ground.make_ground_signal(
                 self.mode, step_time=r[self.p_st], step_amplitude=r[self.p_sa],
@@ -100,6 +108,7 @@ class GroundVibration(Fmi2Slave):
                 horizontal_fraction=r[self.p_hf], seed=self.seed, table_file=self.table_file)
         except _err.ParameterError as exc:
             return f"parameters rejected ({self.mode} mode): {exc}"
+        self._signal_key = key
         return None
 
     def update_outputs(self):

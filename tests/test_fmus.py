@@ -881,3 +881,20 @@ def test_set_string_on_the_gateway_layout_is_an_error(fmu_dir):
         assert exc.value.status == 3
         assert "_gateway_layout is internal to this FMU" in " ".join(p.messages(3))
         p.fmu.doStep(0.0, CONTROLLER_STEP)
+
+
+def test_state_restore_does_not_parse_the_table_again(fmu_dir, tmp_path):
+    """The parsed table stays with the instance: restoring a state works after the file
+    is gone (it was parsed again on every restore, 11-24 s for 1e6 rows)."""
+    f = tmp_path / "motion.csv"
+    f.write_text("time,x_b\n0,0\n1,0.001\n2,0.003\n")
+    with _open(fmu_dir, "GroundVibration", mode="table", table_file=str(f)) as g:
+        g.fmu.doStep(0.0, 0.5)
+        s = g.fmu.getFMUstate()
+        g.fmu.doStep(0.5, 0.5)
+        first = g.get(["x_b", "v_xb"])
+        f.unlink()
+        g.fmu.setFMUstate(s)
+        g.fmu.doStep(0.5, 0.5)
+        assert g.get(["x_b", "v_xb"]) == first
+        g.fmu.freeFMUstate(s)
