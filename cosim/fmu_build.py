@@ -41,19 +41,46 @@ class FmuBuildError(CosimError, RuntimeError):
     """An FMU could not be built or does not validate."""
 
 
+#: The slave class each shell in fmu_src defines.
+SHELL_CLASSES = {"avis_plant.py": "AvisPlant", "ground_vibration.py": "GroundVibration",
+                 "avis_controller.py": "AvisController"}
+
+_ENTRY = '''"""{identifier}: pythonfmu's entry point; the slave is {module}_core.shell."""
+
+import {module}_core.shell as _shell
+
+# pythonfmu runs this file again in the module's namespace at every instantiation (with
+# locals of their own), leaks a little for every class it finds there, and releases one
+# reference to the namespace that it does not own. So: define the class once and hand
+# the same class over again, name no other class here, and keep one more reference to
+# the namespace per run.
+_REFS = globals().setdefault("_REFS", [])
+_REFS.append(globals())
+try:
+    {identifier} = globals()["{identifier}"]
+except KeyError:
+    class {identifier}(_shell.{shell}):
+        """{identifier} (see {module}_core.shell.{shell})."""
+'''
+
+
 def _stage(identifier: str, baked: dict, stage: Path) -> tuple[Path, Path, Path]:
+    """The FMU's files: a short entry script and ``<module>_core/`` with the numerical core
+    and the shell. pythonfmu executes the entry script again at every instantiation, so
+    it only imports: the shell's class body runs once per process."""
     template, module = FMU_NAMES[identifier]
-    src = (FMU_SRC / template).read_text()
-    cls = template[:-3].title().replace("_", "")
-    if cls != identifier:   # a controller: same shell, its own class and module name
-        src = src.replace(f"class {cls}(Fmi2Slave):", f"class {identifier}(Fmi2Slave):")
+    shell = SHELL_CLASSES[template]
+    text = (FMU_SRC / template).read_text()
+    if f"class {shell}(" not in text:
+        raise FmuBuildError(f"fmu_src/{template} does not define the class {shell}")
     script = stage / f"{module}.py"
-    script.write_text(src)
+    script.write_text(_ENTRY.format(identifier=identifier, module=module, shell=shell))
     core = stage / f"{module}_core"
     core.mkdir()
     (core / "__init__.py").write_text(f'"""Numerical core of {identifier} (from cosim)."""\n')
     for name in CORE_MODULES:
         shutil.copy2(ROOT / "cosim" / f"{name}.py", core / f"{name}.py")
+    (core / "shell.py").write_text(text)
     baked_path = stage / BAKED_FILE
     baked_path.write_text(json.dumps(baked, indent=1))
     # the Python the FMU was built with, for C hosts without one (the gateway starts it)
@@ -86,6 +113,11 @@ def build_fmu(identifier: str, out_dir, baked: dict, gateway: bool = True) -> Pa
             _forget(module)
             importlib.invalidate_caches()
     path = Path(path)
+    import zipfile
+    with zipfile.ZipFile(path) as z:
+        got = z.read("modelDescription.xml").decode()
+    if f'modelIdentifier="{identifier}"' not in got:
+        raise FmuBuildError(f"{path.name}: pythonfmu did not name the model {identifier!r}")
     _bake_guid(path)
     if gateway:
         from .fmu_gateway import install_gateway

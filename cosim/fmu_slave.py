@@ -9,6 +9,7 @@ from __future__ import annotations
 import copy
 import json
 import math
+import sys
 from pathlib import Path
 from xml.etree.ElementTree import Element, ParseError, SubElement
 from xml.etree.ElementTree import parse as parse_xml
@@ -97,6 +98,11 @@ class ArraySlave(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        if self.resources is not None:
+            # pythonfmu puts the resources folder on sys.path for every instance: once is enough
+            res = str(self.resources)
+            while sys.path.count(res) > 1:
+                sys.path.remove(res)
         # flags[0]: outputs stale. Shared with the gateway's C fast path (see _gateway).
         self._flags = np.array([1, 0], dtype=np.int64)
         self._real_list: list[float] = []

@@ -1,8 +1,9 @@
 """AvisController: the sampled-data servo controller as a co-simulation FMU (thin FMI shell).
 
-build_fmus.py copies this file under the name of each controller FMU
-(NoninteractingController, ItsController), so that every FMU has a module
-name of its own (pythonfmu issue 228).
+Each controller FMU (NoninteractingController, ItsController) bundles this file
+as its ``<module>_core/shell.py``; the FMU's own entry point subclasses
+``AvisController`` under the FMU's name, so every FMU has a module name of its
+own (pythonfmu issue 228).
 """
 
 import importlib
@@ -10,17 +11,15 @@ import importlib
 import numpy as np
 from pythonfmu import Fmi2Causality, Fmi2Variability
 
-try:  # the FMU bundles the numerical core as a package named after this module
-    _BASE = importlib.import_module(__name__ + "_core").__name__
-except ModuleNotFoundError:  # running from a source checkout
-    _BASE = "cosim"
+# In the FMU this file is <module>_core/shell.py, beside its own copy of the numerical
+# core; imported from a checkout, it runs over the cosim package.
+_BASE = __package__ if (__package__ or "").endswith("_core") else "cosim"
 _slave = importlib.import_module(_BASE + ".fmu_slave")
 _par = importlib.import_module(_BASE + ".parameters")
 _model = importlib.import_module(_BASE + ".model")
 _law = importlib.import_module(_BASE + ".control_law")
 _err = importlib.import_module(_BASE + ".errors")
 
-Fmi2Slave = _slave.ArraySlave
 C, V = Fmi2Causality, Fmi2Variability
 GROUND, GROUND_RATE, REFS = _par.GROUND_POSE, _par.GROUND_RATE, _par.REFERENCES
 LIN, VEL = _par.POSE_UNITS, _par.RATE_UNITS
@@ -31,7 +30,7 @@ GEOMETRY = ("c", "l_xy", "l_xz", "l_yx", "l_yz", "l_zx", "l_zy",
             "L_xy", "L_xz", "L_yx", "L_yz", "L_zx", "L_zy")
 
 
-class AvisController(Fmi2Slave):
+class AvisController(_slave.ArraySlave):
     """U = -F [R⁺d; R⁺s] + G v + Kff [q_b; v_b], f = Ba⁺ U, v+ = v + h (r - R⁺d).
 
     One step of computation delay: the forces over [t_k, t_k+1) come from the

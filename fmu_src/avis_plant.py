@@ -5,10 +5,9 @@ import importlib
 import numpy as np
 from pythonfmu import Fmi2Causality, Fmi2Variability
 
-try:  # the FMU bundles the numerical core as a package named after this module
-    _BASE = importlib.import_module(__name__ + "_core").__name__
-except ModuleNotFoundError:  # running from a source checkout
-    _BASE = "cosim"
+# In the FMU this file is <module>_core/shell.py, beside its own copy of the numerical
+# core; imported from a checkout, it runs over the cosim package.
+_BASE = __package__ if (__package__ or "").endswith("_core") else "cosim"
 _slave = importlib.import_module(_BASE + ".fmu_slave")
 _par = importlib.import_module(_BASE + ".parameters")
 _model = importlib.import_module(_BASE + ".model")
@@ -16,8 +15,6 @@ _disc = importlib.import_module(_BASE + ".discretize")
 _err = importlib.import_module(_BASE + ".errors")
 _faults = importlib.import_module(_BASE + ".faults")
 
-# pythonfmu's loader finds the model class by the text "class X(Fmi2Slave):"
-Fmi2Slave = _slave.ArraySlave
 C, V = Fmi2Causality, Fmi2Variability
 POSE, RATE, GROUND, GROUND_RATE = _par.AXES, _par.RATES, _par.GROUND_POSE, _par.GROUND_RATE
 LIN, VEL, AXIS_WORDS = _par.POSE_UNITS, _par.RATE_UNITS, _par.AXIS_WORDS
@@ -33,7 +30,7 @@ GEOMETRY = {
 }
 
 
-class AvisPlant(Fmi2Slave):
+class AvisPlant(_slave.ArraySlave):
     """Top plate on four springs, eight voice-coil actuators, eight sensors.
 
     Exact discretisation over each communication step: forces held, ground

@@ -4,21 +4,19 @@ import importlib
 
 from pythonfmu import Fmi2Causality, Fmi2Variability
 
-try:  # the FMU bundles the numerical core as a package named after this module
-    _BASE = importlib.import_module(__name__ + "_core").__name__
-except ModuleNotFoundError:  # running from a source checkout
-    _BASE = "cosim"
+# In the FMU this file is <module>_core/shell.py, beside its own copy of the numerical
+# core; imported from a checkout, it runs over the cosim package.
+_BASE = __package__ if (__package__ or "").endswith("_core") else "cosim"
 _slave = importlib.import_module(_BASE + ".fmu_slave")
 _ground = importlib.import_module(_BASE + ".ground")
 _err = importlib.import_module(_BASE + ".errors")
 _par = importlib.import_module(_BASE + ".parameters")
 
-Fmi2Slave = _slave.ArraySlave
 C, V = Fmi2Causality, Fmi2Variability
 LIN, VEL, AXES = _par.POSE_UNITS, _par.RATE_UNITS, _par.AXES
 
 
-class GroundVibration(Fmi2Slave):
+class GroundVibration(_slave.ArraySlave):
     """Ground pose and rate; the rate is the exact derivative of the pose signal.
 
     mode: steps (Fig. 4 schedule, raised-cosine rise), sine, chirp, vc

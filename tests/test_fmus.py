@@ -898,3 +898,36 @@ def test_state_restore_does_not_parse_the_table_again(fmu_dir, tmp_path):
         g.fmu.doStep(0.5, 0.5)
         assert g.get(["x_b", "v_xb"]) == first
         g.fmu.freeFMUstate(s)
+
+
+def test_memory_is_flat_over_a_thousand_instances(fmu_dir):
+    """Instantiate, step and free 1000 times: resident memory grows by less than 2 MB and
+    sys.path not at all (about 48 kB and one sys.path entry per instance before)."""
+    import subprocess
+    import sys
+    code = f"""
+import gc, sys
+from cosim.fmi import FmuInstance
+def rss():
+    for line in open("/proc/self/status"):
+        if line.startswith("VmRSS"):
+            return int(line.split()[1])
+def cycle():
+    inst = FmuInstance({str(fmu_dir / "AvisPlant.fmu")!r}, "x").initialize()
+    inst.fmu.doStep(0.0, 2.5e-4)
+    inst.close()
+for _ in range(100):
+    cycle()
+gc.collect()
+r0, n0 = rss(), len(sys.path)
+for _ in range(1000):
+    cycle()
+gc.collect()
+print(rss() - r0, len(sys.path) - n0)
+"""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    grown_kb, path_entries = map(int, r.stdout.split())
+    assert path_entries == 0
+    assert grown_kb < 2048, grown_kb
