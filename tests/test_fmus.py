@@ -788,7 +788,7 @@ def _tampered_state(fmu_dir, name, edit):
     ("GroundVibration", lambda t: t["others"].update(mode="\ud800"), r"not valid Unicode"),
     ("AvisPlant", lambda t: t["internal"].update(z=t["internal"]["z"].astype(np.int64)),
      r"expected a float64 array of shape \(12,\), got int64"),
-    ("AvisPlant", lambda t: t["others"].update(noise_seed=-1), r"does not fit this instance"),
+    ("AvisPlant", lambda t: t["others"].update(noise_seed=-1), r"noise_seed = -1 is out of range"),
     ("AvisPlant", lambda t: t["internal"]["rng"].update(bit_generator="MT19937"),
      r"does not fit this instance"),
     ("AvisPlant", lambda t: t["others"].update(sensor_fault_1=99),
