@@ -36,6 +36,9 @@ def main(argv=None) -> int:
     except CosimError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:
+        print(f"error: --out {str(args.out)!r}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
     for path in paths:
         print(f"wrote {path}")
     return 0

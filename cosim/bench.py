@@ -95,8 +95,14 @@ def load_requirements(path=None) -> dict:
         import tomllib
     else:   # pragma: no cover
         import tomli as tomllib
-    with open(path, "rb") as fh:
-        data = tomllib.load(fh)
+    try:
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+    except OSError as exc:
+        raise BenchError(f"--requirements {str(path)!r} cannot be read: "
+                         f"{exc.strerror or exc}") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise BenchError(f"--requirements {str(path)!r} is not valid TOML: {exc}") from None
     for key, table in data.items():
         if key not in req:
             raise BenchError(f"{path}: unknown requirement table [{key}]; expected one of "
@@ -105,8 +111,27 @@ def load_requirements(path=None) -> dict:
         if unknown:
             raise BenchError(f"{path}: [{key}] has unknown keys {sorted(unknown)}; expected "
                              f"{sorted(req[key])}")
+        for name, value in table.items():
+            default = req[key][name]
+            def like(v, d):
+                return isinstance(v, str) if isinstance(d, str) else _is_number(v)
+            ok = (bool(value) and all(like(v, default[0]) for v in value)
+                  if isinstance(default, list) else like(value, default))
+            if not (isinstance(value, list) == isinstance(default, list) and ok):
+                raise BenchError(f"{path}: [{key}] {name} = {value!r}; expected "
+                                 f"{_kind_of(default)} like the default {default!r}")
         req[key].update(table)
     return req
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)
+
+
+def _kind_of(default) -> str:
+    if isinstance(default, list):
+        return "a list of " + ("strings" if isinstance(default[0], str) else "numbers")
+    return "a string" if isinstance(default, str) else "a finite number"
 
 
 @dataclass

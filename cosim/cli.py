@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import sys
 from pathlib import Path
 
@@ -35,6 +37,60 @@ def _add_design_options(p: argparse.ArgumentParser) -> None:
 
 #: Exit code of ``simulate`` for a run that diverged (its rows up to there are written).
 EXIT_DIVERGED = 1
+#: Exit code of a command whose run failed (an FMU error, failed sweep runs); 2 is kept
+#: for usage errors (a bad option value, an unusable path).
+EXIT_FAILED = 1
+EXIT_USAGE = 2
+#: Largest recording ``simulate`` allocates [bytes]; above it, record less often.
+MAX_RECORD_BYTES = 2 * 1024 ** 3
+
+
+def _number(kind, low, low_open, what):
+    """An argparse type: a finite number of ``kind`` above ``low``."""
+    def parse(text):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not {what}") from None
+        if kind is float and not math.isfinite(value) or \
+                (value <= low if low_open else value < low):
+            raise argparse.ArgumentTypeError(f"{text!r} is not {what}")
+        return value
+    parse.__name__ = what
+    return parse
+
+
+POSITIVE = _number(float, 0.0, True, "a positive finite number")
+NON_NEGATIVE = _number(float, 0.0, False, "a finite number >= 0")
+POSITIVE_INT = _number(int, 1, False, "a positive integer")
+NON_NEGATIVE_INT = _number(int, 0, False, "a non-negative integer")
+
+
+def _writable_file(path: Path, option: str) -> None:
+    """Refuse, before any run, an output file that cannot be written."""
+    if path.is_dir():
+        raise UsageError(f"{option} {str(path)!r} is a folder; expected a file name")
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise UsageError(f"{option} {str(path)!r}: the folder {str(parent)!r} does not exist")
+    if not os.access(parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise UsageError(f"{option} {str(path)!r} cannot be written (permission denied)")
+
+
+def _writable_dir(path: Path, option: str) -> None:
+    """Refuse an output folder that exists as a file or cannot be written."""
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"{option} {str(path)!r} is a file; expected a folder")
+    probe = path
+    while not probe.exists():
+        probe = probe.parent
+    if not os.access(probe, os.W_OK):
+        raise UsageError(f"{option} {str(path)!r} cannot be written (permission denied)")
+
+
+def _fmu_dir(path: Path, option: str = "--fmus") -> None:
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"{option} {str(path)!r} is a file; expected the folder of the FMUs")
 
 
 class UsageError(CosimError, ValueError):
@@ -89,36 +145,37 @@ def build_parser() -> argparse.ArgumentParser:
                             "none"),
                    help="controller FMU and gain set; 'none' runs plant and source only "
                         "(default noninteracting)")
-    s.add_argument("--step", type=float, default=CONTROLLER_STEP, metavar="H",
+    s.add_argument("--step", type=POSITIVE, default=CONTROLLER_STEP, metavar="H",
                    help=f"communication step [s] (default {CONTROLLER_STEP:g}, the "
                         "controller's design step; a controller refuses a step above its "
                         "certified max_step)")
-    s.add_argument("--stop", type=float, default=None, metavar="T",
+    s.add_argument("--stop", type=POSITIVE, default=None, metavar="T",
                    help="stop time [s] (default: 7 for the step scenarios, 3 for sine, "
                         "10 for vc and table)")
-    s.add_argument("--rise-time", type=float, default=0.0, metavar="S",
+    s.add_argument("--rise-time", type=NON_NEGATIVE, default=0.0, metavar="S",
                    help="paper-steps: raised-cosine rise time of the ground steps [s] "
                         "(default 0, ideal steps)")
-    s.add_argument("--freq", type=float, default=5.0, metavar="HZ",
+    s.add_argument("--freq", type=POSITIVE, default=5.0, metavar="HZ",
                    help="sine: frequency [Hz] (default 5)")
-    s.add_argument("--amplitude", type=float, default=1e-4, metavar="A",
+    s.add_argument("--amplitude", type=NON_NEGATIVE, default=1e-4, metavar="A",
                    help="sine: amplitude [m or rad] (default 1e-4)")
     s.add_argument("--axis", default="z", choices=("x", "y", "z", "phi_x", "phi_y", "phi_z"),
                    help="sine: ground axis (default z)")
     s.add_argument("--vc-class", default="VC-A",
                    help="vc: floor class VC-A .. VC-G or ISO-OR (default VC-A)")
-    s.add_argument("--seed", type=int, default=0, help="vc: random seed (default 0)")
+    s.add_argument("--seed", type=NON_NEGATIVE_INT, default=0,
+                   help="vc: random seed (default 0)")
     s.add_argument("--file", default=None, metavar="CSV",
                    help="table: CSV with 'time' and any of the twelve ground columns")
     s.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), default="gauss-seidel",
                    help="master algorithm; no FMU output depends on an input, so both give "
                         "the same trajectory (default gauss-seidel)")
-    s.add_argument("--delay", type=int, default=0, metavar="N",
+    s.add_argument("--delay", type=NON_NEGATIVE_INT, default=0, metavar="N",
                    help="communication delay [steps] of the controller's inputs (sensors, "
                         "ground, references), on top of its own step of computation delay, "
                         "as a bus or a slow host adds; the gains' certified delay_margin_steps "
                         "says how much keeps the loop stable (default 0)")
-    s.add_argument("--output-interval", type=float, default=None, metavar="DT",
+    s.add_argument("--output-interval", type=POSITIVE, default=None, metavar="DT",
                    help="record every DT seconds, a multiple of --step (default: every step)")
     s.add_argument("--fmus", type=Path, default=Path("build/fmus"), metavar="DIR",
                    help="folder of the FMUs; built there (design included) if missing "
@@ -137,7 +194,9 @@ def build_parser() -> argparse.ArgumentParser:
                                    "per core) or an existing scheduler. Writes DIR/runs.csv "
                                    "(streamed as runs finish) and DIR/runs.parquet: one row "
                                    "per run with its parameters, status, error and metrics. "
-                                   "The exit code is the number of failed runs.")
+                                   "The exit code is 0 when every run succeeded, 1 when "
+                                   "any failed (they are in the table), 2 for a usage "
+                                   "error.")
     w.add_argument("--scenario", default="paper-steps",
                    choices=("paper-steps", "positioning", "sine", "vc", "table"),
                    help="scenario of every run (default paper-steps)")
@@ -150,23 +209,25 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--sample", action="append", metavar="INST.VAR=DIST:A:B",
                    help="random draws, DIST uniform:lo:hi or normal:mean:std, e.g. "
                         "plant.m=uniform:250:350; repeatable")
-    w.add_argument("--runs", type=int, default=8, help="number of random draws (default 8)")
-    w.add_argument("--seed", type=int, default=0, help="seed of the draws (default 0)")
+    w.add_argument("--runs", type=POSITIVE_INT, default=8,
+                   help="number of random draws (default 8)")
+    w.add_argument("--seed", type=NON_NEGATIVE_INT, default=0,
+                   help="seed of the draws (default 0)")
     w.add_argument("--study", choices=("robustness",), default=None,
                    help="built-in example: payload mass and inertia ±30 %%, centre of mass "
                         "offset up to 3 cm, noninteracting against ITS, with a plot")
-    w.add_argument("--step", type=float, default=CONTROLLER_STEP,
+    w.add_argument("--step", type=POSITIVE, default=CONTROLLER_STEP,
                    help=f"communication step [s] (default {CONTROLLER_STEP:g})")
-    w.add_argument("--stop", type=float, default=2.0,
+    w.add_argument("--stop", type=POSITIVE, default=2.0,
                    help="stop time of each run [s] (default 2: the x ground step at 1 s)")
-    w.add_argument("--rise-time", type=float, default=0.0,
+    w.add_argument("--rise-time", type=NON_NEGATIVE, default=0.0,
                    help="rise time of the ground steps [s] (default 0)")
     w.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="dask scheduler address (tcp://host:8786); 'serial' runs in this "
                         "process; default: a LocalCluster of --workers processes")
-    w.add_argument("--workers", type=int, default=None,
+    w.add_argument("--workers", type=POSITIVE_INT, default=None,
                    help="LocalCluster worker processes (default: one per core)")
-    w.add_argument("--chunk", type=int, default=4,
+    w.add_argument("--chunk", type=POSITIVE_INT, default=4,
                    help="runs per task; each worker resets and reuses its FMUs within a "
                         "chunk (default 4)")
     w.add_argument("--resume", action="store_true",
@@ -198,7 +259,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "[attenuation], [cross_axis], [settling], [force], [vc]")
     b.add_argument("--start", action="append", default=[], metavar="NAME=VALUE",
                    help="start value for the controller FMU (repeatable), e.g. a gain")
-    b.add_argument("--step", type=float, default=CONTROLLER_STEP,
+    b.add_argument("--step", type=POSITIVE, default=CONTROLLER_STEP,
                    help=f"communication step [s] (default {CONTROLLER_STEP:g})")
     b.add_argument("--realtime", action="store_true",
                    help="pace the master to the wall clock and report deadline misses and "
@@ -223,8 +284,15 @@ def _simulate(args) -> int:
     from .metrics import DIVERGED, divergence
     from .scenarios import scenario
 
-    if args.delay < 0:
-        raise UsageError(f"--delay {args.delay}: expected a non-negative number of steps")
+    _fmu_dir(args.fmus)
+    _writable_file(args.out, "--out")
+    if args.plot is not None:
+        if args.plot.suffix.lower() not in PLOT_FORMATS:
+            raise UsageError(f"--plot {str(args.plot)!r}: unknown image format "
+                             f"{args.plot.suffix!r}; expected one of {sorted(PLOT_FORMATS)}")
+        _writable_file(args.plot, "--plot")
+    if args.ssp is not None:
+        _writable_file(args.ssp, "--ssp")
     fmus = args.fmus
     _ensure_fmus(fmus)
     spec = scenario(args.scenario, fmus, args.controller, step=args.step, stop=args.stop,
@@ -232,6 +300,12 @@ def _simulate(args) -> int:
                     axis=args.axis, vc_class=args.vc_class, file=args.file, seed=args.seed,
                     output_interval=args.output_interval)
     spec.algorithm = args.algorithm
+    rows = spec.n_steps // spec.output_every + 1
+    cols = 1 + _n_outputs(spec)
+    if rows * cols * 8 > MAX_RECORD_BYTES:
+        raise UsageError(f"--step {args.step:g} to --stop {spec.stop:g} records {rows} rows of "
+                         f"{cols} values ({rows * cols * 8 / 1024 ** 3:.1f} GiB); record less "
+                         "often with --output-interval, or shorten --stop")
     if args.delay:
         if args.controller == "none":
             raise UsageError("--delay needs a controller (--controller none has none)")
@@ -267,6 +341,16 @@ def _simulate(args) -> int:
     return 0
 
 
+PLOT_FORMATS = {".png", ".pdf", ".svg", ".jpg", ".jpeg", ".eps", ".ps", ".tif", ".tiff",
+                ".webp"}
+
+
+def _n_outputs(spec) -> int:
+    from .fmi import extracted
+    return sum(1 for i in spec.instances for v in extracted(i.fmu)[0].modelVariables
+               if v.causality == "output" and v.type == "Real")
+
+
 def _ensure_fmus(fmus: Path) -> None:
     from .fmu_build import build_all
     needed = ["AvisPlant.fmu", "GroundVibration.fmu", "NoninteractingController.fmu",
@@ -277,8 +361,16 @@ def _ensure_fmus(fmus: Path) -> None:
 
 
 def _sweep(args) -> int:
+    import re
+
     from .sweep import SweepSpec, parse_sample, parse_vary, robustness_study, run_sweep
 
+    _fmu_dir(args.fmus)
+    _writable_dir(args.out, "--out")
+    if args.scheduler not in (None, "serial") and not re.fullmatch(
+            r"(tcp|tls|inproc|ucx|ws|wss)://[^\s/]+(:\d+)?/?|[A-Za-z0-9.\-]+:\d+", args.scheduler):
+        raise UsageError(f"--scheduler {args.scheduler!r} is not a dask scheduler address; "
+                         "expected tcp://host:port (or 'serial')")
     _ensure_fmus(args.fmus)
     kw = {"step": args.step, "stop": args.stop}
     if args.scenario == "paper-steps":
@@ -298,24 +390,33 @@ def _sweep(args) -> int:
     if args.study == "robustness":
         from .plotting import robustness_figure
         print(f"wrote {robustness_figure(rows, args.out / 'robustness.png')}")
-    return min(failed, 100)
+    return EXIT_FAILED if failed else 0
 
 
 def _bench(args) -> int:
     from .bench import load_requirements, run_bench
 
-    _ensure_fmus(args.fmus)
+    _fmu_dir(args.fmus)
+    _writable_dir(args.out, "--out")
     start = {}
     for item in args.start:
         name, sep, value = item.partition("=")
-        if not sep:
-            print(f"error: --start {item!r}: expected NAME=VALUE", file=sys.stderr)
-            return 2
         v = value.strip()
-        start[name] = (v.lower() == "true") if v.lower() in ("true", "false") else float(v)
+        if v.lower() in ("true", "false"):
+            start[name] = v.lower() == "true"
+            continue
+        try:
+            if not sep or not name:
+                raise ValueError
+            start[name] = float(v)
+        except ValueError:
+            raise UsageError(f"--start {item!r}: expected NAME=VALUE with a number, true or "
+                             "false") from None
+    requirements = load_requirements(args.requirements)      # before anything runs
+    _ensure_fmus(args.fmus)
     rep = run_bench(args.controller, args.fmus, args.out,
                     [s.strip() for s in args.scenarios.split(",")],
-                    load_requirements(args.requirements), start, args.step, args.realtime)
+                    requirements, start, args.step, args.realtime)
     for c in rep.checks:
         print(f"{'pass' if c.passed else 'FAIL'}  {c.requirement} [{c.scenario}]: {c.value} "
               f"({c.limit})")
@@ -366,7 +467,12 @@ def main(argv=None) -> int:
             for path in [args.out / "gains.json", args.out / "design.md", *fmus, *paths]:
                 print(f"wrote {Path(path).resolve()}")
             print(f"demo outputs are in {out}")
-    except CosimError as exc:
+    except ValueError as exc:          # UsageError, ParameterError, BenchError: the input
+        if not isinstance(exc, CosimError):
+            raise
         print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_USAGE
+    except CosimError as exc:          # a run or a build that failed
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_FAILED
     return 0

@@ -185,7 +185,8 @@ def _build_all(stage: Path, out_dir: Path, gains_path, gateway: bool) -> list[Pa
     else:
         gains = load_gains(gains_path)
         entry = json.loads(Path(gains_path).read_text())
-        params = next(iter(entry.values())).get("model", AvisParameters().to_dict())
+        params = next(iter(entry.values()), {}).get("model", AvisParameters().to_dict())
+        params = AvisParameters.from_dict(params).to_dict()   # refused here, not in pythonfmu
         # the FMU folder carries the gains it was built from
         shutil.copy2(gains_path, stage / "gains.json")
     for name in ("noninteracting", "its"):

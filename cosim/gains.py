@@ -102,4 +102,8 @@ def load_gains(path) -> dict[str, GainSet]:
     if not isinstance(data, dict):
         raise ParameterError(f"gains file {str(path)!r} must hold a JSON object keyed by "
                              f"gain-set name, got {type(data).__name__}")
+    bad = [name for name, entry in data.items() if not isinstance(entry, dict)]
+    if bad:
+        raise ParameterError(f"gains file {str(path)!r}: the entries {bad} are not objects "
+                             "with F, G and Kff")
     return {name: GainSet.from_dict(name, entry) for name, entry in data.items()}

@@ -21,6 +21,8 @@ __all__ = ["SweepSpec", "RunSpec", "expand_runs", "run_sweep", "parse_vary", "pa
            "robustness_study", "run_chunk"]
 
 INSTANCES = ("plant", "controller", "ground")
+#: Seconds to wait for an existing dask scheduler.
+SCHEDULER_TIMEOUT = 10
 
 
 @dataclass(frozen=True)
@@ -67,6 +69,14 @@ class SweepSpec:
             if dist[0] not in ("uniform", "normal") or len(dist) != 3:
                 raise ParameterError(f"sample {name!r}: expected ('uniform', lo, hi) or "
                                      f"('normal', mean, std), got {dist!r}")
+            kind, a, b = dist
+            if not (np.isfinite(a) and np.isfinite(b)):
+                raise ParameterError(f"sample {name!r}: {kind}:{a:g}:{b:g} must be finite")
+            if kind == "normal" and not b > 0:
+                raise ParameterError(f"sample {name!r}: normal:{a:g}:{b:g} needs a positive "
+                                     "standard deviation")
+            if kind == "uniform" and not b > a:
+                raise ParameterError(f"sample {name!r}: uniform:{a:g}:{b:g} needs lo < hi")
         if self.runs < 1:
             raise ParameterError(f"runs must be >= 1, got {self.runs!r}")
 
@@ -302,7 +312,12 @@ def run_sweep(sweep: SweepSpec, fmu_dir, out_dir, scheduler: str | None = None,
                                        dashboard_address=None)
                 client = Client(cluster)
             else:
-                client = Client(scheduler)
+                try:
+                    client = Client(scheduler, timeout=SCHEDULER_TIMEOUT)
+                except (OSError, TimeoutError) as exc:
+                    raise ParameterError(f"--scheduler {scheduler!r}: cannot reach a dask "
+                                         f"scheduler there within {SCHEDULER_TIMEOUT} s "
+                                         f"({type(exc).__name__})") from None
             try:
                 blobs = {p.name: p.read_bytes() for p in Path(fmu_dir).glob("*.fmu")}
                 # shipped once to every worker, not once per run

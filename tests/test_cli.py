@@ -235,8 +235,124 @@ def test_simulate_delay_and_divergence(fmu_dir, tmp_path, capsys):
     assert 1 < len(rows) < round(3 / CONTROLLER_STEP) + 1
     pose = rows[:, [header_index(bad, f"plant.{a}") for a in ("x", "y", "z")]]
     assert np.abs(pose[:-1]).max() <= 1.0 < np.abs(rows[-1, 1:]).max()
-    assert main(["simulate", "paper-steps", "--delay", "-1", "--fmus", str(fmu_dir)]) == 2
 
 
 def header_index(path, name):
     return path.read_text().splitlines()[0].split(",").index(name)
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["simulate", "paper-steps", "--stop", "inf"], r"argument --stop: 'inf' is not a positive"),
+    (["simulate", "paper-steps", "--step", "-1"], r"argument --step: '-1' is not a positive"),
+    (["sweep", "--chunk", "0"], r"argument --chunk: '0' is not a positive integer"),
+    (["sweep", "--chunk", "-1"], r"argument --chunk: '-1' is not a positive integer"),
+    (["sweep", "--workers", "-1"], r"argument --workers: '-1' is not a positive integer"),
+    (["simulate", "paper-steps", "--delay", "-1"],
+     r"argument --delay: '-1' is not a non-negative integer"),
+])
+def test_bad_option_values_are_usage_errors(capsys, argv, match):
+    """One line naming the option and the value, exit code 2, before anything runs."""
+    import re
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    assert re.search(match, capsys.readouterr().err)
+
+
+def _readonly(tmp_path):
+    d = tmp_path / "ro"
+    d.mkdir(exist_ok=True)
+    d.chmod(0o555)
+    return d
+
+
+@pytest.mark.parametrize("case", ["missing", "readonly", "directory", "plot", "ssp", "fmus",
+                                  "huge"])
+def test_simulate_checks_its_paths_first(fmu_dir, tmp_path, capsys, case):
+    import os
+    if os.geteuid() == 0 and case in ("readonly", "ssp"):
+        pytest.skip("root writes into read-only folders")
+    args = {"missing": ["--out", str(tmp_path / "no" / "r.csv")],
+            "readonly": ["--out", str(_readonly(tmp_path) / "r.csv")],
+            "directory": ["--out", str(tmp_path)],
+            "plot": ["--out", str(tmp_path / "r.csv"), "--plot", str(tmp_path / "p.xyz")],
+            "ssp": ["--out", str(tmp_path / "r.csv"), "--ssp", str(_readonly(tmp_path) / "s")],
+            "fmus": ["--out", str(tmp_path / "r.csv"), "--fmus", str(fmu_dir / "gains.json")],
+            "huge": ["--out", str(tmp_path / "r.csv"), "--step", "1e-7"]}[case]
+    if case != "fmus":
+        args += ["--fmus", str(fmu_dir)]
+    expect = {"missing": r"--out .*: the folder .* does not exist",
+              "readonly": r"--out .* cannot be written \(permission denied\)",
+              "directory": r"--out .* is a folder; expected a file name",
+              "plot": r"--plot .*: unknown image format '.xyz'",
+              "ssp": r"--ssp .* cannot be written",
+              "fmus": r"--fmus .* is a file; expected the folder of the FMUs",
+              "huge": r"--step 1e-07 to --stop 7 records 70000001 rows of \d+ values "
+                      r"\(\d+\.\d GiB\); record less often with --output-interval"}[case]
+    import re
+    assert main(["simulate", "paper-steps", *args]) == 2
+    assert re.search(expect, capsys.readouterr().err)
+    assert not (tmp_path / "r.csv").exists()
+
+
+def test_sweep_and_bench_input_errors(fmu_dir, tmp_path, capsys):
+    import re
+    cases = [
+        (["sweep", "--sample", "plant.m=normal:288:-5", "--scheduler", "serial"],
+         r"normal:288:-5 needs a positive standard deviation"),
+        (["sweep", "--out", str(fmu_dir / "gains.json")], r"--out .* is a file"),
+        (["sweep", "--scheduler", "not a url"], r"--scheduler 'not a url' is not a dask"),
+        (["bench", str(fmu_dir / "ItsController.fmu"), "--start", "F[1,1]=abc"],
+         r"--start 'F\[1,1\]=abc': expected NAME=VALUE with a number"),
+        (["bench", str(fmu_dir / "ItsController.fmu"), "--requirements",
+          str(tmp_path / "none.toml")], r"--requirements .*none.toml' cannot be read"),
+    ]
+    bad_toml = tmp_path / "bad.toml"
+    bad_toml.write_text("[stability\nmax_pose = 1\n")
+    cases.append((["bench", str(fmu_dir / "ItsController.fmu"), "--requirements",
+                   str(bad_toml)], r"is not valid TOML"))
+    wrong = tmp_path / "wrong.toml"
+    wrong.write_text('[stability]\nmax_pose = "abc"\n')
+    cases.append((["bench", str(fmu_dir / "ItsController.fmu"), "--requirements", str(wrong)],
+                  r"\[stability\] max_pose = 'abc'; expected a finite number"))
+    for argv, match in cases:
+        code = main([*argv, "--fmus", str(fmu_dir), *([] if "--out" in argv else
+                                                    ["--out", str(tmp_path / "o")])])
+        assert code == 2, argv
+        assert re.search(match, capsys.readouterr().err), argv
+
+
+def test_sweep_on_an_unreachable_scheduler_is_a_message(fmu_dir, tmp_path, capsys):
+    code = main(["sweep", "--scheduler", "tcp://127.0.0.1:1", "--fmus", str(fmu_dir),
+                 "--out", str(tmp_path / "o"), "--vary", "plant.m=288", "--stop", "1.01"])
+    assert code == 2
+    assert "cannot reach a dask scheduler there within 10 s" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("content, match", [
+    (b"\x00\x01garbage", r"cannot read gains file"),
+    (b'{"noninteracting": 3, "its": 4}', r"the entries \['noninteracting', 'its'\] are not"),
+    (b"MODEL_M", r"parameter 'm' must be positive, got -1"),
+    (b"UNKNOWN", r"unknown parameter\(s\) \['mass'\]"),
+])
+def test_build_fmus_refuses_bad_gains(fmu_dir, tmp_path, content, match):
+    import re
+    import sys
+    g = tmp_path / "gains.json"
+    data = json.loads((fmu_dir / "gains.json").read_text())
+    if content == b"MODEL_M":
+        for e in data.values():
+            e["model"]["m"] = -1
+        content = json.dumps(data).encode()
+    elif content == b"UNKNOWN":
+        for e in data.values():
+            e["model"]["mass"] = 1
+        content = json.dumps(data).encode()
+    g.write_bytes(content)
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "build_fmus.py", "--gains", str(g), "--out", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2, r.stderr[-2000:]
+    assert re.search(match, r.stderr), r.stderr[-2000:]
+    assert "Traceback" not in r.stderr
+    assert not list(out.glob("*.fmu")) and not (out / "gains.json").exists()
