@@ -1,7 +1,7 @@
 """Benchmark of the master loop against the same FMI calls made by hand (ratios in one run).
 
 Run: ``python benchmarks/bench_master.py [--fmus DIR] [--steps N]``. Prints the
-wall time per macro step and the real-time factor at h = 1 ms for
+wall time per macro step and the real-time factor at the controller step (0.25 ms) for
 
 * the master (``cosim.master.Master``): its step loop, timed inside ``run``
   (loading and initialisation excluded);
@@ -33,9 +33,10 @@ from cosim.fmi import FmuInstance  # noqa: E402
 from cosim.ground import Steps  # noqa: E402
 from cosim.master import Master, connections, step_order  # noqa: E402
 from cosim.monolithic import sampled_loop  # noqa: E402
+from cosim.parameters import CONTROLLER_STEP  # noqa: E402
 from cosim.scenarios import scenario  # noqa: E402
 
-H = 1e-3
+H = CONTROLLER_STEP
 
 
 def master_per_step(fmu_dir, n):

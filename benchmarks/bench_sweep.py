@@ -1,7 +1,7 @@
 """Benchmark of batch runs: runs per second on 1 and 2 dask workers, threads, serial.
 
 Run: ``python benchmarks/bench_sweep.py [--fmus DIR] [--runs 64]``. All cases run
-the same short runs (paper-steps to 0.5 s at h = 1 ms) in one process, so the
+the same short runs (paper-steps to 0.5 s at the default step) in one process, so the
 ratios are measured in the same run:
 
 * serial: the runs in this process, one after the other (``run_chunk``), the
@@ -23,6 +23,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from cosim.parameters import CONTROLLER_STEP  # noqa: E402
 from cosim.sweep import SweepSpec, expand_runs, run_chunk  # noqa: E402
 
 
@@ -80,7 +81,8 @@ def main(argv=None):
          "dask, 1 worker process": dask_rate(a.fmus, a.runs, a.chunk, 1, 1),
          "dask, 2 worker processes": dask_rate(a.fmus, a.runs, a.chunk, 2, 1),
          "dask, 1 process x 2 threads": dask_rate(a.fmus, a.runs, a.chunk, 1, 2)}
-    print(f"{a.runs} runs of paper-steps to 0.5 s at h = 1 ms, {a.chunk} runs per task")
+    print(f"{a.runs} runs of paper-steps to 0.5 s at h = {CONTROLLER_STEP:g} s, {a.chunk} runs "
+          "per task")
     for k, v in r.items():
         print(f"  {k:32s} {v:7.2f} runs/s")
     one, two = r["dask, 1 worker process"], r["dask, 2 worker processes"]
