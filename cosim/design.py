@@ -105,6 +105,11 @@ def _state_scaling(n_axes: int, omega_s: float) -> np.ndarray:
                                    np.full(n_axes, omega_s)]))
 
 
+def _channel_scaling(omega_s: float) -> np.ndarray:
+    """:func:`_state_scaling` for ``[X; v]`` plus the effort filters (scaled like ``v``)."""
+    return np.diag(np.concatenate([np.diag(_state_scaling(6, omega_s)), np.full(6, omega_s)]))
+
+
 def coupling_groups(model: AvisModel) -> list[np.ndarray]:
     """Axes linked by off-diagonal stiffness or damping (connected components).
 
@@ -221,7 +226,7 @@ def design_its(model: AvisModel, spec: DesignSpec = DesignSpec(),
         Bw = np.hstack([Bw, np.vstack([np.zeros((12, 6)), I6, Z6])])
     Cz = np.block([[C, np.zeros((6, 12))], [np.zeros((6, 18)), -rho * a * I6]])
     Dz = np.vstack([Z6, rho * Kdi])
-    T = np.diag(np.concatenate([np.diag(_state_scaling(6, ws)), np.full(6, ws)]))
+    T = _channel_scaling(ws)
     Su = np.array(model.M) * ws ** 2                  # U = M ws^2 u_hat
     Ah, Bwh, Czh = time_scaled(At, Bw, Cz, T, ws)
     Buh = T @ Bt @ Su / ws
@@ -322,8 +327,7 @@ def certify(model: AvisModel, gains: GainSet, spec: DesignSpec = DesignSpec(),
             "poles outside the region (worst margins: " + ", ".join(
                 f"{k} {v:.3g}" for k, v in cert["pole_region_margins"].items()) + ")")
     if lmi_design and stable:
-        T = np.diag(np.concatenate([np.diag(_state_scaling(6, spec.omega_s)),
-                                    np.full(6, spec.omega_s)]))
+        T = _channel_scaling(spec.omega_s)
         gb = hinf_analysis(*time_scaled(Ap, Bw, Cz, T, spec.omega_s),
                            options=spec.certify_solver,
                            what=f"{gains.name}: bounded-real-lemma analysis")

@@ -209,10 +209,10 @@ class Master:
     Lifecycle per instance: load (extracted once per file), instantiate, set
     start values in initialisation mode, initialise; then a fixed step on the
     grid ``t_k = start + k*step``; terminate and free in ``finally``.
-    Gauss-Seidel order follows the declared output dependencies, so the
-    plant's outputs are read before the controller's, which see the sensors of
-    the same ``t_k`` (no extra delay). Jacobi reads every output first and so
-    delays each feedthrough path by one step.
+    Gauss-Seidel order follows the declared output dependencies (an output
+    that depends on an input is read after that input is set); Jacobi reads
+    every output first and so delays each feedthrough path by one step. The
+    project's FMUs declare no feedthrough, so both give the same trajectory.
     """
 
     def __init__(self, spec: SystemSpec):
