@@ -79,8 +79,10 @@ class AvisParameters:
     L_xy, L_xz, L_yx, L_yz, L_zx, L_zy : float or None
         Sensor offsets in the same convention as the actuators, except that the
         ``z`` offsets are measured from the centre of mass (``L_xz = c + l_xz``
-        when the sensor sits at its actuator). ``None`` places the sensor at its
-        actuator, the default (the paper gives no values).
+        when the sensor sits at its actuator). ``None``, the default (the paper
+        gives no values), places the sensor at its actuator; it stays
+        unresolved, so :meth:`replace` of an actuator offset or of ``c`` moves
+        the sensor too. :attr:`sensor_arms` gives the resolved values.
     com_offset : array_like, shape (3,)
         Displacement of the centre of mass from the nominal one (the point the
         lever arms above are measured from) [m]; default zero. The frame T
@@ -128,11 +130,10 @@ class AvisParameters:
                 raise ParameterError(
                     f"parameter {name!r} is a distance and must be >= 0, got {value!r}")
             object.__setattr__(self, name, value)
-        defaults = {"L_xy": self.l_xy, "L_xz": self.c + self.l_xz, "L_yx": self.l_yx,
-                    "L_yz": self.c + self.l_yz, "L_zx": self.l_zx, "L_zy": self.l_zy}
         for name in _SENSOR_FIELDS:
             value = getattr(self, name)
-            value = defaults[name] if value is None else value
+            if value is None:        # stays unresolved: the sensor follows its actuator
+                continue
             try:
                 value = float(value)
             except (TypeError, ValueError):
@@ -188,13 +189,51 @@ class AvisParameters:
             [self.l_yx, 0.0, dz_y], [-self.l_yx, 0.0, dz_y],
             [zx, -zy, 0.0], [zx, zy, 0.0], [-zx, zy, 0.0], [-zx, -zy, 0.0]]) - self.com_offset
 
+    def _at_actuator(self) -> dict:
+        """Sensor offsets of a sensor placed at its actuator."""
+        return {"L_xy": self.l_xy, "L_xz": self.c + self.l_xz, "L_yx": self.l_yx,
+                "L_yz": self.c + self.l_yz, "L_zx": self.l_zx, "L_zy": self.l_zy}
+
+    @property
+    def sensor_arms(self) -> dict:
+        """Resolved sensor offsets ``{"L_xy": ..., ...}`` [m].
+
+        A field left at ``None`` resolves to the sensor's actuator, from the
+        current actuator offsets, so :meth:`replace` keeps following them.
+        """
+        base = self._at_actuator()
+        return {n: base[n] if getattr(self, n) is None else getattr(self, n)
+                for n in _SENSOR_FIELDS}
+
+    @property
+    def sensor_shifts(self) -> dict:
+        """Sensor offsets relative to the actuators, ``{"dL_xy": L_xy - l_xy, ...}`` [m].
+
+        Zero for a sensor at its actuator: the form the FMUs take as parameters.
+        """
+        base, arms = self._at_actuator(), self.sensor_arms
+        return {"d" + n: arms[n] - base[n] for n in _SENSOR_FIELDS}
+
+    @classmethod
+    def sensor_fields(cls, shifts: dict, **geometry) -> dict:
+        """``L_*`` fields from shifts relative to the actuators given in ``geometry``.
+
+        The inverse of :attr:`sensor_shifts`; a zero shift stays ``None``, so
+        the sensor keeps following its actuator.
+        """
+        probe = cls(**{k: v for k, v in geometry.items() if k in _SCALARS_GEOMETRY})
+        base = probe._at_actuator()
+        return {n: None if float(shifts.get("d" + n, 0.0)) == 0.0
+                else base[n] + float(shifts["d" + n]) for n in _SENSOR_FIELDS}
+
     @property
     def sensor_positions(self) -> np.ndarray:
         """A point on each sensor's measuring axis, shape (8, 3) [m] (Eq. A4)."""
-        zx, zy = self.L_zx, self.L_zy
+        L = self.sensor_arms
+        zx, zy = L["L_zx"], L["L_zy"]
         return np.array([
-            [0.0, -self.L_xy, -self.L_xz], [0.0, self.L_xy, -self.L_xz],
-            [self.L_yx, 0.0, -self.L_yz], [-self.L_yx, 0.0, -self.L_yz],
+            [0.0, -L["L_xy"], -L["L_xz"]], [0.0, L["L_xy"], -L["L_xz"]],
+            [L["L_yx"], 0.0, -L["L_yz"]], [-L["L_yx"], 0.0, -L["L_yz"]],
             [zx, -zy, 0.0], [zx, zy, 0.0], [-zx, zy, 0.0], [-zx, -zy, 0.0]]) - self.com_offset
 
     # --- conversion -----------------------------------------------------------------
@@ -203,7 +242,7 @@ class AvisParameters:
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict:
-        """Plain-JSON dictionary, with the sensor offsets resolved."""
+        """Plain-JSON dictionary; unresolved sensor offsets stay ``None``."""
         out = {}
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)

@@ -26,8 +26,9 @@ LIN, VEL = _par.POSE_UNITS, _par.RATE_UNITS
 U_UNIT = ("N", "N", "N", "N.m", "N.m", "N.m")
 X_UNIT = LIN + VEL
 V_UNIT = ("m.s", "m.s", "m.s", "rad.s", "rad.s", "rad.s")
-GEOMETRY = ("c", "l_xy", "l_xz", "l_yx", "l_yz", "l_zx", "l_zy",
-            "L_xy", "L_xz", "L_yx", "L_yz", "L_zx", "L_zy")
+GEOMETRY = ("c", "l_xy", "l_xz", "l_yx", "l_yz", "l_zx", "l_zy")
+# sensor offsets relative to the actuators, as the plant's parameters
+SHIFTS = ("dL_xy", "dL_xz", "dL_yx", "dL_yz", "dL_zx", "dL_zy")
 
 
 class AvisController(_slave.ArraySlave):
@@ -90,6 +91,10 @@ class AvisController(_slave.ArraySlave):
         self.p_geo = {n: A(n, p[n], C.parameter, "m",
                            "actuator/sensor lever arm, for Ba⁺ and R⁺ (as the plant)",
                            lower=0) for n in GEOMETRY}
+        shifts = _par.AvisParameters.from_dict(baked.get("params", {})).sensor_shifts
+        self.p_shift = {n: A(n, shifts[n], C.parameter, "m",
+                             "sensor offset from its actuator, for R⁺ (as the plant)")
+                        for n in SHIFTS}
         self.ground_feedforward = bool(baked.get("ground_feedforward", False))
         self.add_other("boolean", "ground_feedforward", "ground_feedforward", C.parameter,
                        "apply Kff (cross-axis ground-force cancellation)", variability=tun)
@@ -105,8 +110,10 @@ class AvisController(_slave.ArraySlave):
     def apply_parameters(self):
         r = self.real
         try:
-            model = _model.AvisModel(_par.AvisParameters(**{n: r[i] for n, i in
-                                                            self.p_geo.items()}))
+            geo = {n: r[i] for n, i in self.p_geo.items()}
+            shifts = {n: r[i] for n, i in self.p_shift.items()}
+            model = _model.AvisModel(_par.AvisParameters(
+                **geo, **_par.AvisParameters.sensor_fields(shifts, **geo)))
             F = r[self.p_F].reshape(6, 12)
             G = r[self.p_G].reshape(6, 6)
             K = r[self.p_K].reshape(6, 12)

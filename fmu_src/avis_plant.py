@@ -24,9 +24,16 @@ GEOMETRY = {
     "l_xy": "x actuators at y = -/+ l_xy", "l_xz": "x actuators at z = -(c + l_xz)",
     "l_yx": "y actuators at x = +/- l_yx", "l_yz": "y actuators at z = -(c + l_yz)",
     "l_zx": "z actuators at x = +/- l_zx", "l_zy": "z actuators at y = -/+ l_zy",
-    "L_xy": "x sensors at y = -/+ L_xy", "L_xz": "x sensors at z = -L_xz",
-    "L_yx": "y sensors at x = +/- L_yx", "L_yz": "y sensors at z = -L_yz",
-    "L_zx": "z sensors at x = +/- L_zx", "L_zy": "z sensors at y = -/+ L_zy",
+}
+# Sensors are placed relative to their actuators, so that moving an actuator (or c)
+# moves its sensor too; the absolute offsets are L_* = actuator offset + dL_*.
+SHIFTS = {
+    "dL_xy": "x sensors at y = -/+ (l_xy + dL_xy)",
+    "dL_xz": "x sensors at z = -(c + l_xz + dL_xz)",
+    "dL_yx": "y sensors at x = +/- (l_yx + dL_yx)",
+    "dL_yz": "y sensors at z = -(c + l_yz + dL_yz)",
+    "dL_zx": "z sensors at x = +/- (l_zx + dL_zx)",
+    "dL_zy": "z sensors at y = -/+ (l_zy + dL_zy)",
 }
 
 
@@ -68,6 +75,10 @@ class AvisPlant(_slave.ArraySlave):
                       lower=0, lower_open=True) for n in ("Jxx", "Jyy", "Jzz")]
         self.p_geo = {n: A(n, p[n], C.parameter, "m", d, lower=0)
                       for n, d in GEOMETRY.items()}
+        shifts = _par.AvisParameters.from_dict(baked.get("params", {})).sensor_shifts
+        self.p_shift = {n: A(n, shifts[n], C.parameter, "m",
+                             f"{d}: sensor offset from its actuator (0 = at the actuator)")
+                        for n, d in SHIFTS.items()}
         ax = "xyz"
         self.p_k = [A(f"spring_stiffness[{i + 1},{j + 1}]", p["spring_stiffness"][i][j],
                       C.parameter, "N/m", f"stiffness of spring {i + 1} along {ax[j]}",
@@ -129,6 +140,12 @@ class AvisPlant(_slave.ArraySlave):
     def experiment(self, start_time):
         self.t = start_time
 
+    def _geometry(self) -> dict:
+        r = self.real
+        geo = {n: r[i] for n, i in self.p_geo.items()}
+        shifts = {n: r[i] for n, i in self.p_shift.items()}
+        return {**geo, **_par.AvisParameters.sensor_fields(shifts, **geo)}
+
     # parameters -> model
     def apply_parameters(self):
         r = self.real
@@ -137,7 +154,7 @@ class AvisPlant(_slave.ArraySlave):
                 m=r[self.p_m], Jxx=r[self.p_J[0]], Jyy=r[self.p_J[1]], Jzz=r[self.p_J[2]],
                 spring_stiffness=r[self.p_k].reshape(4, 3),
                 spring_damping=r[self.p_c].reshape(4, 3), com_offset=r[self.p_com],
-                **{n: r[i] for n, i in self.p_geo.items()})
+                **self._geometry())
             model = _model.AvisModel(params)
             dm = float(r[self.p_pmass])
             self.model_after = (_model.AvisModel(params.replace(m=params.m + dm))

@@ -10,7 +10,7 @@ import pytest
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
-from cosim import PlantStepper
+from cosim import AvisModel, AvisParameters, PlantStepper
 from cosim.control_law import SampledController
 from cosim.fmi import FmuInstance
 from cosim.ground import GROUND_NAMES, VCFloor
@@ -931,3 +931,27 @@ print(rss() - r0, len(sys.path) - n0)
     grown_kb, path_entries = map(int, r.stdout.split())
     assert path_entries == 0
     assert grown_kb < 2048, grown_kb
+
+
+@pytest.mark.parametrize("start", [{"c": 0.3}, {"l_xz": 0.05, "l_zy": 0.4},
+                                   {"c": 0.3, "dL_xz": 0.02}])
+def test_plant_sensors_follow_their_actuators(fmu_dir, model, start):
+    """Setting c or an actuator offset moves the sensors that sit at the actuators;
+    dL_* places a sensor relative to its actuator."""
+    geo = {k: v for k, v in start.items() if not k.startswith("dL_")}
+    shifts = {k: v for k, v in start.items() if k.startswith("dL_")}
+    params = model.params.replace(**geo)
+    params = params.replace(**AvisParameters.sensor_fields(shifts, **{
+        n: getattr(params, n) for n in ("c", "l_xy", "l_xz", "l_yx", "l_yz", "l_zx",
+                                        "l_zy")}))
+    with _open(fmu_dir, "AvisPlant", **start) as p:
+        for name, value in (("x_b", 0.01), ("phi_yb", 0.002), ("phi_xb", 0.001)):
+            p.set(name, value)
+        for k in range(40):
+            p.fmu.doStep(k * CONTROLLER_STEP, CONTROLLER_STEP)
+        q = np.array(p.get(POSE))
+        d = np.array(p.get(list(SENSORS_D)))
+    R = AvisModel(params).R
+    np.testing.assert_allclose(d, R @ q, rtol=1e-13, atol=1e-18)
+    assert abs(q[4]) > 1e-5             # the rotation makes the lever arms matter
+    assert not np.allclose(d, AvisModel(model.params).R @ q, rtol=1e-6, atol=0)

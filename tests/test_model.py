@@ -1,5 +1,7 @@
 """Model invariants against closed forms from the paper's appendix and README "Theory"."""
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
@@ -98,7 +100,7 @@ def test_pseudo_inverses(model):
 
 def test_R_follows_A4(model):
     """Rows y1 and y2 differ (Eq. 6 prints them equal; A4 is right, README "Theory")."""
-    p = model.params
+    p = SimpleNamespace(**model.params.sensor_arms)
     R = model.R
     np.testing.assert_allclose(R[2], [0, 1, 0, p.L_yz, 0, p.L_yx], rtol=1e-15)
     np.testing.assert_allclose(R[3], [0, 1, 0, p.L_yz, 0, -p.L_yx], rtol=1e-15)

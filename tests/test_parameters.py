@@ -15,9 +15,44 @@ def test_table1_defaults():
     np.testing.assert_array_equal(p.spring_stiffness, np.full((4, 3), 14180.0))
     np.testing.assert_array_equal(p.spring_damping, np.full((4, 3), 100.0))
     # sensors default to their actuators (README "Theory")
-    assert p.L_xz == pytest.approx(p.c + p.l_xz)
-    assert p.L_yz == pytest.approx(p.c + p.l_yz)
-    assert (p.L_xy, p.L_yx, p.L_zx, p.L_zy) == (p.l_xy, p.l_yx, p.l_zx, p.l_zy)
+    L = p.sensor_arms
+    assert L["L_xz"] == pytest.approx(p.c + p.l_xz)
+    assert L["L_yz"] == pytest.approx(p.c + p.l_yz)
+    assert (L["L_xy"], L["L_yx"], L["L_zx"], L["L_zy"]) == (p.l_xy, p.l_yx, p.l_zx, p.l_zy)
+    assert set(p.sensor_shifts.values()) == {0.0}
+
+
+GEOMETRY = ("a", "b", "c", "l_xy", "l_xz", "l_yx", "l_yz", "l_zx", "l_zy",
+            "L_xy", "L_xz", "L_yx", "L_yz", "L_zx", "L_zy")
+
+
+@pytest.mark.parametrize("name", GEOMETRY)
+def test_replace_equals_construction(name):
+    """A changed actuator offset (or c) moves the sensor that sits at it."""
+    start = {"c": 0.3, "l_xy": 0.6}
+    changed = AvisParameters(**start).replace(**{name: 0.45})
+    built = AvisParameters(**{**start, name: 0.45})
+    assert changed == built
+    np.testing.assert_array_equal(changed.sensor_positions, built.sensor_positions)
+    np.testing.assert_array_equal(AvisModel(changed).R, AvisModel(built).R)
+
+
+def test_replace_moves_sensor_with_actuator():
+    p = AvisParameters().replace(c=0.3, l_xy=0.6)
+    assert p.sensor_arms["L_xz"] == pytest.approx(0.315)
+    assert p.sensor_arms["L_xy"] == 0.6
+    # an explicit sensor offset stays where it was put
+    q = AvisParameters(L_xz=0.25).replace(c=0.3)
+    assert q.sensor_arms["L_xz"] == 0.25
+
+
+def test_shifts_roundtrip():
+    p = AvisParameters(c=0.25, L_xz=0.3, L_zy=0.5)
+    geo = {n: getattr(p, n) for n in GEOMETRY[:9]}
+    fields = AvisParameters.sensor_fields(p.sensor_shifts, **geo)
+    assert fields["L_xy"] is None
+    q = AvisParameters(**geo, **fields)
+    np.testing.assert_allclose(q.sensor_positions, p.sensor_positions, rtol=0, atol=1e-16)
 
 
 def test_dict_roundtrip():
