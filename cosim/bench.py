@@ -24,6 +24,7 @@ from .parameters import (
     SENSORS_S,
 )
 from .scenarios import REF_NAMES, scenario
+from .start_values import group_by_instance
 from .system import InstanceSpec
 
 __all__ = ["check_interface", "DEFAULT_REQUIREMENTS", "load_requirements", "run_bench",
@@ -171,10 +172,16 @@ class BenchReport:
         return bool(self.checks) and all(c.passed for c in self.checks)
 
 
-def _system(name, fmu_dir, controller_fmu, start, **kw):
-    spec = scenario(name, fmu_dir, "none" if name != "positioning" else "noninteracting", **kw)
+def _system(name, fmu_dir, controller_fmu, start, fault=None, controlled=True, **kw):
+    """A scenario with the controller under test (or none, ``controlled`` false); ``start``
+    holds the start values by instance, ``fault`` extra plant start values."""
+    spec = scenario(name, fmu_dir, "none" if name != "positioning" else "noninteracting",
+                    plant_start={**start["plant"], **(fault or {})},
+                    ground_start=start["ground"], **kw)
     spec.instances = [i for i in spec.instances if i.name != "controller"]
-    spec.instances.append(InstanceSpec("controller", str(controller_fmu), dict(start)))
+    if controlled:
+        spec.instances.append(InstanceSpec("controller", str(controller_fmu),
+                                           dict(start["controller"])))
     return spec
 
 
@@ -212,11 +219,13 @@ def run_bench(controller_fmu, fmu_dir, out_dir, scenarios=SCENARIOS, requirement
     req = requirements or load_requirements()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    start = dict(start_values or {})
+    start = group_by_instance(dict(start_values or {}), ("plant", "controller", "ground"))
     rep = BenchReport(controller_fmu.name)
     unknown = [s for s in scenarios if s not in SCENARIOS]
     if unknown:
         raise BenchError(f"unknown scenario(s) {unknown}; expected some of {list(SCENARIOS)}")
+    # the start values checked once, before anything runs
+    Master(_system("paper-steps", fmu_dir, controller_fmu, start, step=step))
     flim = req["force"]["limit_N"]
     forces = [f"controller.{n}" for n in ACTUATORS]
     pose = [f"plant.{a}" for a in AXES]
@@ -276,12 +285,9 @@ def run_bench(controller_fmu, fmu_dir, out_dir, scenarios=SCENARIOS, requirement
                 stop = round((1.0 + 5 * period) / step) * step
                 amps = []
                 for ctrl in (True, False):
-                    spec = scenario("sine", fmu_dir, "none", step=step, stop=stop, freq=f,
-                                    amplitude=a["amplitude"], axis=axis,
-                                    record=[f"plant.{axis}"] + forces * ctrl)
-                    if ctrl:
-                        spec.instances.append(InstanceSpec("controller", str(controller_fmu),
-                                                           dict(start)))
+                    spec = _system("sine", fmu_dir, controller_fmu, start, controlled=ctrl,
+                                   step=step, stop=stop, freq=f, amplitude=a["amplitude"],
+                                   axis=axis, record=[f"plant.{axis}"] + forces * ctrl)
                     res = _run(spec, realtime and ctrl, rep, f"sine {axis} {f:g} Hz")
                     amps.append(_amplitude(res.time, res[f"plant.{axis}"], f, 1.0))
                 gain = 20 * np.log10(amps[1] / amps[0]) if amps[0] > 0 else np.inf
@@ -290,9 +296,8 @@ def run_bench(controller_fmu, fmu_dir, out_dir, scenarios=SCENARIOS, requirement
                                         f">= {need:g} dB", bool(gain >= need)))
     if "vc" in scenarios:
         v = req["vc"]
-        spec = scenario("vc", fmu_dir, "none", step=step, stop=v["duration_s"],
-                        vc_class=v["floor"])
-        spec.instances.append(InstanceSpec("controller", str(controller_fmu), dict(start)))
+        spec = _system("vc", fmu_dir, controller_fmu, start, step=step,
+                       stop=v["duration_s"], vc_class=v["floor"])
         res = _run(spec, realtime, rep, "vc")
         if record(res, "vc"):
             m = run_metrics(res, "vc")
@@ -306,8 +311,8 @@ def run_bench(controller_fmu, fmu_dir, out_dir, scenarios=SCENARIOS, requirement
         for label, fault in FAULTS.items():
             fault = dict(fault)
             delay = fault.pop("delay", 0)
-            spec = _system("paper-steps", fmu_dir, controller_fmu, start, step=step,
-                           rise_time=0.02, plant_start=fault, record=pose)
+            spec = _system("paper-steps", fmu_dir, controller_fmu, start, fault, step=step,
+                           rise_time=0.02, record=pose)
             if delay:
                 spec.delays = {"controller": delay}
             try:

@@ -10,6 +10,9 @@ from pathlib import Path
 
 from .design_defaults import CONTROLLER_STEP, EFFORT_CORNER_HZ, EFFORT_WEIGHT
 from .errors import CosimError
+from .ground import VC_CLASSES
+
+VC_CHOICES = tuple(VC_CLASSES)
 
 __all__ = ["main", "build_parser"]
 
@@ -105,6 +108,62 @@ def _spec(args):
                       args.controller_step, effort_corner_hz=args.effort_corner)
 
 
+def _add_scenario_options(p: argparse.ArgumentParser, seed_alias: bool = False) -> None:
+    """The scenario options ``simulate`` and ``sweep`` share (same names, same defaults)."""
+    g = p.add_argument_group("scenario")
+    g.add_argument("--step", type=POSITIVE, default=CONTROLLER_STEP, metavar="H",
+                   help=f"communication step [s] (default {CONTROLLER_STEP:g}, the "
+                        "controller's design step; a controller refuses a step above its "
+                        "certified max_step)")
+    g.add_argument("--stop", type=POSITIVE, default=None, metavar="T",
+                   help="stop time [s] (default: 7 for the step scenarios, 3 for sine, "
+                        "10 for vc and table)")
+    g.add_argument("--rise-time", type=NON_NEGATIVE, default=0.0, metavar="S",
+                   help="paper-steps: raised-cosine rise time of the ground steps [s] "
+                        "(default 0, ideal steps)")
+    g.add_argument("--freq", type=POSITIVE, default=5.0, metavar="HZ",
+                   help="sine: frequency [Hz] (default 5)")
+    g.add_argument("--amplitude", type=NON_NEGATIVE, default=1e-4, metavar="A",
+                   help="sine: amplitude [m or rad] (default 1e-4); the attenuation metric "
+                        "is the excited axis's amplitude over it")
+    g.add_argument("--axis", default="z", choices=("x", "y", "z", "phi_x", "phi_y", "phi_z"),
+                   help="sine: ground axis, and the axis the metrics judge (default z)")
+    g.add_argument("--vc-class", default="VC-A", choices=VC_CHOICES,
+                   help="vc: floor class (default VC-A)")
+    names = ("--vc-seed", "--seed") if seed_alias else ("--vc-seed",)
+    g.add_argument(*names, dest="vc_seed", type=NON_NEGATIVE_INT, default=0, metavar="N",
+                   help="vc: seed of the floor-vibration generator (default 0)"
+                        + ("; --seed is the same option" if seed_alias else ""))
+    g.add_argument("--file", default=None, metavar="CSV", type=_readable_file,
+                   help="table: CSV with 'time' and any of the twelve ground columns "
+                        "(x_b ... omega_zb)")
+    g.add_argument("--set", action="append", default=[], metavar="INST.VAR=VALUE",
+                   dest="set_values",
+                   help="start value of a parameter or input, INST one of plant, controller, "
+                        "ground, e.g. plant.m=300 or controller.force_limit=200; repeatable. "
+                        "Unknown names are refused before the run, with close matches")
+
+
+INSTANCES = ("plant", "controller", "ground")
+
+
+def _scenario_kwargs(args) -> dict:
+    """Keyword arguments of :func:`cosim.scenarios.scenario` from the scenario options."""
+    return {"step": args.step, "stop": args.stop, "rise_time": args.rise_time,
+            "freq": args.freq, "amplitude": args.amplitude, "axis": args.axis,
+            "vc_class": args.vc_class, "seed": args.vc_seed,
+            "file": None if args.file is None else str(args.file)}
+
+
+def _readable_file(text: str) -> Path:
+    path = Path(text).expanduser()
+    if not path.is_file():
+        raise argparse.ArgumentTypeError(f"{text!r} is not a file")
+    if not os.access(path, os.R_OK):
+        raise argparse.ArgumentTypeError(f"{text!r} cannot be read (permission denied)")
+    return path.resolve()          # workers may run in another folder
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m cosim",
@@ -145,28 +204,7 @@ def build_parser() -> argparse.ArgumentParser:
                             "none"),
                    help="controller FMU and gain set; 'none' runs plant and source only "
                         "(default noninteracting)")
-    s.add_argument("--step", type=POSITIVE, default=CONTROLLER_STEP, metavar="H",
-                   help=f"communication step [s] (default {CONTROLLER_STEP:g}, the "
-                        "controller's design step; a controller refuses a step above its "
-                        "certified max_step)")
-    s.add_argument("--stop", type=POSITIVE, default=None, metavar="T",
-                   help="stop time [s] (default: 7 for the step scenarios, 3 for sine, "
-                        "10 for vc and table)")
-    s.add_argument("--rise-time", type=NON_NEGATIVE, default=0.0, metavar="S",
-                   help="paper-steps: raised-cosine rise time of the ground steps [s] "
-                        "(default 0, ideal steps)")
-    s.add_argument("--freq", type=POSITIVE, default=5.0, metavar="HZ",
-                   help="sine: frequency [Hz] (default 5)")
-    s.add_argument("--amplitude", type=NON_NEGATIVE, default=1e-4, metavar="A",
-                   help="sine: amplitude [m or rad] (default 1e-4)")
-    s.add_argument("--axis", default="z", choices=("x", "y", "z", "phi_x", "phi_y", "phi_z"),
-                   help="sine: ground axis (default z)")
-    s.add_argument("--vc-class", default="VC-A",
-                   help="vc: floor class VC-A .. VC-G or ISO-OR (default VC-A)")
-    s.add_argument("--seed", type=NON_NEGATIVE_INT, default=0,
-                   help="vc: random seed (default 0)")
-    s.add_argument("--file", default=None, metavar="CSV",
-                   help="table: CSV with 'time' and any of the twelve ground columns")
+    _add_scenario_options(s, seed_alias=True)
     s.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), default="gauss-seidel",
                    help="master algorithm; no FMU output depends on an input, so both give "
                         "the same trajectory (default gauss-seidel)")
@@ -182,6 +220,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default build/fmus)")
     s.add_argument("--out", type=Path, default=Path("results.csv"), metavar="CSV",
                    help="results file (default results.csv)")
+    s.add_argument("--metrics", type=Path, default=None, metavar="JSON",
+                   help="also write the run's metrics (peaks, RMS, cross-axis ratio, "
+                        "attenuation, VC class: the columns of a sweep row) and the start "
+                        "values the FMUs used")
     s.add_argument("--plot", type=Path, default=None, metavar="PNG",
                    help="also plot the top-plate pose against time")
     s.add_argument("--ssp", type=Path, default=None, metavar="SSP",
@@ -216,12 +258,7 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--study", choices=("robustness",), default=None,
                    help="built-in example: payload mass and inertia ±30 %%, centre of mass "
                         "offset up to 3 cm, noninteracting against ITS, with a plot")
-    w.add_argument("--step", type=POSITIVE, default=CONTROLLER_STEP,
-                   help=f"communication step [s] (default {CONTROLLER_STEP:g})")
-    w.add_argument("--stop", type=POSITIVE, default=2.0,
-                   help="stop time of each run [s] (default 2: the x ground step at 1 s)")
-    w.add_argument("--rise-time", type=NON_NEGATIVE, default=0.0,
-                   help="rise time of the ground steps [s] (default 0)")
+    _add_scenario_options(w)
     w.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="dask scheduler address (tcp://host:8786); 'serial' runs in this "
                         "process; default: a LocalCluster of --workers processes")
@@ -257,8 +294,11 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--requirements", type=Path, default=None, metavar="TOML",
                    help="thresholds overriding the defaults; tables [stability], "
                         "[attenuation], [cross_axis], [settling], [force], [vc]")
-    b.add_argument("--start", action="append", default=[], metavar="NAME=VALUE",
-                   help="start value for the controller FMU (repeatable), e.g. a gain")
+    b.add_argument("--start", "--set", action="append", default=[], metavar="INST.VAR=VALUE",
+                   dest="set_values",
+                   help="start value of a parameter or input, INST one of controller (the "
+                        "FMU under test), plant, ground, e.g. controller.K_p=2e5; "
+                        "repeatable. Unknown names are refused before the run")
     b.add_argument("--step", type=POSITIVE, default=CONTROLLER_STEP,
                    help=f"communication step [s] (default {CONTROLLER_STEP:g})")
     b.add_argument("--realtime", action="store_true",
@@ -280,9 +320,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _simulate(args) -> int:
-    from .master import MasterError, simulate
+    from .master import MasterError
     from .metrics import DIVERGED, divergence
     from .scenarios import scenario
+    from .start_values import group_by_instance, parse_assignments
 
     _fmu_dir(args.fmus)
     _writable_file(args.out, "--out")
@@ -293,12 +334,16 @@ def _simulate(args) -> int:
         _writable_file(args.plot, "--plot")
     if args.ssp is not None:
         _writable_file(args.ssp, "--ssp")
+    if args.metrics is not None:
+        _writable_file(args.metrics, "--metrics")
     fmus = args.fmus
     _ensure_fmus(fmus)
-    spec = scenario(args.scenario, fmus, args.controller, step=args.step, stop=args.stop,
-                    rise_time=args.rise_time, freq=args.freq, amplitude=args.amplitude,
-                    axis=args.axis, vc_class=args.vc_class, file=args.file, seed=args.seed,
-                    output_interval=args.output_interval)
+    start = group_by_instance(parse_assignments(args.set_values, "--set"), INSTANCES)
+    if start["controller"] and args.controller == "none":
+        raise UsageError("--set controller.* needs a controller (--controller none has none)")
+    spec = scenario(args.scenario, fmus, args.controller, output_interval=args.output_interval,
+                    plant_start=start["plant"], controller_start=start["controller"],
+                    ground_start=start["ground"], **_scenario_kwargs(args))
     spec.algorithm = args.algorithm
     rows = spec.n_steps // spec.output_every + 1
     cols = 1 + _n_outputs(spec)
@@ -310,11 +355,13 @@ def _simulate(args) -> int:
         if args.controller == "none":
             raise UsageError("--delay needs a controller (--controller none has none)")
         spec.delays = {"controller": args.delay}
+    from .master import Master
+    master = Master(spec)             # start values checked before anything is written
     if args.ssp is not None:
         from .ssp import export_ssp
         print(f"wrote {export_ssp(spec, args.ssp)}")
     try:
-        res = simulate(spec, progress=True)
+        res = master.run(progress=True)
     except MasterError as exc:
         if exc.result is not None and len(exc.result.data):
             exc.result.to_csv(args.out)
@@ -333,6 +380,17 @@ def _simulate(args) -> int:
         return EXIT_DIVERGED
     res.to_csv(args.out)
     print(f"wrote {args.out} ({len(res.data)} rows, {len(res.columns) - 1} variables)")
+    if args.metrics is not None:
+        import json
+
+        from .metrics import run_metrics
+        m = run_metrics(res, spec.metrics)
+        doc = {"scenario": args.scenario, "controller": args.controller,
+               "metrics": {k: v if isinstance(v, str) or math.isfinite(v) else None
+                           for k, v in m.items()},
+               "start_values": res.start_values, "metric_settings": spec.metrics}
+        args.metrics.write_text(json.dumps(doc, indent=1) + "\n")
+        print(f"wrote {args.metrics}")
     if args.plot is not None:
         from .plotting import time_response
         time_response(res, args.plot, f"{args.scenario}, controller {args.controller}, "
@@ -363,6 +421,7 @@ def _ensure_fmus(fmus: Path) -> None:
 def _sweep(args) -> int:
     import re
 
+    from .start_values import parse_assignments
     from .sweep import SweepSpec, parse_sample, parse_vary, robustness_study, run_sweep
 
     _fmu_dir(args.fmus)
@@ -372,16 +431,20 @@ def _sweep(args) -> int:
         raise UsageError(f"--scheduler {args.scheduler!r} is not a dask scheduler address; "
                          "expected tcp://host:port (or 'serial')")
     _ensure_fmus(args.fmus)
-    kw = {"step": args.step, "stop": args.stop}
-    if args.scenario == "paper-steps":
-        kw["rise_time"] = args.rise_time
+    kw = _scenario_kwargs(args)
+    if args.scenario == "table" and kw["file"] is None:
+        raise UsageError("--scenario table needs --file motion.csv")
+    start = parse_assignments(args.set_values, "--set")
     if args.study == "robustness":
         sweep = robustness_study(runs=args.runs, seed=args.seed)
-        sweep.scenario_kwargs.update({"step": args.step, "stop": args.stop})
+        # the study fixes its scenario; only the step, and a stop given, apply
+        sweep.scenario_kwargs.update({"step": kw["step"]} if kw["stop"] is None
+                                     else {"step": kw["step"], "stop": kw["stop"]})
+        sweep.start = start
     else:
         sweep = SweepSpec(args.scenario, [c.strip() for c in args.controller.split(",")],
                           vary=parse_vary(args.vary), sample=parse_sample(args.sample),
-                          runs=args.runs, seed=args.seed, scenario_kwargs=kw)
+                          runs=args.runs, seed=args.seed, scenario_kwargs=kw, start=start)
     rows, failed = run_sweep(sweep, args.fmus, args.out, scheduler=args.scheduler,
                              workers=args.workers, chunk_size=args.chunk, resume=args.resume,
                              trajectories=args.trajectories)
@@ -395,23 +458,11 @@ def _sweep(args) -> int:
 
 def _bench(args) -> int:
     from .bench import load_requirements, run_bench
+    from .start_values import parse_assignments
 
     _fmu_dir(args.fmus)
     _writable_dir(args.out, "--out")
-    start = {}
-    for item in args.start:
-        name, sep, value = item.partition("=")
-        v = value.strip()
-        if v.lower() in ("true", "false"):
-            start[name] = v.lower() == "true"
-            continue
-        try:
-            if not sep or not name:
-                raise ValueError
-            start[name] = float(v)
-        except ValueError:
-            raise UsageError(f"--start {item!r}: expected NAME=VALUE with a number, true or "
-                             "false") from None
+    start = parse_assignments(args.set_values, "--start")
     requirements = load_requirements(args.requirements)      # before anything runs
     _ensure_fmus(args.fmus)
     rep = run_bench(args.controller, args.fmus, args.out,
@@ -443,10 +494,9 @@ def main(argv=None) -> int:
         elif args.command == "bench":
             return _bench(args)
         elif args.command == "demo":
-            from tqdm import tqdm
-
             from .fmu_build import build_all
-            with tqdm(total=5, desc="demo", unit="job") as bar:
+            from .progress import progress
+            with progress(total=5, desc="demo", unit="job") as bar:
                 bar.set_postfix_str("design")
                 sets = run_design(args.out, _spec(args))
                 bar.update()

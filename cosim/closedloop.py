@@ -9,7 +9,7 @@ import numpy as np
 from .gains import GainSet
 from .model import AvisModel
 
-__all__ = ["ClosedLoop", "closed_loop", "open_loop", "performance_channel",
+__all__ = ["worst_decoupling", "ClosedLoop", "closed_loop", "open_loop", "performance_channel",
            "freqresp", "decoupling_ratio", "time_scaled"]
 
 
@@ -120,3 +120,44 @@ def decoupling_ratio(H) -> tuple[float, float]:
     ratio = off.max(axis=1) / diag                       # per column j
     k = np.unravel_index(np.argmax(ratio), ratio.shape)
     return float(ratio[k]), int(k[0])
+
+
+def _ratio_at(A, B, C, D, B1, f) -> float:
+    return decoupling_ratio(freqresp(A, B, C, D, freqs_hz=[f], B1=B1))[0]
+
+
+def worst_decoupling(A, B, C, D=None, band=(0.01, 1000.0), n=600, B1=None,
+                     peaks=6) -> tuple[float, float]:
+    """The worst :func:`decoupling_ratio` over the band, refined at its peaks.
+
+    A log grid of ``n`` points finds the local maxima; each of the ``peaks`` largest
+    is then refined by a bounded scalar search between its grid neighbours, so that
+    a narrow resonance between two grid points is not missed. Returns
+    ``(ratio, frequency_hz)``.
+    """
+    from scipy.optimize import minimize_scalar
+
+    f = np.logspace(np.log10(band[0]), np.log10(band[1]), n)
+    H = freqresp(A, B, C, D, freqs_hz=f, B1=B1)
+    mag = np.abs(H)
+    diag = np.diagonal(mag, axis1=1, axis2=2)
+    off = mag.copy()
+    idx = np.arange(mag.shape[1])
+    off[:, idx, idx] = 0.0
+    r = (off.max(axis=1) / diag).max(axis=1)            # worst column, per frequency
+    if not np.all(np.isfinite(r)):
+        k = int(np.argmax(~np.isfinite(r)))
+        return float("inf"), float(f[k])
+    is_peak = np.r_[r[0] >= r[1], (r[1:-1] >= r[:-2]) & (r[1:-1] >= r[2:]), r[-1] >= r[-2]]
+    cand = np.flatnonzero(is_peak)
+    cand = cand[np.argsort(r[cand])[::-1][:peaks]]
+    best, f_best = float(r.max()), float(f[np.argmax(r)])
+    lf = np.log10(f)
+    for k in cand:
+        lo, hi = lf[max(k - 1, 0)], lf[min(k + 1, n - 1)]
+        res = minimize_scalar(lambda x: -_ratio_at(A, B, C, D, B1, 10.0 ** x),
+                              bounds=(lo, hi), method="bounded",
+                              options={"xatol": 1e-10})
+        if -res.fun > best:
+            best, f_best = float(-res.fun), float(10.0 ** res.x)
+    return best, f_best

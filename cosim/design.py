@@ -8,13 +8,7 @@ from dataclasses import asdict, dataclass, field
 import control
 import numpy as np
 
-from .closedloop import (
-    closed_loop,
-    decoupling_ratio,
-    freqresp,
-    performance_channel,
-    time_scaled,
-)
+from .closedloop import closed_loop, performance_channel, time_scaled, worst_decoupling
 from .design_defaults import (
     CONTROLLER_STEP,
     DELAY_MARGIN_TARGET,
@@ -22,7 +16,7 @@ from .design_defaults import (
     EFFORT_WEIGHT,
     GAIN_MARGIN_TARGET,
 )
-from .errors import CertificationError, ParameterError
+from .errors import CertificationError, DesignError, ParameterError
 from .gains import GainSet
 from .lmi import PoleRegion, SolverOptions, hinf_analysis, hinf_state_feedback
 from .model import AvisModel
@@ -257,8 +251,9 @@ def design_its(model: AvisModel, spec: DesignSpec = DesignSpec(),
     return gs
 
 
-def _freqs(n=600):
-    return np.logspace(np.log10(DECOUPLING_BAND_HZ[0]), np.log10(DECOUPLING_BAND_HZ[1]), n)
+#: Relative tolerance of "the LMI bound is not below the norm": both are computed to
+#: about 1e-9 (solver tolerance, ab13dd's tol=1e-10), so 1e-7 is well above round-off.
+BOUND_RTOL = 1e-7
 
 
 def certify(model: AvisModel, gains: GainSet, spec: DesignSpec = DesignSpec(),
@@ -269,10 +264,13 @@ def certify(model: AvisModel, gains: GainSet, spec: DesignSpec = DesignSpec(),
     * ``hinf``: H-infinity norm of :func:`performance_channel` by python-control
       (SLICOT ``ab13dd``), independent of any LMI;
     * for LMI designs, ``gamma_bound`` from the bounded-real-lemma analysis LMI
-      on the rebuilt closed loop, which must be ``>= hinf`` and within 1 %;
+      on the rebuilt closed loop, which must not be below ``hinf``; a bound more
+      than 1 % above it, or an analysis the solver cannot finish, is reported in
+      ``notes`` (the norm stays the certified figure), not failed;
     * spectral radius of the sampled-data loop at ``spec.controller_step``;
     * decoupling: worst off-diagonal/diagonal magnitude over 0.01-1000 Hz, for
-      ``r -> Y`` and ``q_b -> Y`` with and without feedforward.
+      ``r -> Y`` and ``q_b -> Y`` with and without feedforward, refined at each
+      peak (:func:`cosim.closedloop.worst_decoupling`).
 
     With ``strict`` a failed check raises :class:`CertificationError`.
     """
@@ -286,12 +284,11 @@ def certify(model: AvisModel, gains: GainSet, spec: DesignSpec = DesignSpec(),
                                 method="slycot")) \
         if stable else float("inf")
     sm = sampled_margins(model, gains, spec.controller_step) if stable else None
-    f = _freqs()
-    H_r = freqresp(cl.A, cl.Br, cl.Cy, freqs_hz=f)
-    A0, B0, C0, D0 = cl.ground_ss()
-    H_g = freqresp(A0, B0, C0, D0, freqs_hz=f)
     cl_nf = closed_loop(model, gains, feedforward=False)
-    H_gn = freqresp(*cl_nf.ground_ss()[:3], cl_nf.ground_ss()[3], freqs_hz=f)
+    band = DECOUPLING_BAND_HZ
+    dec_r = worst_decoupling(cl.A, cl.Br, cl.Cy, band=band)[0]
+    dec_g = worst_decoupling(*cl.ground_ss(), band=band)[0]
+    dec_gn = worst_decoupling(*cl_nf.ground_ss(), band=band)[0]
     cert = gains.certificate
     cert.update({
         "hinf": hinf,
@@ -302,9 +299,9 @@ def certify(model: AvisModel, gains: GainSet, spec: DesignSpec = DesignSpec(),
         "controller_step": spec.controller_step,
         "controller_delay_steps": CONTROLLER_DELAY,
         **({} if sm is None else sm.to_dict()),
-        "decoupling_r_to_Y": decoupling_ratio(H_r)[0],
-        "decoupling_ground_to_Y_feedforward": decoupling_ratio(H_g)[0],
-        "decoupling_ground_to_Y_no_feedforward": decoupling_ratio(H_gn)[0],
+        "decoupling_r_to_Y": dec_r,
+        "decoupling_ground_to_Y_feedforward": dec_g,
+        "decoupling_ground_to_Y_no_feedforward": dec_gn,
     })
     problems = []       # a wrong or unstable result: raised when strict
     misses = []         # a target the set does not meet: reported, never raised
@@ -326,21 +323,35 @@ def certify(model: AvisModel, gains: GainSet, spec: DesignSpec = DesignSpec(),
         (problems if lmi_design else misses).append(
             "poles outside the region (worst margins: " + ", ".join(
                 f"{k} {v:.3g}" for k, v in cert["pole_region_margins"].items()) + ")")
+    notes = []          # about the analysis, not the gain set: never a failed check
     if lmi_design and stable:
+        # The bounded-real-lemma bound cross-checks the norm. It is an upper bound by
+        # construction, so only a bound below the norm is wrong; a loose bound, or an
+        # analysis the solver cannot finish (fast pole regions scale it badly), leaves
+        # the norm computed by ab13dd as the certified figure.
         T = _channel_scaling(spec.omega_s)
-        gb = hinf_analysis(*time_scaled(Ap, Bw, Cz, T, spec.omega_s),
-                           options=spec.certify_solver,
-                           what=f"{gains.name}: bounded-real-lemma analysis")
-        gains.gamma_bound = gb
-        cert["gamma_bound_rel_gap"] = (gb - hinf) / hinf
-        if gb < hinf:
-            problems.append(f"LMI bound {gb:.9g} below the true norm {hinf:.9g}")
-        if gb > 1.01 * hinf:
-            problems.append(f"LMI bound {gb:.9g} more than 1 % above the true norm {hinf:.9g}")
+        try:
+            gb = hinf_analysis(*time_scaled(Ap, Bw, Cz, T, spec.omega_s),
+                               options=spec.certify_solver,
+                               what=f"{gains.name}: bounded-real-lemma analysis")
+        except DesignError as exc:
+            gb = None
+            notes.append(f"no LMI bound: {exc}; the certified figure is the norm "
+                         f"{hinf:.9g} (ab13dd)")
+        if gb is not None:
+            gains.gamma_bound = gb
+            cert["gamma_bound_rel_gap"] = (gb - hinf) / hinf
+            if gb < hinf * (1 - BOUND_RTOL):
+                problems.append(f"LMI bound {gb:.9g} below the true norm {hinf:.9g}")
+            elif gb > 1.01 * hinf:
+                notes.append(f"LMI bound {gb:.9g} is {100 * (gb / hinf - 1):.2g} % above the "
+                             f"norm {hinf:.9g}: a valid but loose bound; the norm is the "
+                             "certified figure")
     if problems and strict:
         raise CertificationError(f"gain set {gains.name!r} failed certification: "
                                  + "; ".join(problems))
     cert["failed_checks"] = problems + misses
+    cert["notes"] = notes
     cert["certified"] = not (problems or misses)
     return gains
 

@@ -164,7 +164,7 @@ class FmuInstance:
                                  f"variable {name!r}")
         if v.type == "Real":
             self.fmu.setReal([v.valueReference], [float(value)])
-        elif v.type == "Integer":
+        elif v.type in ("Integer", "Enumeration"):
             self.fmu.setInteger([v.valueReference], [int(value)])
         elif v.type == "Boolean":
             self.fmu.setBoolean([v.valueReference], [bool(value)])
@@ -173,6 +173,19 @@ class FmuInstance:
 
     def get(self, names):
         return self.fmu.getReal(self.vr(names))
+
+    def value(self, name):
+        """The current value of any variable, as its Python type."""
+        v = self.vars[name]
+        vr = [v.valueReference]
+        if v.type == "Real":
+            return float(self.fmu.getReal(vr)[0])
+        if v.type in ("Integer", "Enumeration"):
+            return int(self.fmu.getInteger(vr)[0])
+        if v.type == "Boolean":
+            return bool(self.fmu.getBoolean(vr)[0])
+        raw = self.fmu.getString(vr)[0]
+        return raw.decode(errors="replace") if isinstance(raw, bytes) else str(raw)
 
     def messages(self, min_status: int = 0) -> list[str]:
         return [r.message for r in self.log if r.status >= min_status]

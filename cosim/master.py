@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import ctypes
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from .errors import CosimError
 from .fmi import FmuInstance, extracted
+from .start_values import resolve_start_values
 from .system import SystemSpec
 
 __all__ = ["Master", "MasterError", "Result", "Session", "simulate", "connections",
@@ -37,6 +38,8 @@ class Result:
     """Recorded values: a structured array with ``time`` and ``instance.variable`` fields."""
 
     data: np.ndarray
+    #: Start values as the FMUs report them after initialisation, ``{"plant.m": 288.0}``.
+    start_values: dict = field(default_factory=dict)
 
     @property
     def time(self) -> np.ndarray:
@@ -51,7 +54,7 @@ class Result:
 
     def head(self, n: int) -> Result:
         """The first ``n`` rows."""
-        return Result(self.data[:n])
+        return Result(self.data[:n], self.start_values)
 
     def to_csv(self, path) -> Path:
         """Write ``time, instance.variable, ...`` with full double precision."""
@@ -164,17 +167,17 @@ class Session:
     def __init__(self):
         self.instances: dict[tuple, FmuInstance] = {}
 
-    def acquire(self, ispec, start_time) -> FmuInstance:
+    def acquire(self, ispec, start_time, start_values=None) -> FmuInstance:
         key = (ispec.name, str(Path(ispec.fmu).resolve()))
         inst = self.instances.get(key)
+        start = dict(ispec.start_values if start_values is None else start_values)
         if inst is None:
-            inst = FmuInstance(Path(ispec.fmu), ispec.name, dict(ispec.start_values),
-                               start_time)
+            inst = FmuInstance(Path(ispec.fmu), ispec.name, start, start_time)
             self.instances[key] = inst
         else:
             inst.fmu.reset()
             inst.log.clear()
-            inst.start_values = dict(ispec.start_values)
+            inst.start_values = start
             inst.start_time = start_time
         return inst
 
@@ -224,6 +227,8 @@ class Master:
             except Exception as exc:   # noqa: BLE001 - any load failure, with its cause
                 raise MasterError(f"instance {inst.name!r}: cannot load FMU {inst.fmu!r}: "
                                   f"{exc}", instance=inst.name) from exc
+        # every name and value checked before anything is instantiated
+        self.start_values = resolve_start_values(spec, self.mds)
         self.connections = connections(spec, self.mds)
         self.loop_seconds: float | None = None   # wall time of the last run's step loop
         self.realtime_stats: dict | None = None
@@ -279,6 +284,7 @@ class Master:
                 raise MasterError(f"event target {e.target!r} is not a Real input")
 
         opened: list[FmuInstance] = []
+        used: dict = {}
         j = 0
         k = 0
         t = spec.start
@@ -286,13 +292,16 @@ class Master:
         try:
             for ispec in spec.instances:
                 try:
+                    start = self.start_values[ispec.name]
                     if session is None:
-                        inst = FmuInstance(Path(ispec.fmu), ispec.name,
-                                           dict(ispec.start_values), spec.start)
+                        inst = FmuInstance(Path(ispec.fmu), ispec.name, dict(start),
+                                           spec.start)
                     else:
-                        inst = session.acquire(ispec, spec.start)
+                        inst = session.acquire(ispec, spec.start, start)
                     opened.append(inst)
                     inst.initialize()
+                    for name in start:        # what the FMU took, not what was asked
+                        used[f"{ispec.name}.{name}"] = inst.value(name)
                 except Exception as exc:   # noqa: BLE001 - report with the FMU's own log
                     raise self._error(ispec.name, getattr(exc, "function", "initialise"),
                                       getattr(exc, "status", None), 0, spec.start, exc,
@@ -339,8 +348,8 @@ class Master:
             ev_i, n_ev = 0, len(events)
             bar = None
             if progress:
-                from tqdm import tqdm
-                bar = tqdm(total=n_steps, unit="step", desc="co-simulation", leave=False)
+                from .progress import progress as _progress
+                bar = _progress(n_steps, "co-simulation", "step", leave=False)
             chunk = max(1, n_steps // 100)
             take = np.take
             fname = ""
@@ -398,25 +407,25 @@ class Master:
                     "wall_s": float(self.loop_seconds), "simulated_s": float(n_steps * h)}
             if bar is not None:
                 bar.close()
-            return self._result(buf[:j], record)
+            return self._result(buf[:j], record, used)
         except _Fail as f:
             raise self._error(cur.name, f.function, f.status, k, t, None, opened,
-                              self._result(buf[:j], record)) from None
+                              self._result(buf[:j], record, used)) from None
         except MasterError:
             raise
         except Exception as exc:
             name = None if cur is None else cur.name
             raise self._error(name, getattr(exc, "function", None), getattr(exc, "status", None),
-                              k, t, exc, opened, self._result(buf[:j], record)) from exc
+                              k, t, exc, opened, self._result(buf[:j], record, used)) from exc
         finally:
             if session is None:
                 for inst in opened:
                     inst.close()
 
     @staticmethod
-    def _result(rows, record) -> Result:
+    def _result(rows, record, used=None) -> Result:
         dtype = np.dtype([("time", "f8")] + [(r, "f8") for r in record])
-        return Result(np.ascontiguousarray(rows).view(dtype).reshape(-1))
+        return Result(np.ascontiguousarray(rows).view(dtype).reshape(-1), dict(used or {}))
 
     def _error(self, name, function, status, k, t, exc, opened, result=None):
         log = ""

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from .ground import VC_CLASSES, third_octave_bands
+from .ground import GROUND_NAMES, VC_CLASSES, third_octave_bands
 from .parameters import AXES
 
-__all__ = ["run_metrics", "METRIC_COLUMNS", "vc_class_reached", "band_rms", "divergence",
-           "DIVERGED"]
+__all__ = ["run_metrics", "metric_settings", "METRIC_COLUMNS", "vc_class_reached", "band_rms",
+           "divergence", "DIVERGED"]
 
 RATES = ("v_x", "v_y", "v_z", "omega_x", "omega_y", "omega_z")
 METRIC_COLUMNS = ([f"peak_{a}" for a in AXES] + [f"rms_{a}" for a in AXES]
@@ -57,20 +57,49 @@ def vc_class_reached(level: float) -> str:
     return min(ok)[1] if ok else "none"
 
 
-def run_metrics(result, scenario: str, amplitude: float = 0.01, window=(1.0, 2.0),
-                settle: float = 1.0) -> dict:
-    """Metrics of a run of ``scenario`` from its recorded plant pose and rates.
+def metric_settings(scenario: str, **kw) -> dict:
+    """The settings :func:`run_metrics` reads for a run of ``scenario``.
+
+    ``step_size`` [m or rad] and ``window`` [s] for the step scenarios (the x
+    step at 1 s), ``amplitude`` and ``axis`` for ``sine``, ``settle`` [s] for
+    ``sine``, ``vc`` and ``table``. Unknown keys are refused.
+    """
+    out = {"scenario": scenario, "step_size": 0.01, "window": [1.0, 2.0],
+           "amplitude": 1e-4, "axis": "z", "settle": 1.0}
+    unknown = sorted(set(kw) - set(out))
+    if unknown:
+        raise ValueError(f"unknown metric settings {unknown}; expected {sorted(out)}")
+    out.update(kw)
+    out["window"] = [float(w) for w in out["window"]]
+    return out
+
+
+def run_metrics(result, settings) -> dict:
+    """Metrics of a run from its recorded plant pose and rates.
+
+    ``settings`` is the scenario's :func:`metric_settings` (a :class:`SystemSpec`
+    built by :func:`cosim.scenarios.scenario` carries them as ``.metrics``), or a
+    scenario name for its defaults.
 
     * ``peak_*``, ``rms_*``: per pose DoF over the whole run [m, rad];
-    * step scenarios (the x step at t = 1 s): ``cross_axis_ratio`` is the largest
-      peak of any other DoF in ``window`` over the peak of x there, and
-      ``attenuation_dB`` is ``20 log10(peak x / step size)``;
-    * ``sine``: amplitude ratios from the steady state after ``settle`` s;
+    * ``paper-steps`` and ``positioning`` (the x step of ``step_size`` at the
+      start of ``window``): ``cross_axis_ratio`` is the largest peak of any other
+      DoF in ``window`` over the peak of x there, and ``attenuation_dB`` is
+      ``20 log10(peak x / step_size)``;
+    * ``sine``: from the steady state after ``settle`` s, the excited ``axis``'s
+      amplitude over the ground's ``amplitude`` (``attenuation_dB``) and the
+      largest other axis over the excited one (``cross_axis_ratio``);
     * ``vc``: the top plate's largest one-third-octave RMS velocity over x, y, z
       (after ``settle`` s) and the class it meets; attenuation of the vertical RMS
-      velocity against the floor's.
+      velocity against the floor's;
+    * ``table``: after ``settle`` s, the RMS of the top plate's pose over the
+      ground's, on the axis the ground moves most (``attenuation_dB``).
+
     Raises ``FloatingPointError`` when the run diverged (non-finite or beyond 1 m/rad).
     """
+    if isinstance(settings, str):
+        settings = metric_settings(settings)
+    scenario = settings["scenario"]
     t = result.time
     P = np.column_stack([result[f"plant.{a}"] for a in AXES])
     if not np.all(np.isfinite(P)) or np.abs(P).max() > DIVERGED:
@@ -80,20 +109,22 @@ def run_metrics(result, scenario: str, amplitude: float = 0.01, window=(1.0, 2.0
     out.update({f"rms_{a}": float(np.sqrt(np.mean(P[:, i] ** 2))) for i, a in enumerate(AXES)})
     out.update({"cross_axis_ratio": np.nan, "attenuation_dB": np.nan, "vc_band_max": np.nan,
                 "vc_class": ""})
-    if scenario in ("paper-steps", "positioning", "table"):
-        sel = (t >= window[0]) & (t < window[1])
+    settle = settings["settle"]
+    if scenario in ("paper-steps", "positioning"):
+        lo, hi = settings["window"]
+        sel = (t >= lo) & (t < hi)
         if sel.any():
             pk = np.abs(P[sel]).max(axis=0)
             if pk[0] > 0:
                 out["cross_axis_ratio"] = float(pk[1:].max() / pk[0])
-                out["attenuation_dB"] = float(20 * np.log10(pk[0] / amplitude))
+                out["attenuation_dB"] = float(20 * np.log10(pk[0] / settings["step_size"]))
     elif scenario == "sine":
         sel = t >= settle
         amps = np.abs(P[sel] - P[sel].mean(axis=0)).max(axis=0)
-        k = int(np.argmax(amps))
+        k = AXES.index(settings["axis"])
         others = np.delete(amps, k)
         out["cross_axis_ratio"] = float(others.max() / amps[k]) if amps[k] > 0 else np.nan
-        out["attenuation_dB"] = float(20 * np.log10(amps[k] / amplitude))
+        out["attenuation_dB"] = float(20 * np.log10(amps[k] / settings["amplitude"]))
     elif scenario == "vc":
         sel = t >= settle
         levels = []
@@ -106,4 +137,14 @@ def run_metrics(result, scenario: str, amplitude: float = 0.01, window=(1.0, 2.0
         if "ground.v_zb" in result.columns:
             floor = np.sqrt(np.mean(result["ground.v_zb"][sel] ** 2))
             out["attenuation_dB"] = float(20 * np.log10(top / floor))
+    elif scenario == "table":
+        sel = t >= settle
+        ground = [f"ground.{g}" for g in GROUND_NAMES[:6]]
+        if sel.any() and all(g in result.columns for g in ground):
+            G = np.column_stack([result[g][sel] for g in ground])
+            g_rms = np.sqrt(np.mean(G ** 2, axis=0))
+            k = int(np.argmax(g_rms))
+            if g_rms[k] > 0:
+                top = np.sqrt(np.mean(P[sel, k] ** 2))
+                out["attenuation_dB"] = float(20 * np.log10(top / g_rms[k]))
     return out

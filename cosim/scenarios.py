@@ -6,6 +6,7 @@ from pathlib import Path
 
 from .errors import ParameterError
 from .gains import GainSet
+from .metrics import metric_settings
 from .parameters import CONTROLLER_STEP, REFERENCES
 from .system import InputEvent, InstanceSpec, SystemSpec
 
@@ -14,7 +15,18 @@ __all__ = ["SCENARIOS", "CONTROLLERS", "scenario", "controller_fmu", "gain_start
 SCENARIOS = ("paper-steps", "positioning", "sine", "vc", "table")
 CONTROLLERS = ("noninteracting", "its", "paper-noninteracting", "paper-its", "none")
 REF_NAMES = REFERENCES
+#: Size of the paper's ground steps and of the positioning steps [m or rad].
+STEP_SIZE = 0.01
 AXIS_INDEX = {"x": 0, "y": 1, "z": 2, "phi_x": 3, "phi_y": 4, "phi_z": 5}
+
+
+def _number(value, default: float) -> float:
+    """``value`` as a float, or ``default`` when it is unset or not a number (the master
+    refuses such a start value with its own message)."""
+    try:
+        return default if value is None else float(value)
+    except (TypeError, ValueError):
+        return default
 
 
 def gain_start_values(g: GainSet, feedforward: bool) -> dict:
@@ -57,14 +69,16 @@ def scenario(name: str, fmu_dir, controller: str = "noninteracting",
              amplitude: float = 1e-4, axis: str = "z", vc_class: str = "VC-A",
              file: str | None = None, seed: int = 0, record=None,
              output_interval: float | None = None, plant_start: dict | None = None,
-             controller_start: dict | None = None) -> SystemSpec:
+             controller_start: dict | None = None,
+             ground_start: dict | None = None) -> SystemSpec:
     """Build the :class:`SystemSpec` of a scenario.
 
     ``paper-steps``: Fig. 4, ground steps of 0.01 m / 0.01 rad at t = 1..6 s
     (``rise_time`` 0: ideal). ``positioning``: reference steps of the same
     size and times, still ground. ``sine``: ground sine of ``amplitude``
     along ``axis`` at ``freq`` Hz. ``vc``: floor vibration of ``vc_class``.
-    ``table``: recorded motion from ``file``.
+    ``table``: recorded motion from ``file``. The spec's ``metrics`` holds how a
+    run of it is judged (:func:`cosim.metrics.run_metrics`).
     """
     if name not in SCENARIOS:
         raise ParameterError(f"scenario must be one of {list(SCENARIOS)}, got {name!r}")
@@ -81,7 +95,7 @@ def scenario(name: str, fmu_dir, controller: str = "noninteracting",
             raise ParameterError("the positioning scenario needs a controller "
                                  "(--controller none has no reference input)")
         src = {"mode": "steps", **{f"step_amplitude[{i + 1}]": 0.0 for i in range(6)}}
-        events = [InputEvent(float(i + 1), f"controller.{REF_NAMES[i]}", 0.01)
+        events = [InputEvent(float(i + 1), f"controller.{REF_NAMES[i]}", STEP_SIZE)
                   for i in range(6)]
         stop = 7.0 if stop is None else stop
     elif name == "sine":
@@ -96,6 +110,7 @@ def scenario(name: str, fmu_dir, controller: str = "noninteracting",
             raise ParameterError("the table scenario needs a file (--file motion.csv)")
         src = {"mode": "table", "table_file": str(Path(file).resolve())}
         stop = 10.0 if stop is None else stop
+    src.update(ground_start or {})
     instances = [InstanceSpec("ground", str(fmu_dir / "GroundVibration.fmu"), src),
                  InstanceSpec("plant", str(fmu_dir / "AvisPlant.fmu"), dict(plant_start or {}))]
     ctrl = controller_fmu(controller, fmu_dir)
@@ -103,5 +118,11 @@ def scenario(name: str, fmu_dir, controller: str = "noninteracting",
         start = dict(ctrl[1])
         start.update(controller_start or {})
         instances.append(InstanceSpec("controller", str(ctrl[0]), start))
+    # judged against what the ground source is set to, start values included
+    i = AXIS_INDEX[axis] + 1
+    metrics = metric_settings(
+        name, amplitude=_number(src.get(f"amplitude[{i}]"), amplitude), axis=axis,
+        step_size=_number(src.get("step_amplitude[1]"), STEP_SIZE), window=[1.0, 2.0],
+        settle=1.0)
     return SystemSpec(instances, step=step, stop=stop, events=events, record=record,
-                      output_interval=output_interval)
+                      output_interval=output_interval, metrics=metrics)

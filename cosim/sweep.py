@@ -16,6 +16,7 @@ import numpy as np
 
 from .errors import ParameterError
 from .metrics import METRIC_COLUMNS, run_metrics
+from .start_values import group_by_instance
 
 __all__ = ["SweepSpec", "RunSpec", "expand_runs", "run_sweep", "parse_vary", "parse_sample",
            "robustness_study", "run_chunk"]
@@ -48,7 +49,9 @@ class SweepSpec:
     ``sample`` draws ``runs`` random points with generator seed ``seed``:
     ``{"plant.m": ("uniform", 250, 350)}`` (``uniform``, ``normal``
     mean:std). Each grid point is combined with each draw and each
-    controller. ``scenario_kwargs`` go to :func:`cosim.scenarios.scenario`.
+    controller. ``scenario_kwargs`` go to :func:`cosim.scenarios.scenario`;
+    ``start`` holds start values every run shares, ``{"plant.force_limit": 200}``.
+    Every name reads ``instance.variable``.
     """
 
     scenario: str = "paper-steps"
@@ -58,9 +61,10 @@ class SweepSpec:
     runs: int = 1
     seed: int = 0
     scenario_kwargs: dict = field(default_factory=dict)
+    start: dict = field(default_factory=dict)
 
     def __post_init__(self):
-        for name in list(self.vary) + list(self.sample):
+        for name in list(self.vary) + list(self.sample) + list(self.start):
             inst, _, var = name.partition(".")
             if inst not in INSTANCES or not var:
                 raise ParameterError(f"sweep parameter {name!r} must read instance.variable "
@@ -168,21 +172,16 @@ def run_chunk(runs, sweep: SweepSpec, fmus, trajectories: str | None = None) -> 
             row = {"run_id": run.run_id, "key": run.key, "controller": run.controller,
                    **dict(run.params), "status": "ok", "error": ""}
             try:
-                start = {i: {} for i in INSTANCES}
-                for name, value in run.params:
-                    inst, _, var = name.partition(".")
-                    start[inst][var] = value
-                kw = dict(sweep.scenario_kwargs)
-                spec = scenario(sweep.scenario, folder, run.controller,
-                                plant_start=start["plant"], controller_start=start["controller"],
-                                **kw)
-                spec.instances[0].start_values.update(start["ground"])
+                start = group_by_instance({**sweep.start, **dict(run.params)}, INSTANCES)
                 if start["controller"] and run.controller == "none":
                     raise ParameterError("controller parameters given with --controller none")
+                spec = scenario(sweep.scenario, folder, run.controller,
+                                plant_start=start["plant"], controller_start=start["controller"],
+                                ground_start=start["ground"], **sweep.scenario_kwargs)
                 res = simulate(spec, session=session)
-                row.update(run_metrics(res, sweep.scenario,
-                                       amplitude=kw.get("amplitude", 0.01)
-                                       if sweep.scenario == "sine" else 0.01))
+                # the values the FMUs report, not the request (an Integer rounds, say)
+                row.update({n: res.start_values.get(n, v) for n, v in run.params})
+                row.update(run_metrics(res, spec.metrics))
                 if trajectories:
                     res.to_csv(Path(trajectories) / f"run_{run.run_id:05d}.csv")
             except Exception as exc:   # noqa: BLE001 - isolate the failure, keep its message
@@ -233,7 +232,7 @@ def _definition(sweep: SweepSpec) -> dict:
     return json.loads(json.dumps({
         "scenario": sweep.scenario, "controllers": list(sweep.controllers),
         "vary": sweep.vary, "sample": sweep.sample, "runs": sweep.runs, "seed": sweep.seed,
-        "scenario_kwargs": sweep.scenario_kwargs}))
+        "scenario_kwargs": sweep.scenario_kwargs, "start": sweep.start}))
 
 
 def _check_resume(out: Path, sweep: SweepSpec) -> None:
@@ -289,8 +288,8 @@ def run_sweep(sweep: SweepSpec, fmu_dir, out_dir, scheduler: str | None = None,
     chunks = [todo[i:i + chunk_size] for i in range(0, len(todo), chunk_size)]
     bar = None
     if progress:
-        from tqdm import tqdm
-        bar = tqdm(total=len(runs), initial=len(runs) - len(todo), unit="run", desc="sweep")
+        from .progress import progress as _progress
+        bar = _progress(len(runs), "sweep", "run", initial=len(runs) - len(todo))
 
     def emit(rows):
         for row in rows:

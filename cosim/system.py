@@ -39,7 +39,8 @@ class SystemSpec:
     override a connection, or to ``None`` to leave an input unconnected.
     ``record`` lists ``"instance.variable"`` outputs to record (``None``: every
     output of every instance) every ``output_interval`` (a multiple of
-    ``step``; ``None``: every step).
+    ``step``; ``None``: every step). ``metrics`` holds the settings that
+    :func:`cosim.metrics.run_metrics` judges a run by.
     """
 
     instances: list[InstanceSpec]
@@ -52,6 +53,9 @@ class SystemSpec:
     events: list[InputEvent] = field(default_factory=list)
     algorithm: str = "gauss-seidel"
     delays: dict = field(default_factory=dict)
+    #: How to judge a run of this system (:func:`cosim.metrics.metric_settings`); the
+    #: scenarios fill it in, the master does not read it.
+    metrics: dict = field(default_factory=dict)
 
     def __post_init__(self):
         self.instances = [i if isinstance(i, InstanceSpec) else InstanceSpec(**i)

@@ -70,6 +70,10 @@ def design_report(sets, timings: dict, spec: DesignSpec, model: AvisModel,
             f"{c['decoupling_r_to_Y']:.3g} | {c['decoupling_ground_to_Y_feedforward']:.3g} | "
             f"{c['decoupling_ground_to_Y_no_feedforward']:.3g} | "
             f"{'yes' if c['certified'] else 'no: ' + '; '.join(c['failed_checks'])} |")
+    noted = [(g.name, n) for g in sets for n in g.certificate.get("notes", [])]
+    if noted:
+        lines += ["", "Notes on the analysis (not failed checks):", ""]
+        lines += [f"- {name}: {n}" for name, n in noted]
     if tradeoff is not None:
         lines += [""] + tradeoff
     lines += ["", "## Gain sets", ""]

@@ -29,7 +29,8 @@ def test_our_controllers_pass_their_bench(fmu_dir, tmp_path, name):
 def test_wrong_signs_fail(fmu_dir, tmp_path):
     """F[1,1] with the wrong sign destabilises x: the bench says so, exit code 1."""
     code = main(["bench", str(fmu_dir / "ItsController.fmu"), "--scenarios",
-                 "paper-steps,positioning", "--start", "F[1,1]=-2e7", "--fmus", str(fmu_dir),
+                 "paper-steps,positioning", "--start", "controller.F[1,1]=-2e7",
+                 "--fmus", str(fmu_dir),
                  "--out", str(tmp_path)])
     assert code == 1
     text = (tmp_path / "report.md").read_text()

@@ -303,7 +303,10 @@ def test_sweep_and_bench_input_errors(fmu_dir, tmp_path, capsys):
         (["sweep", "--out", str(fmu_dir / "gains.json")], r"--out .* is a file"),
         (["sweep", "--scheduler", "not a url"], r"--scheduler 'not a url' is not a dask"),
         (["bench", str(fmu_dir / "ItsController.fmu"), "--start", "F[1,1]=abc"],
-         r"--start 'F\[1,1\]=abc': expected NAME=VALUE with a number"),
+         r"--start 'F\[1,1\]=abc': expected INSTANCE.VARIABLE=VALUE, for example "
+         r"plant.m=300; did you mean controller.F\[1,1\]\?"),
+        (["bench", str(fmu_dir / "ItsController.fmu"), "--start", "controller.F[1,1]=abc"],
+         r"start values refused: controller.F\[1,1\] = 'abc': expected a real number"),
         (["bench", str(fmu_dir / "ItsController.fmu"), "--requirements",
           str(tmp_path / "none.toml")], r"--requirements .*none.toml' cannot be read"),
     ]

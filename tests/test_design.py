@@ -170,3 +170,57 @@ def test_objective_separates_designs(model, spec, designed):
     T = [np.abs(np.diagonal(transmissibility(closed_loop(model, g), [5.0])[0]))
          for g in (designed["noninteracting"], detuned)]
     assert np.all(T[1] > T[0])
+
+
+def test_decoupling_worst_case_is_the_peak(model, designed):
+    """The reported worst case is the worst case to 1e-6: a 600-point grid alone misses
+    the narrow resonance of the printed ITS gains (211.27 there, against 211.41)."""
+    from cosim.closedloop import closed_loop, decoupling_ratio, freqresp, worst_decoupling
+    cl = closed_loop(model, designed["paper-its"], feedforward=False)
+    ss = cl.ground_ss()
+    worst, f_worst = worst_decoupling(*ss)
+    assert designed["paper-its"].certificate["decoupling_ground_to_Y_no_feedforward"] == worst
+    coarse = decoupling_ratio(freqresp(*ss[:3], ss[3], freqs_hz=np.logspace(-2, 3, 600)))[0]
+    assert worst > coarse * (1 + 1e-4)
+    # an independent dense scan: nothing above the reported value, and the reported value
+    # reached within 1e-6 around its frequency
+    def scan(grid):
+        H = np.concatenate([freqresp(*ss[:3], ss[3], freqs_hz=g)
+                            for g in np.array_split(grid, 20)])
+        mag = np.abs(H)
+        off = mag.copy()
+        off[:, np.arange(6), np.arange(6)] = 0
+        return (off.max(axis=1) / np.diagonal(mag, axis1=1, axis2=2)).max()
+
+    assert scan(np.logspace(-2, 3, 20_000)) <= worst * (1 + 1e-9)
+    local = scan(f_worst * np.linspace(0.999, 1.001, 4001))
+    assert worst * (1 - 1e-6) <= local <= worst * (1 + 1e-9)
+    assert f_worst == pytest.approx(15.185, abs=5e-3)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("alpha, omega_max, zeta_min", [(40.0, 800.0, 0.7),
+                                                        (5.0, 400.0, 0.5),
+                                                        (30.0, 1500.0, 0.8)])
+def test_design_at_corners_of_the_pole_region(model, alpha, omega_max, zeta_min):
+    """Fast or tight regions design and certify without error: a loose or unfinished
+    analysis LMI is a note, the norm stays the certified figure, and `certified`
+    means every check passed."""
+    from cosim.design import DesignSpec, design_all
+    from cosim.lmi import PoleRegion
+    spec = DesignSpec(PoleRegion(alpha, omega_max, zeta_min))
+    sets, _ = design_all(model, spec)
+    for g in sets[:2]:
+        c = g.certificate
+        poles = np.array([complex(*p) for p in c["poles"]])
+        assert np.all(spec.region.contains(poles, tol=1e-6)), (g.name, c["pole_region_margins"])
+        if g.gamma_bound is not None:
+            assert g.gamma_bound >= c["hinf"] * (1 - 1e-7)
+        else:
+            assert any("no LMI bound" in n for n in c["notes"])
+        assert c["certified"] == (not c["failed_checks"])
+    for g in sets[2:]:                 # the printed gains: honest about the region
+        c = g.certificate
+        outside = not c["in_pole_region"]
+        assert outside == any("outside the region" in m for m in c["failed_checks"])
+        assert c["certified"] == (not c["failed_checks"])

@@ -153,3 +153,66 @@ def test_sweep_on_an_existing_scheduler(fmu_dir, tmp_path):
     assert code == 0
     rows = _rows(tmp_path / "runs.csv")
     assert [r["status"] for r in rows] == ["ok", "ok"]
+
+
+SCENARIO_RUNS = {          # long enough for each metric's window (the x step at 1 s, settle 1 s)
+    "paper-steps": ["--stop", "1.2", "--rise-time", "0.02"],
+    "positioning": ["--stop", "1.2"],
+    "sine": ["--stop", "1.4", "--freq", "8", "--axis", "x", "--amplitude", "2e-4"],
+    "vc": ["--stop", "1.5", "--vc-class", "VC-B", "--vc-seed", "3"],
+    "table": ["--stop", "1.3"],
+}
+
+
+def _table_file(path):
+    t = np.arange(0, 1.5, 1e-3)
+    with open(path, "w") as fh:
+        fh.write("time,x_b,phi_zb\n")
+        for ti in t:
+            fh.write(f"{ti!r},{1e-4 * np.sin(2 * np.pi * 3 * ti)!r},{2e-5 * ti!r}\n")
+    return path
+
+
+@pytest.mark.parametrize("name", list(SCENARIO_RUNS))
+def test_a_sweep_row_equals_a_direct_simulate(fmu_dir, tmp_path, name):
+    """The sweep judges each run as `simulate --metrics` does: the scenario's own metric
+    settings (amplitude, excited axis, window) and the same start values."""
+    import json
+    opts = SCENARIO_RUNS[name] + ["--fmus", str(fmu_dir)]
+    if name == "table":
+        opts += ["--file", str(_table_file(tmp_path / "motion.csv"))]
+    m_json = tmp_path / "m.json"
+    assert main(["simulate", name, *opts, "--set", "plant.m=300", "--set", "plant.noise_seed=2",
+                 "--out", str(tmp_path / "r.csv"), "--metrics", str(m_json)]) == 0
+    direct = json.loads(m_json.read_text())
+    assert direct["start_values"] == {"plant.m": 300.0, "plant.noise_seed": 2}
+    assert main(["sweep", "--scenario", name, *opts, "--vary", "plant.m=300",
+                 "--vary", "plant.noise_seed=2", "--scheduler", "serial",
+                 "--out", str(tmp_path / "s")]) == 0
+    [row] = _rows(tmp_path / "s" / "runs.csv")
+    assert row["status"] == "ok", row["error"]
+    assert row["plant.noise_seed"] == "2"          # read back from the FMU: an Integer
+    for key, value in direct["metrics"].items():
+        if isinstance(value, str):
+            assert row[key] == value, key
+        elif value is None:
+            assert row[key] == "nan", key
+        else:   # the same run, to the last bit: CSV keeps repr() of every float
+            assert float(row[key]) == value, key
+    if name in ("paper-steps", "positioning", "sine", "table"):
+        assert np.isfinite(direct["metrics"]["attenuation_dB"])
+
+
+def test_sine_attenuation_is_relative_to_the_scenario_amplitude(fmu_dir, tmp_path):
+    """The loop is linear: doubling the ground amplitude leaves the attenuation as it is
+    (the sweep used to divide by 0.01 whatever the amplitude)."""
+    got = []
+    for amp in ("1e-4", "2e-4"):
+        out = tmp_path / amp
+        assert main(["sweep", "--scenario", "sine", "--stop", "1.4", "--amplitude", amp,
+                     "--controller", "none", "--vary", "plant.m=288", "--scheduler", "serial",
+                     "--fmus", str(fmu_dir), "--out", str(out)]) == 0
+        got.append(float(_rows(out / "runs.csv")[0]["attenuation_dB"]))
+    # 5 Hz is above the passive table's 2.2 Hz mode: it already isolates, by about -10 dB
+    assert got[0] == pytest.approx(got[1], abs=1e-9)
+    assert -30 < got[0] < 0
