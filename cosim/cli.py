@@ -1,4 +1,4 @@
-"""Command line: ``python -m cosim design|figures|demo``."""
+"""Command line: ``python -m cosim design|figures|build|simulate|sweep|bench|demo``."""
 
 from __future__ import annotations
 
@@ -309,6 +309,22 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--out", type=Path, default=Path("bench"), metavar="DIR",
                    help="report folder (default ./bench)")
 
+    k = sub.add_parser("build", help="build the four FMUs (as build_fmus.py)",
+                       description="Build AvisPlant.fmu, GroundVibration.fmu, "
+                                   "NoninteractingController.fmu (noninteracting gains, "
+                                   "ground feedforward on) and ItsController.fmu (ITS gains, "
+                                   "feedforward off) with pythonfmu, and validate each with "
+                                   "fmpy. Works from a checkout and from an installed wheel.")
+    k.add_argument("--out", type=Path, default=Path("build/fmus"), metavar="DIR",
+                   help="output folder (default build/fmus)")
+    k.add_argument("--gains", type=Path, default=None, metavar="FILE",
+                   help="gains.json from 'python -m cosim design'; by default the design "
+                        "is run first and its gains.json written into DIR")
+    k.add_argument("--no-gateway", action="store_true",
+                   help="keep pythonfmu's own binary instead of compiling the status gateway "
+                        "(bad input then gives fmi2Discard at doStep, not fmi2Error, and C "
+                        "hosts must preload libpython)")
+
     m = sub.add_parser("demo", help="the main job: design, FMUs, figures",
                        description="Design and certify the gains, build the four FMUs into "
                                    "DIR/fmus (as build_fmus.py does), and write the figures. "
@@ -386,7 +402,8 @@ def _simulate(args) -> int:
         from .metrics import run_metrics
         m = run_metrics(res, spec.metrics)
         doc = {"scenario": args.scenario, "controller": args.controller,
-               "metrics": {k: v if isinstance(v, str) or math.isfinite(v) else None
+               # non-finite as in the sweep's CSV ("nan", "inf"): JSON has no such numbers
+               "metrics": {k: v if isinstance(v, str) or math.isfinite(v) else repr(v)
                            for k, v in m.items()},
                "start_values": res.start_values, "metric_settings": spec.metrics}
         args.metrics.write_text(json.dumps(doc, indent=1) + "\n")
@@ -493,6 +510,11 @@ def main(argv=None) -> int:
             return _sweep(args)
         elif args.command == "bench":
             return _bench(args)
+        elif args.command == "build":
+            from .fmu_build import build_all
+            _writable_dir(args.out, "--out")
+            for path in build_all(args.out, args.gains, gateway=not args.no_gateway):
+                print(f"wrote {Path(path).resolve()}")
         elif args.command == "demo":
             from .fmu_build import build_all
             from .progress import progress

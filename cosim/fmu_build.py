@@ -17,8 +17,19 @@ from .parameters import AvisParameters
 
 __all__ = ["build_all", "build_fmu", "CORE_MODULES", "FMU_NAMES", "FmuBuildError"]
 
-ROOT = Path(__file__).resolve().parent.parent
-FMU_SRC = ROOT / "fmu_src"
+
+
+def _fmu_src() -> Path:
+    """The slave shells and the gateway source: ``fmu_src/`` in a checkout, the package
+    data ``cosim/_fmu_src`` in an installed wheel."""
+    here = Path(__file__).resolve().parent
+    for folder in (here.parent / "fmu_src", here / "_fmu_src"):
+        if (folder / "avis_plant.py").is_file():
+            return folder
+    return here.parent / "fmu_src"          # named in the error that follows
+
+
+FMU_SRC = _fmu_src()
 #: Modules of ``cosim`` bundled into every FMU: numpy/scipy only, no cvxpy or plotting.
 CORE_MODULES = ("errors", "parameters", "model", "discretize", "gains", "control_law",
                 "ground", "faults", "fmu_state", "fmu_slave")
@@ -79,7 +90,7 @@ def _stage(identifier: str, baked: dict, stage: Path) -> tuple[Path, Path, Path]
     core.mkdir()
     (core / "__init__.py").write_text(f'"""Numerical core of {identifier} (from cosim)."""\n')
     for name in CORE_MODULES:
-        shutil.copy2(ROOT / "cosim" / f"{name}.py", core / f"{name}.py")
+        shutil.copy2(Path(__file__).resolve().parent / f"{name}.py", core / f"{name}.py")
     (core / "shell.py").write_text(text)
     baked_path = stage / BAKED_FILE
     baked_path.write_text(json.dumps(baked, indent=1))

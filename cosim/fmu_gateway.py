@@ -11,9 +11,11 @@ import warnings
 import zipfile
 from pathlib import Path
 
+from .fmu_build import FMU_SRC
+
 __all__ = ["compile_gateway", "install_gateway", "GATEWAY_SOURCE"]
 
-GATEWAY_SOURCE = Path(__file__).resolve().parent.parent / "fmu_src" / "gateway" / "fmi2_gateway.c"
+GATEWAY_SOURCE = FMU_SRC / "gateway" / "fmi2_gateway.c"
 
 
 @functools.lru_cache(maxsize=1)

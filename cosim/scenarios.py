@@ -122,7 +122,8 @@ def scenario(name: str, fmu_dir, controller: str = "noninteracting",
     i = AXIS_INDEX[axis] + 1
     metrics = metric_settings(
         name, amplitude=_number(src.get(f"amplitude[{i}]"), amplitude), axis=axis,
-        step_size=_number(src.get("step_amplitude[1]"), STEP_SIZE), window=[1.0, 2.0],
+        step_size=STEP_SIZE if name == "positioning"        # the reference steps
+        else _number(src.get("step_amplitude[1]"), STEP_SIZE), window=[1.0, 2.0],
         settle=1.0)
     return SystemSpec(instances, step=step, stop=stop, events=events, record=record,
                       output_interval=output_interval, metrics=metrics)

@@ -169,7 +169,7 @@ def _table_file(path):
     with open(path, "w") as fh:
         fh.write("time,x_b,phi_zb\n")
         for ti in t:
-            fh.write(f"{ti!r},{1e-4 * np.sin(2 * np.pi * 3 * ti)!r},{2e-5 * ti!r}\n")
+            fh.write(f"{ti:.17g},{1e-4 * np.sin(2 * np.pi * 3 * ti):.17g},{2e-5 * ti:.17g}\n")
     return path
 
 
@@ -185,7 +185,8 @@ def test_a_sweep_row_equals_a_direct_simulate(fmu_dir, tmp_path, name):
     assert main(["simulate", name, *opts, "--set", "plant.m=300", "--set", "plant.noise_seed=2",
                  "--out", str(tmp_path / "r.csv"), "--metrics", str(m_json)]) == 0
     direct = json.loads(m_json.read_text())
-    assert direct["start_values"] == {"plant.m": 300.0, "plant.noise_seed": 2}
+    used = direct["start_values"]        # the scenario's own start values, and ours
+    assert (used["plant.m"], used["plant.noise_seed"]) == (300.0, 2)
     assert main(["sweep", "--scenario", name, *opts, "--vary", "plant.m=300",
                  "--vary", "plant.noise_seed=2", "--scheduler", "serial",
                  "--out", str(tmp_path / "s")]) == 0
@@ -193,10 +194,8 @@ def test_a_sweep_row_equals_a_direct_simulate(fmu_dir, tmp_path, name):
     assert row["status"] == "ok", row["error"]
     assert row["plant.noise_seed"] == "2"          # read back from the FMU: an Integer
     for key, value in direct["metrics"].items():
-        if isinstance(value, str):
+        if isinstance(value, str):            # a class name, or "nan" where not defined
             assert row[key] == value, key
-        elif value is None:
-            assert row[key] == "nan", key
         else:   # the same run, to the last bit: CSV keeps repr() of every float
             assert float(row[key]) == value, key
     if name in ("paper-steps", "positioning", "sine", "table"):
