@@ -359,3 +359,46 @@ def test_build_fmus_refuses_bad_gains(fmu_dir, tmp_path, content, match):
     assert re.search(match, r.stderr), r.stderr[-2000:]
     assert "Traceback" not in r.stderr
     assert not list(out.glob("*.fmu")) and not (out / "gains.json").exists()
+
+
+def test_progress_in_a_log_is_plain_lines(fmu_dir, tmp_path, capfd):
+    """Without a terminal the co-simulation's progress is a few lines, with no \\r."""
+    assert main(["simulate", "paper-steps", "--stop", "1.0", "--fmus", str(fmu_dir),
+                 "--out", str(tmp_path / "r.csv")]) == 0
+    out, err = capfd.readouterr()
+    assert "\r" not in err and "\r" not in out
+    lines = [ln for ln in err.splitlines() if ln.startswith("co-simulation:")]
+    assert lines[-1].startswith("co-simulation: 4000/4000 steps (100 %)")
+    assert 2 <= len(lines) <= 5
+    assert f"wrote {tmp_path / 'r.csv'}" in out
+
+
+def test_simulate_refuses_unknown_start_values_before_the_run(fmu_dir, tmp_path, capsys):
+    code = main(["simulate", "paper-steps", "--fmus", str(fmu_dir), "--out",
+                 str(tmp_path / "r.csv"), "--set", "plant.mass=300", "--set", "plant.Jx=1",
+                 "--set", "controller.force_limt=5", "--set", "ground.seed=x"])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: start values refused: ")
+    assert "plant.mass: no such variable;" in err
+    assert "plant.Jx: no such variable (did you mean plant.Jxx" in err
+    assert "controller.force_limt: no such variable (did you mean controller.force_limit?)" \
+        in err
+    assert "ground.seed = 'x': expected an integer" in err
+    assert not (tmp_path / "r.csv").exists()
+
+
+def test_simulate_set_changes_the_run(fmu_dir, tmp_path):
+    """--set reaches the FMU: a heavier plate moves less under the same ground step."""
+    import csv
+
+    import numpy as np
+    peaks = []
+    for m in ("288", "576"):
+        out = tmp_path / f"{m}.csv"
+        assert main(["simulate", "paper-steps", "--stop", "1.1", "--controller", "none",
+                     "--fmus", str(fmu_dir), "--out", str(out), "--set", f"plant.m={m}"]) == 0
+        with out.open() as fh:
+            rows = list(csv.DictReader(fh))
+        peaks.append(np.abs([float(r["plant.v_x"]) for r in rows]).max())
+    assert peaks[1] < peaks[0]
