@@ -319,12 +319,7 @@ def run_sweep(sweep: SweepSpec, fmu_dir, out_dir, scheduler: str | None = None,
                                          f"({type(exc).__name__})") from None
             try:
                 blobs = {p.name: p.read_bytes() for p in Path(fmu_dir).glob("*.fmu")}
-                # shipped once to every worker, not once per run
-                [fut] = client.scatter([blobs], broadcast=True)
-                futures = [client.submit(run_chunk, ch, sweep, fut, traj, pure=False)
-                           for ch in chunks]
-                for f in as_completed(futures):
-                    emit(f.result())
+                _run_on_dask(client, as_completed, chunks, sweep, blobs, traj, emit)
             finally:
                 client.close()
                 if cluster is not None:
@@ -339,6 +334,56 @@ def run_sweep(sweep: SweepSpec, fmu_dir, out_dir, scheduler: str | None = None,
     _write_parquet(rows, cols, out / "runs.parquet")
     failed = sum(1 for r in rows if r["status"] != "ok")
     return rows, failed
+
+
+#: How often a chunk whose worker died (or whose task was lost) is submitted again
+#: before its runs are recorded as failed.
+CHUNK_RETRIES = 2
+
+
+def _lost_rows(chunk, exc) -> list[dict]:
+    """Rows for the runs of a chunk that no worker finished."""
+    msg = (f"lost: the chunk's worker died or its task was lost {CHUNK_RETRIES + 1} times "
+           f"({type(exc).__name__}: {exc})").replace("\n", " ")[:2000]
+    return [{"run_id": r.run_id, "key": r.key, "controller": r.controller, **dict(r.params),
+             "status": "failed", "error": msg} for r in chunk]
+
+
+def _run_on_dask(client, as_completed, chunks, sweep, blobs, traj, emit) -> None:
+    """Submit the chunks and emit their rows as they finish.
+
+    A chunk whose worker is killed, or whose task or input the cluster lost
+    (``KilledWorker``, ``CancelledError``, a lost connection), is submitted again,
+    with the FMU files scattered anew; after :data:`CHUNK_RETRIES` retries its runs
+    are recorded as failed. The sweep itself never aborts for it.
+    """
+    def scatter():
+        # shipped once to every worker, not once per run
+        [fut] = client.scatter([blobs], broadcast=True)
+        return fut
+
+    fut = scatter()
+    pending = {}
+    for i, ch in enumerate(chunks):
+        pending[client.submit(run_chunk, ch, sweep, fut, traj, pure=False)] = (i, 0)
+    queue = as_completed(list(pending))
+    for f in queue:
+        i, tries = pending.pop(f)
+        try:
+            rows = f.result()
+        except Exception as exc:   # noqa: BLE001 - a lost worker or task, not a failed run
+            if tries < CHUNK_RETRIES:
+                try:
+                    fut = scatter()
+                    g = client.submit(run_chunk, chunks[i], sweep, fut, traj, pure=False)
+                except Exception as exc2:   # noqa: BLE001 - the cluster itself is gone
+                    emit(_lost_rows(chunks[i], exc2))
+                    continue
+                pending[g] = (i, tries + 1)
+                queue.add(g)
+                continue
+            rows = _lost_rows(chunks[i], exc)
+        emit(rows)
 
 
 def _write_parquet(rows, cols, path):

@@ -215,3 +215,59 @@ def test_sine_attenuation_is_relative_to_the_scenario_amplitude(fmu_dir, tmp_pat
     # 5 Hz is above the passive table's 2.2 Hz mode: it already isolates, by about -10 dB
     assert got[0] == pytest.approx(got[1], abs=1e-9)
     assert -30 < got[0] < 0
+
+
+def test_killed_workers_do_not_abort_the_sweep(fmu_dir, tmp_path):
+    """Workers killed (SIGKILL) mid-sweep: their chunks are submitted again, and the
+    sweep finishes with every run in the table."""
+    import os
+    import signal
+    import threading
+    import time
+
+    from dask.distributed import Client, LocalCluster
+
+    sweep = SweepSpec("paper-steps", ["noninteracting"],
+                      sample={"plant.m": ("uniform", 250.0, 350.0)}, runs=12, seed=5,
+                      scenario_kwargs={"stop": 1.05})
+    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                           dashboard_address=None)
+    watcher = Client(cluster)
+    killed = []
+
+    def kill_workers():
+        csv_path = tmp_path / "runs.csv"
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:     # wait for the first finished chunk
+            if csv_path.exists() and len(csv_path.read_text().splitlines()) >= 2:
+                break
+            time.sleep(0.05)
+        for _ in range(2):                     # kill every worker, twice over
+            try:
+                pids = list(watcher.run(os.getpid).values())
+            except Exception:                  # noqa: BLE001 - workers still restarting
+                pids = []
+            for pid in pids:
+                os.kill(pid, signal.SIGKILL)
+                killed.append(pid)
+            time.sleep(1.0)
+
+    try:
+        t = threading.Thread(target=kill_workers)
+        t.start()
+        rows, failed = run_sweep(sweep, fmu_dir, tmp_path, scheduler=cluster.scheduler_address,
+                                 chunk_size=1, progress=False)
+        t.join()
+    finally:
+        watcher.close()
+        cluster.close()
+    assert len(killed) >= 2
+    assert [int(r["run_id"]) for r in rows] == list(range(12))
+    lost = [r for r in rows if r["status"] != "ok"]
+    assert all(r["error"].startswith("lost: ") for r in lost)
+    assert failed == len(lost) <= 2            # retried: at most the unlucky ones
+    serial, _ = run_sweep(sweep, fmu_dir, tmp_path / "serial", scheduler="serial",
+                          progress=False)
+    for a, b in zip(rows, serial, strict=True):  # the runs that finished are the same runs
+        if a["status"] == "ok":
+            assert a["peak_x"] == b["peak_x"]
