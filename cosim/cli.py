@@ -69,6 +69,27 @@ POSITIVE_INT = _number(int, 1, False, "a positive integer")
 NON_NEGATIVE_INT = _number(int, 0, False, "a non-negative integer")
 
 
+def _can_create_in(folder: Path) -> bool:
+    """Whether a file can be created in ``folder``: tried, since permission bits and
+    ``os.access`` do not tell for root, read-only mounts or pseudo file systems."""
+    import tempfile
+    try:
+        fd, name = tempfile.mkstemp(prefix=".avis-probe-", dir=folder)
+    except OSError:
+        return False
+    os.close(fd)
+    os.unlink(name)
+    return True
+
+
+def _can_open_for_writing(path: Path) -> bool:
+    try:
+        os.close(os.open(path, os.O_WRONLY | os.O_APPEND))   # changes nothing
+    except OSError:
+        return False
+    return True
+
+
 def _writable_file(path: Path, option: str) -> None:
     """Refuse, before any run, an output file that cannot be written."""
     if path.is_dir():
@@ -76,7 +97,7 @@ def _writable_file(path: Path, option: str) -> None:
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():
         raise UsageError(f"{option} {str(path)!r}: the folder {str(parent)!r} does not exist")
-    if not os.access(parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+    if not _can_create_in(parent) or (path.exists() and not _can_open_for_writing(path)):
         raise UsageError(f"{option} {str(path)!r} cannot be written (permission denied)")
 
 
@@ -87,7 +108,7 @@ def _writable_dir(path: Path, option: str) -> None:
     probe = path
     while not probe.exists():
         probe = probe.parent
-    if not os.access(probe, os.W_OK):
+    if not _can_create_in(probe):
         raise UsageError(f"{option} {str(path)!r} cannot be written (permission denied)")
 
 
@@ -497,6 +518,8 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     from .workflow import run_design, run_figures
     try:
+        if args.command in ("design", "figures", "demo", "build"):
+            _writable_dir(args.out, "--out")          # before any work
         if args.command == "design":
             sets = run_design(args.out, _spec(args))
             print(f"wrote {args.out / 'gains.json'} ({', '.join(sets)}) and "
@@ -512,7 +535,6 @@ def main(argv=None) -> int:
             return _bench(args)
         elif args.command == "build":
             from .fmu_build import build_all
-            _writable_dir(args.out, "--out")
             for path in build_all(args.out, args.gains, gateway=not args.no_gateway):
                 print(f"wrote {Path(path).resolve()}")
         elif args.command == "demo":

@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import control
 import numpy as np
@@ -260,6 +261,16 @@ def test_bad_option_values_are_usage_errors(capsys, argv, match):
 
 
 def _readonly(tmp_path):
+    """A folder this process cannot create files in. Root writes through permission
+    bits, so for root it is /sys (sysfs: no new files, even for root)."""
+    import os
+    if os.geteuid() == 0:
+        try:
+            open("/sys/.avis-probe", "w").close()
+        except OSError:
+            return Path("/sys")
+        os.unlink("/sys/.avis-probe")
+        pytest.skip("root, and /sys takes new files here")
     d = tmp_path / "ro"
     d.mkdir(exist_ok=True)
     d.chmod(0o555)
@@ -269,9 +280,6 @@ def _readonly(tmp_path):
 @pytest.mark.parametrize("case", ["missing", "readonly", "directory", "plot", "ssp", "fmus",
                                   "huge"])
 def test_simulate_checks_its_paths_first(fmu_dir, tmp_path, capsys, case):
-    import os
-    if os.geteuid() == 0 and case in ("readonly", "ssp"):
-        pytest.skip("root writes into read-only folders")
     args = {"missing": ["--out", str(tmp_path / "no" / "r.csv")],
             "readonly": ["--out", str(_readonly(tmp_path) / "r.csv")],
             "directory": ["--out", str(tmp_path)],
@@ -402,3 +410,14 @@ def test_simulate_set_changes_the_run(fmu_dir, tmp_path):
             rows = list(csv.DictReader(fh))
         peaks.append(np.abs([float(r["plant.v_x"]) for r in rows]).max())
     assert peaks[1] < peaks[0]
+
+
+@pytest.mark.parametrize("command", ["sweep", "bench", "build", "design"])
+def test_read_only_output_folders_are_refused_first(fmu_dir, tmp_path, capsys, command):
+    ro = _readonly(tmp_path) / "out"
+    args = {"sweep": ["sweep", "--fmus", str(fmu_dir), "--scheduler", "serial"],
+            "bench": ["bench", str(fmu_dir / "ItsController.fmu"), "--fmus", str(fmu_dir)],
+            "build": ["build", "--gains", str(fmu_dir / "gains.json")],
+            "design": ["design"]}[command]
+    assert main([*args, "--out", str(ro)]) == 2
+    assert f"--out {str(ro)!r} cannot be written (permission denied)" in capsys.readouterr().err
