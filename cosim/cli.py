@@ -342,9 +342,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="gains.json from 'python -m cosim design'; by default the design "
                         "is run first and its gains.json written into DIR")
     k.add_argument("--no-gateway", action="store_true",
-                   help="keep pythonfmu's own binary instead of compiling the status gateway "
-                        "(bad input then gives fmi2Discard at doStep, not fmi2Error, and C "
-                        "hosts must preload libpython)")
+                   help="keep pythonfmu's own linux64 binary instead of compiling the "
+                        "project's (bad input then gives fmi2Discard at doStep, not "
+                        "fmi2Error, and C hosts must preload libpython)")
 
     m = sub.add_parser("demo", help="the main job: design, FMUs, figures",
                        description="Design and certify the gains, build the four FMUs into "

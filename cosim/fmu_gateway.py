@@ -1,4 +1,4 @@
-"""Compile the FMI status gateway and put it in front of pythonfmu's binary in an FMU."""
+"""Compile the FMUs' own linux64 binary (FMI over the Python C API) and put it in an FMU."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ import functools
 import os
 import shutil
 import subprocess
+import sys
 import tempfile
 import warnings
 import zipfile
@@ -13,63 +14,98 @@ from pathlib import Path
 
 from .fmu_build import FMU_SRC
 
-__all__ = ["compile_gateway", "install_gateway", "GATEWAY_SOURCE"]
+__all__ = ["compile_gateway", "install_gateway", "GATEWAY_SOURCE", "GLIBC_TARGET",
+           "glibc_versions"]
 
 GATEWAY_SOURCE = FMU_SRC / "gateway" / "fmi2_gateway.c"
+#: The oldest glibc the binary must run on: the manylinux2014 baseline.
+GLIBC_TARGET = (2, 17)
+
+
+def _compilers() -> list[tuple[list[str], bool]]:
+    """``(command, portable)`` candidates: zig's cc targeting glibc 2.17 first (the
+    ``ziglang`` package), then ``$CC``, ``cc`` or ``gcc``, which link against the
+    build machine's glibc."""
+    out = []
+    try:
+        import ziglang  # noqa: F401 - only whether it is there
+        target = f"x86_64-linux-gnu.{GLIBC_TARGET[0]}.{GLIBC_TARGET[1]}"
+        out.append(([sys.executable, "-m", "ziglang", "cc", "-target", target], True))
+    except ImportError:
+        pass
+    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if cc:
+        out.append(([cc], False))
+    return out
 
 
 @functools.lru_cache(maxsize=1)
 def compile_gateway() -> Path | None:
-    """Compile the gateway for linux64; ``None`` (with a warning) where that cannot be done."""
+    """Compile the binary for linux64; ``None`` (with a warning) where that cannot be done."""
     import fmpy
 
-    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-    if cc is None or not GATEWAY_SOURCE.exists() or os.name != "posix":
-        warnings.warn("no C compiler: the FMUs keep pythonfmu's binary, so bad input gives "
-                      "fmi2Discard at the next doStep instead of fmi2Error", stacklevel=2)
+    if not GATEWAY_SOURCE.exists() or os.name != "posix" or sys.platform != "linux":
+        warnings.warn("cannot compile the FMU binary here (linux only): the FMUs keep "
+                      "pythonfmu's binary", stacklevel=2)
         return None
-    out = Path(tempfile.mkdtemp(prefix="avis_gateway_")) / "gateway.so"
     include = Path(fmpy.__file__).parent / "c-code"
-    cmd = [cc, "-shared", "-fPIC", "-O2", "-Wall", f"-I{include}", "-o", str(out),
-           str(GATEWAY_SOURCE), "-ldl", "-lm", "-lpthread"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        warnings.warn(f"compiling the FMI status gateway failed ({' '.join(cmd)}): "
-                      f"{proc.stderr.strip()}; the FMUs keep pythonfmu's binary",
-                      stacklevel=2)
-        return None
-    return out
+    out = Path(tempfile.mkdtemp(prefix="avis_gateway_")) / "gateway.so"
+    failures = []
+    for cmd, portable in _compilers():
+        full = cmd + ["-shared", "-fPIC", "-O2", "-Wall", f"-I{include}", "-o", str(out),
+                      str(GATEWAY_SOURCE), "-ldl", "-lm", "-lpthread"]
+        proc = subprocess.run(full, capture_output=True, text=True)
+        if proc.returncode == 0:
+            if not portable:
+                warnings.warn("compiled the FMU binary with the system compiler: it needs "
+                              "this machine's glibc or newer (install the 'ziglang' package "
+                              "for a binary that runs on glibc 2.17)", stacklevel=2)
+            return out
+        failures.append(f"{' '.join(full)}: {proc.stderr.strip()[-500:]}")
+    warnings.warn("compiling the FMU binary failed (" + "; ".join(failures or ["no C compiler"])
+                  + "); the FMUs keep pythonfmu's binary", stacklevel=2)
+    return None
+
+
+def glibc_versions(path) -> list[tuple[int, ...]]:
+    """The ``GLIBC_x.y`` symbol versions an ELF file requires, sorted (``objdump -T``)."""
+    import re
+    proc = subprocess.run(["objdump", "-T", str(path)], capture_output=True, text=True,
+                          check=True)
+    found = {tuple(int(p) for p in m.split(".")) for m in
+             re.findall(r"GLIBC_(\d+(?:\.\d+)+)", proc.stdout)}
+    return sorted(found)
 
 
 def install_gateway(fmu_path, identifier: str) -> bool:
-    """Rename ``binaries/linux64/<id>.so`` to ``<id>_pythonfmu.so`` and add the gateway.
+    """Replace pythonfmu's ``binaries/linux64/<id>.so`` with this project's binary.
 
-    Idempotent: an FMU that has the gateway already is left as it is. The binary to
-    rename must be pythonfmu's; anything else is refused with ``RuntimeError``.
+    The binary calls the FMU's Python slave through the Python C API itself, so
+    pythonfmu's C++ library is not shipped for linux64. Idempotent: an FMU that
+    has the project's binary already is left as it is. The binary to replace must be
+    pythonfmu's; anything else is refused with ``RuntimeError``.
     """
     lib = compile_gateway()
     if lib is None:
         return False
     fmu_path = Path(fmu_path)
     target = f"binaries/linux64/{identifier}.so"
-    renamed = f"binaries/linux64/{identifier}_pythonfmu.so"
+    ours = lib.read_bytes()
     with zipfile.ZipFile(fmu_path) as src:
         names = src.namelist()
-        if renamed in names:
-            return True
         if target not in names:
-            raise RuntimeError(f"{fmu_path} has no {target} to put the gateway in front of")
-        if b"PySlaveInstance" not in src.read(target):
-            raise RuntimeError(f"{target} in {fmu_path} is not pythonfmu's binary; "
-                               "refusing to rename it")
+            raise RuntimeError(f"{fmu_path} has no {target} to replace")
+        current = src.read(target)
+        if current == ours:
+            return True
+        if b"PySlaveInstance" not in current:
+            raise RuntimeError(f"{target} in {fmu_path} is neither pythonfmu's binary nor "
+                               "this project's; refusing to replace it")
     tmp = fmu_path.with_suffix(f".fmu.{os.getpid()}.tmp")
     with zipfile.ZipFile(fmu_path) as src, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as dst:
         for item in src.infolist():
-            data = src.read(item.filename)
-            if item.filename == target:
-                dst.writestr(renamed, data)
-            else:
-                dst.writestr(item, data)
-        dst.write(lib, target)
+            if item.filename != target:
+                dst.writestr(item, src.read(item.filename))
+        dst.writestr(target, ours)
     tmp.replace(fmu_path)
     return True

@@ -689,8 +689,8 @@ def test_each_instance_gets_its_own_log_messages(fmu_dir):
 
 def test_two_first_builds_at_once(fmu_dir, tmp_path):
     """Two processes building into the same empty folder at once (two first runs): the
-    lock serialises them, each FMU has pythonfmu's binary once and the gateway once, and
-    the FMUs run. Installing the gateway twice changes nothing."""
+    lock serialises them, each FMU has one linux64 binary, the project's, and the FMUs
+    run. Installing the binary twice changes nothing."""
     import subprocess
     import sys
 
@@ -705,7 +705,9 @@ def test_two_first_builds_at_once(fmu_dir, tmp_path):
     for name in ("AvisPlant", "GroundVibration", "NoninteractingController", "ItsController"):
         entries = zipfile.ZipFile(out / f"{name}.fmu").namelist()
         assert entries.count(f"binaries/linux64/{name}.so") == 1
-        assert entries.count(f"binaries/linux64/{name}_pythonfmu.so") == 1
+        assert not [e for e in entries if e.endswith("_pythonfmu.so")]
+        with zipfile.ZipFile(out / f"{name}.fmu") as z:
+            assert b"PySlaveInstance" not in z.read(f"binaries/linux64/{name}.so")
         before = (out / f"{name}.fmu").read_bytes()
         assert install_gateway(out / f"{name}.fmu", name)
         assert (out / f"{name}.fmu").read_bytes() == before
@@ -901,8 +903,9 @@ def test_state_restore_does_not_parse_the_table_again(fmu_dir, tmp_path):
 
 
 def test_memory_is_flat_over_a_thousand_instances(fmu_dir):
-    """Instantiate, step and free 1000 times: resident memory grows by less than 2 MB and
-    sys.path not at all (about 48 kB and one sys.path entry per instance before)."""
+    """Instantiate, step and free: after 1000 warm-up cycles, 2000 more grow resident
+    memory by less than 512 kB (0.25 kB per instance; pythonfmu's binary leaked about
+    1.2 kB, and 48 kB before the slave fixes) and sys.path not at all."""
     import subprocess
     import sys
     code = f"""
@@ -916,11 +919,11 @@ def cycle():
     inst = FmuInstance({str(fmu_dir / "AvisPlant.fmu")!r}, "x").initialize()
     inst.fmu.doStep(0.0, 2.5e-4)
     inst.close()
-for _ in range(100):
+for _ in range(1000):
     cycle()
 gc.collect()
 r0, n0 = rss(), len(sys.path)
-for _ in range(1000):
+for _ in range(2000):
     cycle()
 gc.collect()
 print(rss() - r0, len(sys.path) - n0)
@@ -930,7 +933,7 @@ print(rss() - r0, len(sys.path) - n0)
     assert r.returncode == 0, r.stderr[-2000:]
     grown_kb, path_entries = map(int, r.stdout.split())
     assert path_entries == 0
-    assert grown_kb < 2048, grown_kb
+    assert grown_kb < 512, grown_kb
 
 
 @pytest.mark.parametrize("start", [{"c": 0.3}, {"l_xz": 0.05, "l_zy": 0.4},

@@ -167,3 +167,21 @@ def test_override_names_the_python(host, unzipped, tmp_path):
     r = _run([host, "--instantiate", d, "AvisPlant", unzipped["AvisPlant"][1], 1,
               f"file://{d}/resources"], env={"AVIS_FMU_PYTHON": sys.executable})
     assert r.returncode == 1 and r.stdout.strip() == "instantiated", r.stderr[-2000:]
+
+
+@pytest.mark.skipif(shutil.which("objdump") is None, reason="needs objdump (binutils)")
+@pytest.mark.parametrize("name", FMUS)
+def test_linux64_binary_runs_on_glibc_2_17(unzipped, name):
+    """The manylinux2014 baseline: no GLIBC_ symbol version above 2.17, no libpython
+    needed at link time, and pythonfmu's C++ library not shipped."""
+    from cosim.fmu_gateway import GLIBC_TARGET, glibc_versions
+    folder = unzipped[name][0] / "binaries" / "linux64"
+    binaries = sorted(folder.iterdir())
+    assert [b.name for b in binaries] == [f"{name}.so"]
+    versions = glibc_versions(binaries[0])
+    assert versions and max(versions) <= GLIBC_TARGET, versions
+    needed = subprocess.run(["objdump", "-p", str(binaries[0])], capture_output=True,
+                            text=True, check=True).stdout
+    libs = sorted(line.split()[1] for line in needed.splitlines()
+                  if line.strip().startswith("NEEDED"))
+    assert not [lib for lib in libs if "python" in lib or "stdc++" in lib], libs

@@ -1,39 +1,35 @@
 /*
- * FMI 2.0 status gateway for pythonfmu FMUs.
+ * FMI 2.0 co-simulation binary for this project's Python FMUs.
  *
- * pythonfmu's binary can only return fmi2OK, fmi2Discard (doStep returned
- * False) or fmi2Fatal (a Python exception, after which the instance is
- * dropped). The slaves of this project never raise on bad input: they log
- * the problem at fmi2Error and refuse it. This library sits in front of the
- * pythonfmu binary (loaded from <modelIdentifier>_pythonfmu.so beside it),
- * forwards every call, watches the log messages of the call, and returns
- * fmi2Error when the call logged an error.
+ * Every FMI call goes through this library into the FMU's Python slave (a
+ * pythonfmu Fmi2Slave subclass, bundled in resources/), over the Python C API,
+ * which it looks up at run time: the library links no libpython and is built
+ * against glibc 2.17, so one binary serves any Python 3.8+ and any linux64 host
+ * from the manylinux2014 baseline on. It replaces pythonfmu's own C++ binary.
  *
- * Fast path. A slave of this project publishes, in the String variable with
- * value reference 0, the addresses of its value array, its value-reference to
- * index map, its mask of Real inputs and its "outputs stale" flag. The gateway
- * then serves fmi2SetReal of finite Real inputs and fmi2GetReal of values that
- * are fresh straight from that memory, without entering Python; every other
- * call (a non-finite value, a parameter, stale outputs, state, steps) goes to
- * pythonfmu as before. The addresses are read again after fmi2Reset, which
- * replaces the Python object.
+ * Status. The slaves never raise on bad input: they log the problem at
+ * fmi2Error, count it in their error counter and refuse it. A call returns the
+ * worst status its messages carry, fmi2Error when the counter moved, fmi2Discard
+ * when do_step returned False. An unexpected Python exception is logged with its
+ * traceback and gives fmi2Error; the instance then refuses everything but reads,
+ * fmi2Reset and fmi2FreeInstance. Nothing here returns fmi2Fatal for a Python
+ * problem: the instance stays valid.
  *
- * Python. pythonfmu's binary does not link libpython, so a C or C++ host would
- * need LD_PRELOAD and PYTHONHOME. In a host without Python the gateway starts one
- * itself, before it loads pythonfmu's binary: the first of $AVIS_FMU_PYTHON, the
- * Python the FMU was built with (resources/python.txt) and python3 on PATH whose
- * probe imports numpy and scipy; its libpython is loaded RTLD_GLOBAL and
- * initialised with that Python's home and sys.path, and never finalised. pythonfmu
- * then finds Python running and leaves its lifetime alone, so no interpreter
- * teardown runs at process exit (pythonfmu's, with numpy loaded, could abort the
- * process). pythonfmu's binary stays loaded once loaded (its C++ unique symbols
- * pin it anyway). Its exit-time code has an ordering bug: the ELF destructor
- * finalizePythonInterpreter() assigns to a static shared_ptr that the C++
- * static destructors, run earlier by exit(), have already destroyed, which
- * corrupts the heap (a later free() aborts the process). So the gateway calls
- * finalizePythonInterpreter() itself from an exit handler registered after the
- * binary's static constructors, which therefore runs before their destructors;
- * the destructors then find the pointer empty.
+ * Fast path. A slave publishes, in the String variable with value reference 0,
+ * the addresses of its value array, its value-reference to index map, its mask
+ * of Real inputs and its "outputs stale" flag. fmi2SetReal of finite Real inputs
+ * and fmi2GetReal of fresh values are then served from that memory without
+ * entering Python; every other call (a non-finite value, a parameter, stale
+ * outputs, state, steps) goes to Python. The addresses are read again after
+ * fmi2Reset, which replaces the Python object.
+ *
+ * Python. In a host that runs Python already (fmpy, libcosimpy), the calls go to
+ * that interpreter. In a host without one, the library starts one, once per
+ * process: the first of $AVIS_FMU_PYTHON, the Python the FMU was built with
+ * (resources/python.txt) and python3 on PATH whose probe imports numpy and
+ * scipy; its libpython is loaded RTLD_GLOBAL, initialised with that Python's
+ * home and sys.path, and never finalised, so no interpreter teardown runs at
+ * process exit.
  *
  * Arguments. fmi2Instantiate refuses, with NULL and a logged message, a type other
  * than co-simulation, a resource location that is not this FMU's resources folder,
@@ -41,6 +37,7 @@
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
+#include <stdarg.h>
 #include <math.h>
 #include <pthread.h>
 #include <stdio.h>
@@ -54,43 +51,6 @@
 #include <unistd.h>
 
 #include "fmi2Functions.h"
-
-typedef struct {
-    fmi2Component inner;
-    fmi2CallbackFunctions outer;  /* the host's callbacks */
-    fmi2CallbackFunctions mine;   /* handed to pythonfmu: our logger, env = this */
-    int worst;                    /* worst status logged during the current call */
-    /* fast path: the slave's memory (NULL when the slave did not publish it) */
-    double *values;
-    const long long *index;       /* value reference -> index in values, or -1 */
-    const unsigned char *fast_in; /* value reference -> 1 for a Real input */
-    size_t n_vr;
-    long long *flags;             /* [0] != 0: outputs stale; [1]: errors so far */
-    int pending;                  /* an error logged outside a call (during the handshake) */
-    int dead;                     /* pythonfmu returned fmi2Fatal: it dropped the instance */
-    int host_logging;             /* the host's loggingOn: forward OK-level messages */
-} Gateway;
-
-#define INNER_FUNCTIONS(X) \
-    X(fmi2SetDebugLogging) X(fmi2Instantiate) X(fmi2FreeInstance) X(fmi2SetupExperiment) \
-    X(fmi2EnterInitializationMode) X(fmi2ExitInitializationMode) X(fmi2Terminate) \
-    X(fmi2Reset) X(fmi2GetReal) X(fmi2GetInteger) X(fmi2GetBoolean) X(fmi2GetString) \
-    X(fmi2SetReal) X(fmi2SetInteger) X(fmi2SetBoolean) X(fmi2SetString) \
-    X(fmi2GetFMUstate) X(fmi2SetFMUstate) X(fmi2FreeFMUstate) \
-    X(fmi2SerializedFMUstateSize) X(fmi2SerializeFMUstate) X(fmi2DeSerializeFMUstate) \
-    X(fmi2GetDirectionalDerivative) X(fmi2SetRealInputDerivatives) \
-    X(fmi2GetRealOutputDerivatives) X(fmi2DoStep) X(fmi2CancelStep) X(fmi2GetStatus) \
-    X(fmi2GetRealStatus) X(fmi2GetIntegerStatus) X(fmi2GetBooleanStatus) \
-    X(fmi2GetStringStatus)
-
-static struct {
-#define DECLARE(name) name##TYPE *name;
-    INNER_FUNCTIONS(DECLARE)
-#undef DECLARE
-} inner;
-
-static void *inner_lib = NULL;
-static pthread_mutex_t lib_lock = PTHREAD_MUTEX_INITIALIZER;
 
 /* --- Python ------------------------------------------------------------------------ */
 
@@ -180,7 +140,9 @@ static int probe(const char *exe, char *lib, char *home, char *path, char *why, 
 }
 
 /* Load libpython globally and initialise it with the candidate's home and sys.path;
- * release the GIL, as pythonfmu takes it per call. Never finalised. */
+ * release the GIL, which every call takes for itself. Never finalised. */
+static void *py_lib = NULL;   /* the libpython this library started, or NULL */
+
 static int start_python(const char *lib, const char *home, const char *path, char *why,
                         size_t nw)
 {
@@ -203,6 +165,7 @@ static int start_python(const char *lib, const char *home, const char *path, cha
         snprintf(why, nw, "%s is not a libpython", lib);
         return 0;
     }
+    py_lib = h;
     if (is_init()) return 1;
     /* the variables are read once, by the initialisation; the host's are restored */
     for (i = 0; i < 2; i++) {
@@ -322,6 +285,79 @@ done:
 
 /* --- arguments --------------------------------------------------------------------- */
 
+/* --- the Python C API, looked up at run time ------------------------------------- */
+
+typedef struct PyObj PyObject;        /* opaque: only ever handled by pointer */
+typedef long py_ssize;                /* Py_ssize_t on linux64 */
+
+#define PY_API(X) \
+    X(int, PyGILState_Ensure, (void)) \
+    X(void, PyGILState_Release, (int)) \
+    X(PyObject *, PyImport_ImportModule, (const char *)) \
+    X(PyObject *, PyObject_GetAttrString, (PyObject *, const char *)) \
+    X(PyObject *, PyObject_Call, (PyObject *, PyObject *, PyObject *)) \
+    X(PyObject *, PyObject_CallObject, (PyObject *, PyObject *)) \
+    X(PyObject *, PyObject_Str, (PyObject *)) \
+    X(int, PyObject_IsTrue, (PyObject *)) \
+    X(void, Py_IncRef, (PyObject *)) \
+    X(void, Py_DecRef, (PyObject *)) \
+    X(PyObject *, PyFloat_FromDouble, (double)) \
+    X(double, PyFloat_AsDouble, (PyObject *)) \
+    X(PyObject *, PyLong_FromLong, (long)) \
+    X(PyObject *, PyLong_FromUnsignedLong, (unsigned long)) \
+    X(long, PyLong_AsLong, (PyObject *)) \
+    X(PyObject *, PyBool_FromLong, (long)) \
+    X(PyObject *, PyUnicode_FromString, (const char *)) \
+    X(const char *, PyUnicode_AsUTF8, (PyObject *)) \
+    X(PyObject *, PyBytes_FromStringAndSize, (const char *, py_ssize)) \
+    X(int, PyBytes_AsStringAndSize, (PyObject *, char **, py_ssize *)) \
+    X(PyObject *, PyList_New, (py_ssize)) \
+    X(int, PyList_SetItem, (PyObject *, py_ssize, PyObject *)) \
+    X(PyObject *, PyList_GetItem, (PyObject *, py_ssize)) \
+    X(py_ssize, PyList_Size, (PyObject *)) \
+    X(int, PyList_SetSlice, (PyObject *, py_ssize, py_ssize, PyObject *)) \
+    X(int, PyList_Insert, (PyObject *, py_ssize, PyObject *)) \
+    X(PyObject *, PyTuple_New, (py_ssize)) \
+    X(int, PyTuple_SetItem, (PyObject *, py_ssize, PyObject *)) \
+    X(PyObject *, PyDict_New, (void)) \
+    X(int, PyDict_SetItemString, (PyObject *, const char *, PyObject *)) \
+    X(int, PySequence_Contains, (PyObject *, PyObject *)) \
+    X(PyObject *, PyErr_Occurred, (void)) \
+    X(void, PyErr_Fetch, (PyObject **, PyObject **, PyObject **)) \
+    X(void, PyErr_NormalizeException, (PyObject **, PyObject **, PyObject **)) \
+    X(void, PyErr_Clear, (void))
+
+static struct {
+#define PY_DECLARE(ret, name, params) ret (*name) params;
+    PY_API(PY_DECLARE)
+#undef PY_DECLARE
+    PyObject *None;
+    int ready;
+} py;
+
+static int load_python_api(char *err, size_t n)
+{
+    void *h = py_lib != NULL ? py_lib : RTLD_DEFAULT;
+    if (py.ready) return 1;
+#define PY_LOOKUP(ret, name, params)                                                   \
+    py.name = (ret (*) params)dlsym(h, #name);                                        \
+    if (py.name == NULL) {                                                            \
+        snprintf(err, n, "fmi2 binary: the running Python lacks %s", #name);          \
+        return 0;                                                                     \
+    }
+    PY_API(PY_LOOKUP)
+#undef PY_LOOKUP
+    py.None = (PyObject *)dlsym(h, "_Py_NoneStruct");
+    if (py.None == NULL) {
+        snprintf(err, n, "fmi2 binary: the running Python lacks _Py_NoneStruct");
+        return 0;
+    }
+    py.ready = 1;
+    return 1;
+}
+
+#define DECREF(o) do { if ((o) != NULL) py.Py_DecRef(o); } while (0)
+
 static int hexval(char ch)
 {
     if (ch >= '0' && ch <= '9') return ch - '0';
@@ -353,8 +389,6 @@ static int uri_to_dir(const char *uri, char *out, size_t n)
     if (*p != '\0') return 0;                 /* did not fit */
     out[k] = '\0';
     while (k > 1 && out[k - 1] == '/') out[--k] = '\0';
-    /* pythonfmu decodes the URI itself, %20 only: a '%' in the folder is ambiguous */
-    if (strchr(out, '%') != NULL) return 0;
     return stat(out, &st) == 0 && S_ISDIR(st.st_mode);
 }
 
@@ -385,121 +419,299 @@ static void fmu_guid(const char *resources, char *out, size_t n)
     out[b - a] = '\0';
 }
 
-static void (*release)(void) = NULL;
+/* --- an instance ------------------------------------------------------------------ */
 
-static void release_pythonfmu(void)
-{
-    if (release != NULL) release();
-    release = NULL;
-}
+typedef struct {
+    fmi2CallbackFunctions outer;  /* the host's callbacks */
+    char *name;
+    char *resources;              /* the resources folder, decoded */
+    PyObject *cls;                /* the slave class */
+    PyObject *slave;              /* the slave object, or NULL */
+    PyObject *queue;              /* its log queue (a list) */
+    PyObject *strings;            /* the last fmi2GetString result, kept alive */
+    int visible;
+    int worst;                    /* worst status logged during the current call */
+    int broken;                   /* an unexpected Python exception: refuse all but reads */
+    int host_logging;             /* the host's loggingOn: forward OK-level messages */
+    double last_time;             /* end of the last successful step */
+    /* fast path: the slave's memory (NULL when the slave did not publish it) */
+    double *values;
+    const long long *index;       /* value reference -> index in values, or -1 */
+    const unsigned char *fast_in; /* value reference -> 1 for a Real input */
+    size_t n_vr;
+    long long *flags;             /* [0] != 0: outputs stale; [1]: errors so far */
+    int pending;                  /* an error logged outside a call (by the constructor) */
+} Instance;
 
-static int load_inner(char *err, size_t n)
+static void host_log(Instance *g, fmi2Status status, const char *category, const char *msg)
 {
-    Dl_info info;
-    char path[4096];
-    char *dot;
-    if (inner_lib != NULL) return 1;
-    if (!dladdr((void *)&load_inner, &info) || info.dli_fname == NULL) {
-        snprintf(err, n, "fmi2 gateway: cannot locate its own library");
-        return 0;
-    }
-    snprintf(path, sizeof path, "%s", info.dli_fname);
-    dot = strrchr(path, '.');
-    if (dot == NULL || (size_t)(dot - path) + 20 > sizeof path) {
-        snprintf(err, n, "fmi2 gateway: unexpected library name %s", path);
-        return 0;
-    }
-    strcpy(dot, "_pythonfmu.so");
-    inner_lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
-    if (inner_lib == NULL) {
-        snprintf(err, n, "fmi2 gateway: cannot load %s: %s", path, dlerror());
-        return 0;
-    }
-#define LOOKUP(name) inner.name = (name##TYPE *)dlsym(inner_lib, #name);
-    INNER_FUNCTIONS(LOOKUP)
-#undef LOOKUP
-    if (inner.fmi2Instantiate == NULL || inner.fmi2DoStep == NULL) {
-        snprintf(err, n, "fmi2 gateway: %s lacks the FMI 2.0 functions", path);
-        dlclose(inner_lib);
-        inner_lib = NULL;
-        memset(&inner, 0, sizeof inner);
-        return 0;
-    }
-    release = (void (*)(void))dlsym(inner_lib, "finalizePythonInterpreter");
-    /* in glibc a library's exit handler also runs when the library is unloaded */
-    if (release != NULL) atexit(release_pythonfmu);
-    return 1;
-}
-
-static void gateway_logger(fmi2ComponentEnvironment env, fmi2String instanceName,
-                           fmi2Status status, fmi2String category, fmi2String message, ...)
-{
-    /* pythonfmu hands over the message text as is: never use it as a format */
-    Gateway *g = (Gateway *)env;
     if ((int)status > g->worst) g->worst = (int)status;
+    /* the message is text: never hand it to the host as a format */
     if (g->outer.logger != NULL && (status != fmi2OK || g->host_logging))
-        g->outer.logger(g->outer.componentEnvironment, instanceName, status, category,
-                        "%s", message ? message : "");
+        g->outer.logger(g->outer.componentEnvironment, g->name, status, category, "%s",
+                        msg ? msg : "");
 }
 
-/* Status of a forwarded call: fmi2Error when the slave refused something during it
- * (its error counter moved, or it logged an error), fmi2Fatal kills the instance. */
-static fmi2Status settle(Gateway *g, fmi2Status s, long long errors_before)
+/* Hand the slave's queued log messages to the host, and empty the queue. */
+static void flush_log(Instance *g)
 {
-    if (s == fmi2Fatal) {
-        g->dead = 1;
-        g->values = NULL;        /* pythonfmu released the Python object and its memory */
-        return s;
+    py_ssize i, n;
+    if (g->queue == NULL) return;
+    n = py.PyList_Size(g->queue);
+    for (i = 0; i < n; i++) {
+        PyObject *m = py.PyList_GetItem(g->queue, i);     /* borrowed */
+        PyObject *msg = py.PyObject_GetAttrString(m, "msg");
+        PyObject *cat = py.PyObject_GetAttrString(m, "category");
+        PyObject *st = py.PyObject_GetAttrString(m, "status");
+        PyObject *text = msg ? py.PyObject_Str(msg) : NULL;
+        const char *t = text ? py.PyUnicode_AsUTF8(text) : NULL;
+        const char *c = (cat && cat != py.None) ? py.PyUnicode_AsUTF8(cat) : NULL;
+        long s = st ? py.PyLong_AsLong(st) : (long)fmi2Error;
+        if (s < (long)fmi2OK || s > (long)fmi2Pending) s = (long)fmi2Error;
+        if (py.PyErr_Occurred()) py.PyErr_Clear();
+        host_log(g, (fmi2Status)s, c ? c : (s >= fmi2Error ? "logStatusError" : "logAll"),
+                 t ? t : "(a log message that is not text)");
+        DECREF(text);
+        DECREF(msg);
+        DECREF(cat);
+        DECREF(st);
     }
-    if (g->pending) {            /* e.g. bad baked values, logged while instantiating */
+    if (n > 0) py.PyList_SetSlice(g->queue, 0, n, NULL);
+}
+
+/* Log the pending Python exception (type, message and traceback) at fmi2Error. */
+static void log_exception(Instance *g, const char *call)
+{
+    PyObject *type = NULL, *value = NULL, *tb = NULL, *mod, *fmt, *args, *lines, *sep, *all;
+    char buf[8192];
+    const char *text = NULL;
+    py.PyErr_Fetch(&type, &value, &tb);
+    py.PyErr_NormalizeException(&type, &value, &tb);
+    all = NULL;
+    mod = py.PyImport_ImportModule("traceback");
+    fmt = mod ? py.PyObject_GetAttrString(mod, "format_exception") : NULL;
+    if (fmt != NULL && type != NULL) {
+        args = py.PyTuple_New(3);
+        py.Py_IncRef(type);
+        py.PyTuple_SetItem(args, 0, type);
+        py.Py_IncRef(value ? value : py.None);
+        py.PyTuple_SetItem(args, 1, value ? value : py.None);
+        py.Py_IncRef(tb ? tb : py.None);
+        py.PyTuple_SetItem(args, 2, tb ? tb : py.None);
+        lines = py.PyObject_CallObject(fmt, args);
+        DECREF(args);
+        sep = lines ? py.PyUnicode_FromString("") : NULL;
+        if (sep != NULL) {
+            PyObject *join = py.PyObject_GetAttrString(sep, "join");
+            PyObject *a1 = py.PyTuple_New(1);
+            py.Py_IncRef(lines);
+            py.PyTuple_SetItem(a1, 0, lines);
+            all = join ? py.PyObject_CallObject(join, a1) : NULL;
+            DECREF(a1);
+            DECREF(join);
+        }
+        DECREF(sep);
+        DECREF(lines);
+        text = all ? py.PyUnicode_AsUTF8(all) : NULL;
+    }
+    if (py.PyErr_Occurred()) py.PyErr_Clear();
+    snprintf(buf, sizeof buf, "%s: unexpected Python exception (the instance refuses further "
+             "calls until fmi2Reset): %s", call, text ? text : "(no traceback)");
+    host_log(g, fmi2Error, "logStatusError", buf);
+    DECREF(all);
+    DECREF(fmt);
+    DECREF(mod);
+    DECREF(type);
+    DECREF(value);
+    DECREF(tb);
+}
+
+/* Call slave.<method>(*args) (args: a new tuple, or NULL for none; stolen). Returns a
+ * new reference, or NULL after logging the exception and marking the instance broken. */
+static PyObject *call(Instance *g, PyObject *target, const char *method, PyObject *args,
+                      const char *fmi)
+{
+    PyObject *f = py.PyObject_GetAttrString(target, method), *r = NULL;
+    if (args == NULL) args = py.PyTuple_New(0);
+    if (f != NULL && args != NULL) r = py.PyObject_CallObject(f, args);
+    DECREF(f);
+    DECREF(args);
+    flush_log(g);
+    if (r == NULL) {
+        log_exception(g, fmi);
+        g->broken = 1;
+        g->values = NULL;     /* the slave may be half-updated: no fast path either */
+    }
+    return r;
+}
+
+static PyObject *tuple(int n, ...)
+{
+    va_list ap;
+    int i;
+    PyObject *t = py.PyTuple_New(n);
+    va_start(ap, n);
+    for (i = 0; i < n; i++) py.PyTuple_SetItem(t, i, va_arg(ap, PyObject *));  /* steals */
+    va_end(ap);
+    return t;
+}
+
+static PyObject *vr_list(const fmi2ValueReference vr[], size_t n)
+{
+    PyObject *l = py.PyList_New((py_ssize)n);
+    size_t i;
+    for (i = 0; i < n; i++) py.PyList_SetItem(l, (py_ssize)i, py.PyLong_FromUnsignedLong(vr[i]));
+    return l;
+}
+
+static void handshake(Instance *g)
+{
+    void *values, *index, *fast_in, *flags;
+    size_t n;
+    PyObject *r, *s;
+    const char *text;
+    fmi2ValueReference vr = 0;
+    g->values = NULL;
+    r = call(g, g->slave, "get_string", tuple(1, vr_list(&vr, 1)), "fmi2Instantiate");
+    if (r == NULL) return;
+    if (g->worst >= (int)fmi2Error) g->pending = 1;  /* the constructor's messages */
+    s = py.PyList_GetItem(r, 0);
+    text = s ? py.PyUnicode_AsUTF8(s) : NULL;
+    if (py.PyErr_Occurred()) py.PyErr_Clear();
+    if (text != NULL &&
+        sscanf(text, "%p %p %p %zu %p", &values, &index, &fast_in, &n, &flags) == 5 &&
+        values != NULL && index != NULL && fast_in != NULL && flags != NULL && n > 0) {
+        g->index = (const long long *)index;
+        g->fast_in = (const unsigned char *)fast_in;
+        g->n_vr = n;
+        g->flags = (long long *)flags;
+        g->values = (double *)values;
+        if (g->flags[1] != 0) g->pending = 1;   /* the constructor refused its baked values */
+    }
+    DECREF(r);
+}
+
+/* Create the slave object (again, for fmi2Reset). */
+static int create_slave(Instance *g)
+{
+    PyObject *kwargs = py.PyDict_New(), *empty = py.PyTuple_New(0), *v;
+    DECREF(g->slave);
+    DECREF(g->queue);
+    g->slave = g->queue = NULL;
+    g->values = NULL;
+    g->broken = g->pending = 0;
+    v = py.PyUnicode_FromString(g->name);
+    py.PyDict_SetItemString(kwargs, "instance_name", v);
+    DECREF(v);
+    v = py.PyUnicode_FromString(g->resources);
+    py.PyDict_SetItemString(kwargs, "resources", v);
+    DECREF(v);
+    v = py.PyBool_FromLong(g->visible);
+    py.PyDict_SetItemString(kwargs, "visible", v);
+    DECREF(v);
+    g->slave = py.PyObject_Call(g->cls, empty, kwargs);
+    DECREF(empty);
+    DECREF(kwargs);
+    if (g->slave == NULL) {
+        log_exception(g, "fmi2Instantiate");
+        return 0;
+    }
+    g->queue = call(g, g->slave, "_get_log_queue", NULL, "fmi2Instantiate");
+    if (g->queue == NULL) return 0;
+    flush_log(g);
+    handshake(g);
+    return !g->broken;
+}
+
+/* The slave class: module resources/slavemodule.txt, class named like this library. */
+static PyObject *find_class(Instance *g, char *err, size_t n)
+{
+    char file[4200], module[256], id[256];
+    Dl_info info;
+    const char *base;
+    char *dot;
+    PyObject *sys, *path, *dir, *mod, *cls;
+    snprintf(file, sizeof file, "%s/slavemodule.txt", g->resources);
+    read_first_line(file, module, sizeof module);
+    if (!dladdr((void *)&find_class, &info) || info.dli_fname == NULL) {
+        snprintf(err, n, "fmi2 binary: cannot locate its own library");
+        return NULL;
+    }
+    base = strrchr(info.dli_fname, '/');
+    snprintf(id, sizeof id, "%s", base ? base + 1 : info.dli_fname);
+    dot = strrchr(id, '.');
+    if (dot) *dot = '\0';
+    /* the slave's modules come from the resources folder, entered once per process */
+    sys = py.PyImport_ImportModule("sys");
+    path = sys ? py.PyObject_GetAttrString(sys, "path") : NULL;
+    dir = py.PyUnicode_FromString(g->resources);
+    if (path != NULL && dir != NULL && py.PySequence_Contains(path, dir) == 0)
+        py.PyList_Insert(path, 0, dir);
+    DECREF(dir);
+    DECREF(path);
+    DECREF(sys);
+    mod = module[0] ? py.PyImport_ImportModule(module) : NULL;
+    cls = mod ? py.PyObject_GetAttrString(mod, id) : NULL;
+    DECREF(mod);
+    if (cls == NULL) {
+        if (py.PyErr_Occurred()) log_exception(g, "fmi2Instantiate");
+        snprintf(err, n, "fmi2Instantiate: cannot load the slave class %s from module '%s' "
+                 "in %s", id, module, g->resources);
+        return NULL;
+    }
+    return cls;
+}
+
+/* --- FMI functions ---------------------------------------------------------------- */
+
+#define G ((Instance *)c)
+#define ERRORS(g) ((g)->values != NULL ? (g)->flags[1] : 0)
+
+/* Status of a call: the worst logged status, fmi2Error when the slave's error counter
+ * moved or an error was logged outside any call (by the constructor). */
+static fmi2Status settle(Instance *g, fmi2Status s, long long errors_before)
+{
+    if (g->pending) {
         g->pending = 0;
         return fmi2Error;
     }
-    if (s != fmi2Error && g->worst >= (int)fmi2Error) return fmi2Error;
-    if (s != fmi2Error && g->values != NULL && g->flags[1] != errors_before) return fmi2Error;
+    if (g->worst >= (int)fmi2Error && s < fmi2Error) s = fmi2Error;
+    if (g->values != NULL && g->flags[1] != errors_before && s < fmi2Error) s = fmi2Error;
+    if (g->worst == (int)fmi2Warning && s == fmi2OK) s = fmi2Warning;
     return s;
 }
 
-static void handshake(Gateway *g)
-{
-    fmi2ValueReference vr = 0;
-    fmi2String text = NULL;
-    void *values, *index, *fast_in, *flags;
-    size_t n;
-    fmi2Status st;
-    g->values = NULL;
-    if (inner.fmi2GetString == NULL) return;
-    g->worst = fmi2OK;
-    st = inner.fmi2GetString(g->inner, &vr, 1, &text);
-    /* messages queued by the slave's constructor come out here: keep their status */
-    if (g->worst >= (int)fmi2Error) g->pending = 1;
-    if (st == fmi2Fatal) g->dead = 1;
-    if (st != fmi2OK || text == NULL) return;
-    if (sscanf(text, "%p %p %p %zu %p", &values, &index, &fast_in, &n, &flags) != 5) return;
-    if (values == NULL || index == NULL || fast_in == NULL || flags == NULL || n == 0) return;
-    g->index = (const long long *)index;
-    g->fast_in = (const unsigned char *)fast_in;
-    g->n_vr = n;
-    g->flags = (long long *)flags;
-    g->values = (double *)values;
-    if (g->flags[1] != 0) g->pending = 1;   /* the constructor refused its baked values */
-}
-
-#define G ((Gateway *)c)
-#define ERRORS(g) ((g)->values != NULL ? (g)->flags[1] : 0)
-#define FORWARD_CALL(name, call)                                        \
-    do {                                                                \
-        fmi2Status gw_status_;                                          \
-        long long gw_errors_;                                           \
-        if (G->dead) return fmi2Fatal;                                  \
-        if (inner.name == NULL) return fmi2Error;                       \
-        G->worst = fmi2OK;                                              \
-        gw_errors_ = ERRORS(G);                                         \
-        gw_status_ = (call);                                            \
-        return settle(G, gw_status_, gw_errors_);                       \
+/* Enter a call: the GIL, a clean status; refuse a broken instance (except reads). */
+#define ENTER(g, fmi, allow_broken)                                                  \
+    int gil_;                                                                         \
+    long long errors_;                                                                \
+    if ((g) == NULL) return fmi2Error;                                                \
+    if ((g)->slave == NULL) return fmi2Error;                                         \
+    gil_ = py.PyGILState_Ensure();                                                    \
+    (g)->worst = fmi2OK;                                                              \
+    errors_ = ERRORS(g);                                                              \
+    if ((g)->broken && !(allow_broken)) {                                             \
+        host_log((g), fmi2Error, "logStatusError", fmi ": refused: the instance had an " \
+                 "unexpected Python exception; call fmi2Reset or fmi2FreeInstance");    \
+        py.PyGILState_Release(gil_);                                                  \
+        return fmi2Error;                                                             \
+    }
+#define LEAVE(g, status)                                                              \
+    do {                                                                              \
+        fmi2Status st_ = settle((g), (status), errors_);                              \
+        py.PyGILState_Release(gil_);                                                  \
+        return st_;                                                                   \
     } while (0)
-#define FORWARD(name, ...) FORWARD_CALL(name, inner.name(G->inner, __VA_ARGS__))
-#define FORWARD0(name) FORWARD_CALL(name, inner.name(G->inner))
+
+/* A call whose result is only its status (None, or True/False). */
+static fmi2Status plain(Instance *g, const char *method, PyObject *args, const char *fmi)
+{
+    PyObject *r = call(g, g->slave, method, args, fmi);
+    int ok = r != NULL && (r == py.None || py.PyObject_IsTrue(r) == 1);
+    DECREF(r);
+    if (r == NULL) return fmi2Error;
+    return ok ? fmi2OK : fmi2Discard;
+}
 
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 const char *fmi2GetVersion(void) { return fmi2Version; }
@@ -511,13 +723,18 @@ static void refuse(const fmi2CallbackFunctions *functions, fmi2String name, cons
                           "%s", msg);
 }
 
+static pthread_mutex_t start_lock = PTHREAD_MUTEX_INITIALIZER;
+
 fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String guid,
                               fmi2String resources, const fmi2CallbackFunctions *functions,
                               fmi2Boolean visible, fmi2Boolean loggingOn)
 {
-    char err[12000], dir[4096], own[256], uri[4200];
-    Gateway *g;
+    char err[12000], dir[4096], own[256];
+    Instance *g;
+    int gil, ok;
+    struct stat st;
     if (functions == NULL) return NULL;
+    if (instanceName == NULL) instanceName = "";
     if (fmuType != fmi2CoSimulation) {
         snprintf(err, sizeof err, "fmi2Instantiate: fmuType %d is not fmi2CoSimulation (%d); "
                  "this FMU supports co-simulation only", (int)fmuType, (int)fmi2CoSimulation);
@@ -532,14 +749,11 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         return NULL;
     }
     snprintf(err, sizeof err, "%s/slavemodule.txt", dir);
-    {
-        struct stat st;
-        if (stat(err, &st) != 0) {
-            snprintf(err, sizeof err, "fmi2Instantiate: fmuResourceLocation '%s' is not this "
-                     "FMU's resources folder (it has no slavemodule.txt)", resources);
-            refuse(functions, instanceName, err);
-            return NULL;
-        }
+    if (stat(err, &st) != 0) {
+        snprintf(err, sizeof err, "fmi2Instantiate: fmuResourceLocation '%s' is not this "
+                 "FMU's resources folder (it has no slavemodule.txt)", resources);
+        refuse(functions, instanceName, err);
+        return NULL;
     }
     fmu_guid(dir, own, sizeof own);
     if (own[0] == '\0') {
@@ -555,51 +769,63 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         refuse(functions, instanceName, err);
         return NULL;
     }
-    pthread_mutex_lock(&lib_lock);
-    if (!ensure_python(dir, err, sizeof err) || !load_inner(err, sizeof err)) {
-        pthread_mutex_unlock(&lib_lock);
-        if (functions->logger)
-            functions->logger(functions->componentEnvironment, instanceName, fmi2Fatal,
-                              "logStatusFatal", "%s", err);
+    pthread_mutex_lock(&start_lock);
+    ok = ensure_python(dir, err, sizeof err) && load_python_api(err, sizeof err);
+    pthread_mutex_unlock(&start_lock);
+    if (!ok) {
+        refuse(functions, instanceName, err);
         return NULL;
     }
-    pthread_mutex_unlock(&lib_lock);
-    g = (Gateway *)calloc(1, sizeof *g);
-    if (g != NULL) {
-        g->outer = *functions;
-        g->mine = *functions;
-        g->mine.logger = gateway_logger;
-        g->mine.componentEnvironment = g;
-        g->host_logging = loggingOn == fmi2True;
-        /* pythonfmu always logs to us; we forward by the host's setting (errors always) */
-        /* pythonfmu strips "file://" and decodes %20 only: give it the folder as checked */
-        snprintf(uri, sizeof uri, "file://%s", dir);
-        g->inner = inner.fmi2Instantiate(instanceName, fmuType, guid, uri, &g->mine,
-                                         visible, fmi2True);
-    }
-    if (g == NULL || g->inner == NULL) {
+    g = (Instance *)calloc(1, sizeof *g);
+    if (g == NULL) return NULL;
+    g->outer = *functions;
+    g->name = strdup(instanceName);
+    g->resources = strdup(dir);
+    g->visible = visible == fmi2True;
+    g->host_logging = loggingOn == fmi2True;
+    g->last_time = 0.0;
+    gil = py.PyGILState_Ensure();
+    err[0] = '\0';
+    g->cls = find_class(g, err, sizeof err);
+    ok = g->cls != NULL && create_slave(g);
+    if (!ok) {
+        if (err[0]) host_log(g, fmi2Error, "logStatusError", err);
+        DECREF(g->slave);
+        DECREF(g->queue);
+        DECREF(g->cls);
+        py.PyGILState_Release(gil);
+        free(g->name);
+        free(g->resources);
         free(g);
         return NULL;
     }
-    handshake(g);
+    py.PyGILState_Release(gil);
     return g;
 }
 
 void fmi2FreeInstance(fmi2Component c)
 {
+    int gil;
     if (c == NULL) return;
-    if (inner.fmi2FreeInstance) inner.fmi2FreeInstance(G->inner);
+    if (py.ready) {
+        gil = py.PyGILState_Ensure();
+        DECREF(G->strings);
+        DECREF(G->queue);
+        DECREF(G->slave);
+        DECREF(G->cls);
+        py.PyGILState_Release(gil);
+    }
+    free(G->name);
+    free(G->resources);
     free(G);
 }
 
-/* The host's switch applies to what the gateway forwards; pythonfmu keeps logging to
- * the gateway, which needs every message to set the status of a call. */
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n,
                                const fmi2String categories[])
 {
     (void)n;
     (void)categories;
-    if (G->dead) return fmi2Fatal;
+    if (c == NULL) return fmi2Error;
     G->host_logging = on == fmi2True;
     return fmi2OK;
 }
@@ -607,32 +833,73 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n,
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
                                fmi2Real tolerance, fmi2Real startTime,
                                fmi2Boolean stopTimeDefined, fmi2Real stopTime)
-{ FORWARD(fmi2SetupExperiment, toleranceDefined, tolerance, startTime, stopTimeDefined,
-          stopTime); }
+{
+    Instance *g = G;
+    ENTER(g, "fmi2SetupExperiment", 0)
+    {
+        PyObject *stop = stopTimeDefined ? py.PyFloat_FromDouble(stopTime) : py.None;
+        PyObject *tol = toleranceDefined ? py.PyFloat_FromDouble(tolerance) : py.None;
+        if (!stopTimeDefined) py.Py_IncRef(py.None);
+        if (!toleranceDefined) py.Py_IncRef(py.None);
+        g->last_time = startTime;
+        LEAVE(g, plain(g, "setup_experiment", tuple(3, py.PyFloat_FromDouble(startTime),
+                                                     stop, tol), "fmi2SetupExperiment"));
+    }
+}
 
 fmi2Status fmi2EnterInitializationMode(fmi2Component c)
-{ FORWARD0(fmi2EnterInitializationMode); }
+{
+    Instance *g = G;
+    ENTER(g, "fmi2EnterInitializationMode", 0)
+    LEAVE(g, plain(g, "enter_initialization_mode", NULL, "fmi2EnterInitializationMode"));
+}
+
 fmi2Status fmi2ExitInitializationMode(fmi2Component c)
-{ FORWARD0(fmi2ExitInitializationMode); }
-fmi2Status fmi2Terminate(fmi2Component c) { FORWARD0(fmi2Terminate); }
+{
+    Instance *g = G;
+    ENTER(g, "fmi2ExitInitializationMode", 0)
+    LEAVE(g, plain(g, "exit_initialization_mode", NULL, "fmi2ExitInitializationMode"));
+}
+
+fmi2Status fmi2Terminate(fmi2Component c)
+{
+    Instance *g = G;
+    ENTER(g, "fmi2Terminate", 0)
+    LEAVE(g, plain(g, "terminate", NULL, "fmi2Terminate"));
+}
+
 fmi2Status fmi2Reset(fmi2Component c)
 {
-    fmi2Status st;
-    if (G->dead) return fmi2Fatal;
-    if (inner.fmi2Reset == NULL) return fmi2Error;
-    G->values = NULL;               /* the Python object and its memory are replaced */
-    G->worst = fmi2OK;
-    st = settle(G, inner.fmi2Reset(G->inner), 0);
-    if (st == fmi2OK) handshake(G);
-    return st;
+    Instance *g = G;
+    int ok;
+    ENTER(g, "fmi2Reset", 1)
+    ok = create_slave(g);
+    g->last_time = 0.0;
+    errors_ = ERRORS(g);
+    LEAVE(g, ok ? fmi2OK : fmi2Error);
+}
+
+/* get_<kind>(vrs) -> list; NULL (after logging) if it is not a list of n values. */
+static PyObject *get_values(Instance *g, const char *method, const fmi2ValueReference vr[],
+                            size_t n, const char *fmi)
+{
+    PyObject *r = call(g, g->slave, method, tuple(1, vr_list(vr, n)), fmi);
+    if (r != NULL && (py_ssize)n != py.PyList_Size(r)) {
+        if (py.PyErr_Occurred()) py.PyErr_Clear();
+        host_log(g, fmi2Error, "logStatusError", "the slave returned a wrong number of values");
+        DECREF(r);
+        return NULL;
+    }
+    return r;
 }
 
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                        fmi2Real v[])
 {
-    Gateway *g = G;
-    if (g->values != NULL && !g->pending && g->flags[0] == 0) {
-        size_t i;
+    Instance *g = G;
+    PyObject *r;
+    size_t i;
+    if (g != NULL && g->values != NULL && !g->pending && g->flags[0] == 0) {
         for (i = 0; i < n; i++)
             if (vr[i] >= g->n_vr || g->index[vr[i]] < 0) break;
         if (i == n) {
@@ -640,20 +907,87 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
             return fmi2OK;
         }
     }
-    FORWARD(fmi2GetReal, vr, n, v);
+    {
+        ENTER(g, "fmi2GetReal", 1)
+        r = get_values(g, "get_real", vr, n, "fmi2GetReal");
+        if (r == NULL) LEAVE(g, fmi2Error);
+        for (i = 0; i < n; i++) v[i] = py.PyFloat_AsDouble(py.PyList_GetItem(r, (py_ssize)i));
+        DECREF(r);
+        if (py.PyErr_Occurred()) {
+            log_exception(g, "fmi2GetReal");
+            LEAVE(g, fmi2Error);
+        }
+        LEAVE(g, fmi2OK);
+    }
 }
+
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n,
-                          fmi2Integer v[]) { FORWARD(fmi2GetInteger, vr, n, v); }
+                          fmi2Integer v[])
+{
+    Instance *g = G;
+    PyObject *r;
+    size_t i;
+    ENTER(g, "fmi2GetInteger", 1)
+    r = get_values(g, "get_integer", vr, n, "fmi2GetInteger");
+    if (r == NULL) LEAVE(g, fmi2Error);
+    for (i = 0; i < n; i++) v[i] = (fmi2Integer)py.PyLong_AsLong(py.PyList_GetItem(r, (py_ssize)i));
+    DECREF(r);
+    if (py.PyErr_Occurred()) {
+        log_exception(g, "fmi2GetInteger");
+        LEAVE(g, fmi2Error);
+    }
+    LEAVE(g, fmi2OK);
+}
+
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n,
-                          fmi2Boolean v[]) { FORWARD(fmi2GetBoolean, vr, n, v); }
+                          fmi2Boolean v[])
+{
+    Instance *g = G;
+    PyObject *r;
+    size_t i;
+    ENTER(g, "fmi2GetBoolean", 1)
+    r = get_values(g, "get_boolean", vr, n, "fmi2GetBoolean");
+    if (r == NULL) LEAVE(g, fmi2Error);
+    for (i = 0; i < n; i++)
+        v[i] = py.PyObject_IsTrue(py.PyList_GetItem(r, (py_ssize)i)) == 1 ? fmi2True : fmi2False;
+    DECREF(r);
+    LEAVE(g, fmi2OK);
+}
+
 fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n,
-                         fmi2String v[]) { FORWARD(fmi2GetString, vr, n, v); }
+                         fmi2String v[])
+{
+    Instance *g = G;
+    PyObject *r;
+    size_t i;
+    ENTER(g, "fmi2GetString", 1)
+    r = get_values(g, "get_string", vr, n, "fmi2GetString");
+    if (r == NULL) LEAVE(g, fmi2Error);
+    for (i = 0; i < n; i++) {
+        const char *s = py.PyUnicode_AsUTF8(py.PyList_GetItem(r, (py_ssize)i));
+        v[i] = s ? s : "";
+    }
+    if (py.PyErr_Occurred()) py.PyErr_Clear();
+    DECREF(g->strings);      /* the strings stay valid until the next fmi2GetString */
+    g->strings = r;
+    LEAVE(g, fmi2OK);
+}
+
+static fmi2Status set_values(Instance *g, const char *method, PyObject *values, size_t n,
+                             const fmi2ValueReference vr[], const char *fmi)
+{
+    (void)n;
+    return plain(g, method, tuple(2, vr_list(vr, n), values), fmi) == fmi2Error ? fmi2Error
+                                                                                : fmi2OK;
+}
+
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                        const fmi2Real v[])
 {
-    Gateway *g = G;
-    if (g->values != NULL && !g->pending) {
-        size_t i;
+    Instance *g = G;
+    PyObject *l;
+    size_t i;
+    if (g != NULL && g->values != NULL && !g->pending && !g->broken) {
         for (i = 0; i < n; i++)      /* Real inputs with finite values only */
             if (vr[i] >= g->n_vr || !g->fast_in[vr[i]] || !isfinite(v[i])) break;
         if (i == n) {
@@ -662,67 +996,258 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
             return fmi2OK;
         }
     }
-    FORWARD(fmi2SetReal, vr, n, v);
-}
-fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n,
-                          const fmi2Integer v[]) { FORWARD(fmi2SetInteger, vr, n, v); }
-fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n,
-                          const fmi2Boolean v[]) { FORWARD(fmi2SetBoolean, vr, n, v); }
-fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n,
-                         const fmi2String v[]) { FORWARD(fmi2SetString, vr, n, v); }
-
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s)
-{ FORWARD(fmi2GetFMUstate, s); }
-fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s)
-{ FORWARD(fmi2SetFMUstate, s); }
-fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s)
-{ FORWARD(fmi2FreeFMUstate, s); }
-fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *size)
-{ FORWARD(fmi2SerializedFMUstateSize, s, size); }
-fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t n)
-{
-    /* pythonfmu copies as many bytes as the host says: give it the state's own size */
-    size_t size = 0;
-    if (G->dead) return fmi2Fatal;
-    if (inner.fmi2SerializedFMUstateSize == NULL ||
-        inner.fmi2SerializedFMUstateSize(G->inner, s, &size) != fmi2OK)
-        return fmi2Error;
-    if (n < size) {
-        if (G->outer.logger)
-            G->outer.logger(G->outer.componentEnvironment, "", fmi2Error, "logStatusError",
-                            "fmi2SerializeFMUstate: a buffer of %zu bytes is too small for "
-                            "the state's %zu bytes", n, size);
-        return fmi2Error;
+    {
+        ENTER(g, "fmi2SetReal", 0)
+        l = py.PyList_New((py_ssize)n);
+        for (i = 0; i < n; i++) py.PyList_SetItem(l, (py_ssize)i, py.PyFloat_FromDouble(v[i]));
+        LEAVE(g, set_values(g, "set_real", l, n, vr, "fmi2SetReal"));
     }
-    FORWARD(fmi2SerializeFMUstate, s, b, size);
 }
+
+fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                          const fmi2Integer v[])
+{
+    Instance *g = G;
+    PyObject *l;
+    size_t i;
+    ENTER(g, "fmi2SetInteger", 0)
+    l = py.PyList_New((py_ssize)n);
+    for (i = 0; i < n; i++) py.PyList_SetItem(l, (py_ssize)i, py.PyLong_FromLong(v[i]));
+    LEAVE(g, set_values(g, "set_integer", l, n, vr, "fmi2SetInteger"));
+}
+
+fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                          const fmi2Boolean v[])
+{
+    Instance *g = G;
+    PyObject *l;
+    size_t i;
+    ENTER(g, "fmi2SetBoolean", 0)
+    l = py.PyList_New((py_ssize)n);
+    for (i = 0; i < n; i++) py.PyList_SetItem(l, (py_ssize)i, py.PyBool_FromLong(v[i] != 0));
+    LEAVE(g, set_values(g, "set_boolean", l, n, vr, "fmi2SetBoolean"));
+}
+
+fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                         const fmi2String v[])
+{
+    Instance *g = G;
+    PyObject *l;
+    size_t i;
+    ENTER(g, "fmi2SetString", 0)
+    l = py.PyList_New((py_ssize)n);
+    for (i = 0; i < n; i++) {
+        PyObject *s = py.PyUnicode_FromString(v[i] ? v[i] : "");
+        if (s == NULL) {         /* not UTF-8 */
+            if (py.PyErr_Occurred()) py.PyErr_Clear();
+            host_log(g, fmi2Error, "logStatusError", "fmi2SetString: a value is not UTF-8");
+            DECREF(l);
+            LEAVE(g, fmi2Error);
+        }
+        py.PyList_SetItem(l, (py_ssize)i, s);
+    }
+    LEAVE(g, set_values(g, "set_string", l, n, vr, "fmi2SetString"));
+}
+
+static fmi2Status set_values_state(Instance *g, PyObject *state)
+{
+    fmi2Status st = plain(g, "_set_fmu_state", tuple(1, state), "fmi2SetFMUstate");
+    if (st != fmi2Error) g->broken = 0;     /* a good state heals an exception */
+    return st == fmi2Error ? fmi2Error : fmi2OK;
+}
+
+/* States are the slave's state objects (a new reference each), owned by the host. */
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s)
+{
+    Instance *g = G;
+    PyObject *r;
+    ENTER(g, "fmi2GetFMUstate", 0)
+    if (s == NULL) LEAVE(g, fmi2Error);
+    r = call(g, g->slave, "_get_fmu_state", NULL, "fmi2GetFMUstate");
+    if (r == NULL) LEAVE(g, fmi2Error);
+    if (*s != NULL) DECREF((PyObject *)*s);   /* FMI: the old state is replaced */
+    *s = (fmi2FMUstate)r;
+    LEAVE(g, fmi2OK);
+}
+
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s)
+{
+    Instance *g = G;
+    ENTER(g, "fmi2SetFMUstate", 1)
+    if (s == NULL) {
+        host_log(g, fmi2Error, "logStatusError", "fmi2SetFMUstate: the state is NULL");
+        LEAVE(g, fmi2Error);
+    }
+    py.Py_IncRef((PyObject *)s);               /* the tuple steals one reference */
+    LEAVE(g, set_values_state(g, (PyObject *)s));
+}
+
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s)
+{
+    int gil;
+    if (c == NULL || s == NULL) return fmi2Error;
+    if (*s == NULL) return fmi2OK;
+    gil = py.PyGILState_Ensure();
+    DECREF((PyObject *)*s);
+    py.PyGILState_Release(gil);
+    *s = NULL;
+    return fmi2OK;
+}
+
+/* The serialised bytes of a state (a new bytes object), or NULL after logging. */
+static PyObject *state_bytes(Instance *g, fmi2FMUstate s, const char *fmi)
+{
+    if (s == NULL) {
+        host_log(g, fmi2Error, "logStatusError", "the state is NULL");
+        return NULL;
+    }
+    py.Py_IncRef((PyObject *)s);
+    return call(g, g->slave, "_fmu_state_to_bytes", tuple(1, (PyObject *)s), fmi);
+}
+
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *size)
+{
+    Instance *g = G;
+    PyObject *b;
+    char *data;
+    py_ssize n;
+    ENTER(g, "fmi2SerializedFMUstateSize", 1)
+    b = state_bytes(g, s, "fmi2SerializedFMUstateSize");
+    if (b == NULL || py.PyBytes_AsStringAndSize(b, &data, &n) != 0) {
+        DECREF(b);
+        LEAVE(g, fmi2Error);
+    }
+    *size = (size_t)n;
+    DECREF(b);
+    LEAVE(g, fmi2OK);
+}
+
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte out[], size_t size)
+{
+    Instance *g = G;
+    PyObject *b;
+    char *data;
+    py_ssize n;
+    char msg[256];
+    ENTER(g, "fmi2SerializeFMUstate", 1)
+    b = state_bytes(g, s, "fmi2SerializeFMUstate");
+    if (b == NULL || py.PyBytes_AsStringAndSize(b, &data, &n) != 0) {
+        DECREF(b);
+        LEAVE(g, fmi2Error);
+    }
+    if ((size_t)n > size) {
+        snprintf(msg, sizeof msg, "fmi2SerializeFMUstate: a buffer of %zu bytes is too small "
+                 "for the state's %zu bytes", size, (size_t)n);
+        host_log(g, fmi2Error, "logStatusError", msg);
+        DECREF(b);
+        LEAVE(g, fmi2Error);
+    }
+    memcpy(out, data, (size_t)n);
+    DECREF(b);
+    LEAVE(g, fmi2OK);
+}
+
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n,
                                    fmi2FMUstate *s)
-{ FORWARD(fmi2DeSerializeFMUstate, b, n, s); }
+{
+    Instance *g = G;
+    PyObject *r;
+    ENTER(g, "fmi2DeSerializeFMUstate", 1)
+    if (s == NULL || (b == NULL && n > 0)) LEAVE(g, fmi2Error);
+    r = call(g, g->slave, "_fmu_state_from_bytes",
+             tuple(1, py.PyBytes_FromStringAndSize(b, (py_ssize)n)), "fmi2DeSerializeFMUstate");
+    if (r == NULL) LEAVE(g, fmi2Error);
+    if (*s != NULL) DECREF((PyObject *)*s);
+    *s = (fmi2FMUstate)r;
+    LEAVE(g, fmi2OK);
+}
+
+static fmi2Status unsupported(fmi2Component c, const char *what)
+{
+    Instance *g = G;
+    char msg[256];
+    if (g == NULL) return fmi2Error;
+    snprintf(msg, sizeof msg, "%s is not supported by this FMU", what);
+    if (py.ready) {
+        int gil = py.PyGILState_Ensure();
+        host_log(g, fmi2Error, "logStatusError", msg);
+        py.PyGILState_Release(gil);
+    }
+    return fmi2Error;
+}
 
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[],
                                         size_t nu, const fmi2ValueReference z[], size_t nz,
                                         const fmi2Real du[], fmi2Real dz[])
-{ FORWARD(fmi2GetDirectionalDerivative, u, nu, z, nz, du, dz); }
+{
+    (void)u; (void)nu; (void)z; (void)nz; (void)du; (void)dz;
+    return unsupported(c, "fmi2GetDirectionalDerivative");
+}
+
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
                                        size_t n, const fmi2Integer order[],
                                        const fmi2Real v[])
-{ FORWARD(fmi2SetRealInputDerivatives, vr, n, order, v); }
+{
+    (void)vr; (void)n; (void)order; (void)v;
+    return unsupported(c, "fmi2SetRealInputDerivatives");
+}
+
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
                                         size_t n, const fmi2Integer order[], fmi2Real v[])
-{ FORWARD(fmi2GetRealOutputDerivatives, vr, n, order, v); }
+{
+    (void)vr; (void)n; (void)order; (void)v;
+    return unsupported(c, "fmi2GetRealOutputDerivatives");
+}
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior)
-{ FORWARD(fmi2DoStep, t, h, noSetPrior); }
-fmi2Status fmi2CancelStep(fmi2Component c) { FORWARD0(fmi2CancelStep); }
+{
+    Instance *g = G;
+    fmi2Status st;
+    (void)noSetPrior;
+    ENTER(g, "fmi2DoStep", 0)
+    st = plain(g, "do_step", tuple(2, py.PyFloat_FromDouble(t), py.PyFloat_FromDouble(h)),
+               "fmi2DoStep");
+    st = settle(g, st, errors_);
+    if (st == fmi2OK || st == fmi2Warning) g->last_time = t + h;
+    py.PyGILState_Release(gil_);
+    return st;
+}
+
+fmi2Status fmi2CancelStep(fmi2Component c)
+{
+    return unsupported(c, "fmi2CancelStep (doStep never runs asynchronously here)");
+}
 
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind k, fmi2Status *v)
-{ FORWARD(fmi2GetStatus, k, v); }
+{
+    (void)k; (void)v;
+    return c == NULL ? fmi2Error : fmi2Discard;      /* no step is ever pending */
+}
+
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real *v)
-{ FORWARD(fmi2GetRealStatus, k, v); }
+{
+    if (c == NULL || v == NULL) return fmi2Error;
+    if (k != fmi2LastSuccessfulTime) return fmi2Discard;
+    *v = G->last_time;
+    return fmi2OK;
+}
+
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind k, fmi2Integer *v)
-{ FORWARD(fmi2GetIntegerStatus, k, v); }
+{
+    (void)k; (void)v;
+    return c == NULL ? fmi2Error : fmi2Discard;
+}
+
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v)
-{ FORWARD(fmi2GetBooleanStatus, k, v); }
+{
+    if (c == NULL || v == NULL) return fmi2Error;
+    if (k != fmi2Terminated) return fmi2Discard;
+    *v = fmi2False;                                    /* the FMU never asks to stop */
+    return fmi2OK;
+}
+
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind k, fmi2String *v)
-{ FORWARD(fmi2GetStringStatus, k, v); }
+{
+    (void)k; (void)v;
+    return c == NULL ? fmi2Error : fmi2Discard;
+}
