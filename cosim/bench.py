@@ -1,4 +1,4 @@
-"""Controller-in-the-loop test bench: any controller FMU against the plant and ground source."""
+"""Controller-in-the-loop bench: any controller FMU against the plant and ground source."""
 
 from __future__ import annotations
 
@@ -10,31 +10,21 @@ from pathlib import Path
 
 import numpy as np
 
+from .bench_interface import BenchError, Interface, harness_connections, load_mapping
+from .bench_interface import resolve_interface as _resolve
 from .errors import CosimError
-from .ground import GROUND_NAMES, VC_CLASSES
+from .ground import VC_CLASSES
 from .master import Master
 from .metrics import run_metrics
-from .parameters import (
-    ACTUATORS,
-    AXES,
-    CONTROLLER_STEP,
-    POSE_UNITS,
-    RATE_UNITS,
-    SENSORS_D,
-    SENSORS_S,
-)
-from .scenarios import REF_NAMES, scenario
+from .parameters import ACTUATORS, AXES, CONTROLLER_STEP
+from .scenarios import STEP_SIZE, scenario
 from .start_values import group_by_instance
-from .system import InstanceSpec
+from .system import InputEvent, InstanceSpec
 
-__all__ = ["check_interface", "DEFAULT_REQUIREMENTS", "load_requirements", "run_bench",
-           "BenchError", "SCENARIOS"]
+__all__ = ["check_interface", "resolve_interface", "DEFAULT_REQUIREMENTS", "load_requirements",
+           "run_bench", "BenchError", "SCENARIOS", "Check", "BenchReport"]
 
 SCENARIOS = ("paper-steps", "positioning", "sine", "vc")
-_UNITS = {**{n: "m" for n in SENSORS_D}, **{n: "m/s" for n in SENSORS_S},
-          **{n: "N" for n in ACTUATORS},
-          **dict(zip(GROUND_NAMES, POSE_UNITS + RATE_UNITS, strict=True)),
-          **dict(zip(REF_NAMES, POSE_UNITS, strict=True))}
 
 #: Defaults, after vendor figures for isolation tables: active tables isolate from
 #: about 0.7 Hz up with no resonance amplification, settle fast, and the passive table
@@ -48,43 +38,6 @@ DEFAULT_REQUIREMENTS = {
     "force": {"limit_N": 1000.0},
     "vc": {"floor": "VC-A", "required": "VC-C", "duration_s": 5.0},
 }
-
-
-class BenchError(CosimError, ValueError):
-    """The controller FMU does not fit the interface (nothing was run)."""
-
-
-def check_interface(path) -> list[str]:
-    """Problems of a controller FMU's interface against the project's interface (empty: it fits).
-
-    Every sensor (``d_*``, ``s_*``), ground (``x_b`` ... ``omega_zb``, for the
-    feedforward) and reference (``r_*``) signal must be a Real input, every
-    actuator force ``f_*`` a Real output, each with its unit (a missing unit is
-    accepted, a different one is not).
-    """
-    from fmpy import read_model_description
-    try:
-        md = read_model_description(str(path))
-    except Exception as exc:   # noqa: BLE001 - any unreadable FMU, with the reason
-        return [f"cannot read {path}: {exc}"]
-    if md.coSimulation is None:
-        return [f"{path} is not a co-simulation FMU"]
-    by = {v.name: v for v in md.modelVariables}
-    problems = []
-    want = [(n, "input") for n in SENSORS_D + SENSORS_S + GROUND_NAMES + REF_NAMES]
-    want += [(n, "output") for n in ACTUATORS]
-    for name, causality in want:
-        v = by.get(name)
-        if v is None:
-            problems.append(f"missing {causality} {name!r} [{_UNITS[name]}]")
-            continue
-        if v.causality != causality:
-            problems.append(f"{name!r} has causality {v.causality!r}, expected {causality!r}")
-        if v.type != "Real":
-            problems.append(f"{name!r} is {v.type}, expected Real")
-        if v.unit not in (None, "", _UNITS[name]):
-            problems.append(f"{name!r} has unit {v.unit!r}, expected {_UNITS[name]!r}")
-    return problems
 
 
 def load_requirements(path=None) -> dict:
@@ -135,13 +88,53 @@ def _kind_of(default) -> str:
     return "a string" if isinstance(default, str) else "a finite number"
 
 
+def resolve_interface(path, mapping=None, variant: str = "auto") -> Interface:
+    """The :class:`~cosim.bench_interface.Interface` of a controller FMU: its variant,
+    what it connects (after ``mapping``, a dict or a mapping file) and what not.
+    Raises :class:`BenchError` with every problem when it does not fit."""
+    from fmpy import read_model_description
+    mapping_file = None
+    if mapping is not None and not isinstance(mapping, dict):
+        mapping_file = str(mapping)
+        mapping = load_mapping(mapping)
+    try:
+        md = read_model_description(str(path))
+    except Exception as exc:   # noqa: BLE001 - any unreadable FMU, with the reason
+        raise BenchError(f"cannot read {path}: {exc}") from None
+    if md.coSimulation is None:
+        raise BenchError(f"{path} is not a co-simulation FMU")
+    return _resolve(md, mapping, variant, mapping_file)
+
+
+def check_interface(path, mapping=None, variant: str = "auto") -> list[str]:
+    """Problems of a controller FMU's interface (empty: it fits).
+
+    Sensors ``d_*``, ``s_*`` in and forces ``f_*`` out (or, in modal coordinates,
+    pose and rate in and generalised forces out) are required, as Real variables
+    with their units (a missing unit is accepted, a different one is not, unless a
+    mapping scales it); ground signals and references are optional.
+    """
+    try:
+        resolve_interface(path, mapping, variant)
+    except BenchError as exc:
+        return str(exc).split("; ")
+    return []
+
+
 @dataclass
 class Check:
+    """One requirement's verdict: ``passed`` is ``None`` when it does not apply (the
+    controller lacks a signal it needs); ``value`` then says why."""
+
     requirement: str
     scenario: str
     value: str
     limit: str
-    passed: bool
+    passed: bool | None
+
+    @property
+    def verdict(self) -> str:
+        return "n/a" if self.passed is None else "pass" if self.passed else "FAIL"
 
 
 #: Faults the bench injects, each into the paper-steps run (20 ms rise): plant start
@@ -166,28 +159,68 @@ class BenchReport:
     figures: list = field(default_factory=list)
     realtime: list = field(default_factory=list)
     faults: list = field(default_factory=list)
+    interface: Interface | None = None
+
+    @property
+    def applicable(self) -> list:
+        return [c for c in self.checks if c.passed is not None]
 
     @property
     def passed(self) -> bool:
-        return bool(self.checks) and all(c.passed for c in self.checks)
+        return bool(self.applicable) and all(c.passed for c in self.applicable)
 
 
-def _system(name, fmu_dir, controller_fmu, start, fault=None, controlled=True, **kw):
-    """A scenario with the controller under test (or none, ``controlled`` false); ``start``
-    holds the start values by instance, ``fault`` extra plant start values."""
-    spec = scenario(name, fmu_dir, "none" if name != "positioning" else "noninteracting",
-                    plant_start={**start["plant"], **(fault or {})},
-                    ground_start=start["ground"], **kw)
-    spec.instances = [i for i in spec.instances if i.name != "controller"]
-    if controlled:
-        spec.instances.append(InstanceSpec("controller", str(controller_fmu),
-                                           dict(start["controller"])))
-    return spec
+class _Harness:
+    """Builds the bench's systems around the controller under test."""
+
+    def __init__(self, controller_fmu, fmu_dir, iface: Interface, start: dict, step: float):
+        from .model import AvisModel
+        from .parameters import AvisParameters
+        self.fmu, self.fmu_dir, self.iface, self.start, self.step = (
+            str(controller_fmu), fmu_dir, iface, start, step)
+        # R⁺ and Ba⁺ of the modal variant: the plant's geometry, start values included
+        fields = {k: v for k, v in start["plant"].items()
+                  if k in AvisParameters.__dataclass_fields__}
+        self.model = AvisModel(AvisParameters(**fields))
+        self.connections = harness_connections(iface, self.model)
+        self.forces = {a: self.connections[f"plant.{a}"] for a in ACTUATORS}
+
+    def system(self, name, fault=None, controlled=True, **kw):
+        spec = scenario(name, self.fmu_dir,
+                        "noninteracting" if name == "positioning" else "none", step=self.step,
+                        plant_start={**self.start["plant"], **(fault or {})},
+                        ground_start=self.start["ground"], **kw)
+        spec.instances = [i for i in spec.instances if i.name != "controller"]
+        spec.events = []
+        if controlled:
+            spec.instances.append(InstanceSpec("controller", self.fmu,
+                                               dict(self.start["controller"])))
+            spec.connections = dict(self.connections)
+        if controlled and spec.record is not None:
+            spec.record = list(spec.record) + self.force_sources()
+        return spec
+
+    def positioning(self):
+        """The reference steps, to the controller's own reference inputs and units."""
+        spec = self.system("positioning")
+        refs = ("r_x", "r_y", "r_z", "r_phi_x", "r_phi_y", "r_phi_z")
+        spec.events = [InputEvent(float(i + 1), f"controller.{self.iface.inputs[r][0]}",
+                                  STEP_SIZE * self.iface.inputs[r][1])
+                       for i, r in enumerate(refs) if r in self.iface.inputs]
+        return spec
+
+    def force_sources(self) -> list[str]:
+        return sorted({src for terms in self.forces.values() for src in terms})
+
+    def actuator_forces(self, res) -> np.ndarray:
+        """The plant's actuator forces [N] over the run, columns f_x1 ... f_z4."""
+        return np.column_stack([sum(g * res[src] for src, g in self.forces[a].items())
+                                for a in ACTUATORS])
 
 
-def _run(spec, realtime, report, label):
+def _run(spec, realtime, report, label, clock=None):
     m = Master(spec)
-    res = m.run(realtime=realtime)
+    res = m.run(realtime=realtime, clock=clock)
     if realtime:
         report.realtime.append((label, m.realtime_stats))
     return res
@@ -202,32 +235,37 @@ def _amplitude(t, y, f, settle):
 
 
 def run_bench(controller_fmu, fmu_dir, out_dir, scenarios=SCENARIOS, requirements=None,
-              start_values=None, step=CONTROLLER_STEP, realtime=False, faults=True) -> BenchReport:
+              start_values=None, step=CONTROLLER_STEP, realtime=False, faults=True,
+              mapping=None, interface: str = "auto", clock=None) -> BenchReport:
     """Check the interface, run the standard scenarios, write report.md and report.html.
 
     ``fmu_dir`` holds our ``AvisPlant.fmu`` and ``GroundVibration.fmu``.
-    Raises :class:`BenchError` when the interface does not fit (with every
-    problem listed), before anything runs.
+    ``mapping`` (a dict or a mapping file) maps the controller's names and units;
+    ``interface`` is ``auto``, ``sensors`` or ``modal``. Raises :class:`BenchError`
+    when the interface does not fit (with every problem listed), before anything
+    runs. A requirement that needs a signal the controller lacks is not applicable.
     """
     from .plotting import time_response
 
     controller_fmu = Path(controller_fmu)
-    problems = check_interface(controller_fmu)
-    if problems:
-        raise BenchError(f"{controller_fmu.name} does not fit the interface (README, "
-                         "The FMUs: Interface): " + "; ".join(problems))
+    try:
+        iface = resolve_interface(controller_fmu, mapping, interface)
+    except BenchError as exc:
+        raise BenchError(f"{controller_fmu.name} does not fit the interface "
+                         f"(docs/interface.md, or `cosim bench --print-interface`): {exc}"
+                         ) from None
     req = requirements or load_requirements()
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    start = group_by_instance(dict(start_values or {}), ("plant", "controller", "ground"))
-    rep = BenchReport(controller_fmu.name)
     unknown = [s for s in scenarios if s not in SCENARIOS]
     if unknown:
         raise BenchError(f"unknown scenario(s) {unknown}; expected some of {list(SCENARIOS)}")
-    # the start values checked once, before anything runs
-    Master(_system("paper-steps", fmu_dir, controller_fmu, start, step=step))
+    start = group_by_instance(dict(start_values or {}), ("plant", "controller", "ground"))
+    harness = _Harness(controller_fmu, fmu_dir, iface, start, step)
+    # the start values and the wiring checked once, before anything runs
+    Master(harness.system("paper-steps"))
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rep = BenchReport(controller_fmu.name, interface=iface)
     flim = req["force"]["limit_N"]
-    forces = [f"controller.{n}" for n in ACTUATORS]
     pose = [f"plant.{a}" for a in AXES]
 
     def record(res, name):
@@ -238,8 +276,8 @@ def run_bench(controller_fmu, fmu_dir, out_dir, scenarios=SCENARIOS, requirement
         return ok
 
     if "paper-steps" in scenarios:
-        res = _run(_system("paper-steps", fmu_dir, controller_fmu, start, step=step,
-                           rise_time=0.02), realtime, rep, "paper-steps")
+        res = _run(harness.system("paper-steps", rise_time=0.02), realtime, rep,
+                   "paper-steps", clock)
         if record(res, "paper-steps"):
             P = np.column_stack([res[k] for k in pose])
             peak = np.abs(P).max()
@@ -255,28 +293,33 @@ def run_bench(controller_fmu, fmu_dir, out_dir, scenarios=SCENARIOS, requirement
                                     "paper-steps", f"{cross:.3g} m or rad",
                                     f"<= {req['cross_axis']['max_peak']:g}",
                                     bool(cross <= req["cross_axis"]["max_peak"])))
-            fpk = float(np.abs(np.column_stack([res[k] for k in forces])).max())
+            fpk = float(np.abs(harness.actuator_forces(res)).max())
             rep.checks.append(Check("peak actuator force", "paper-steps", f"{fpk:.4g} N",
                                     f"<= {flim:g} N", bool(fpk <= flim)))
         rep.figures.append(time_response(res, out / "bench_paper_steps.png",
                                          f"{controller_fmu.name}: ground steps (20 ms rise)"))
     if "positioning" in scenarios:
-        spec = _system("positioning", fmu_dir, controller_fmu, start, step=step)
-        res = _run(spec, realtime, rep, "positioning")
-        if record(res, "positioning"):
-            t, x = res.time, res["plant.x"]
-            band = req["settling"]["band"] * 0.01
-            sel = (t >= 1.0) & (t < 2.0)
-            outside = np.flatnonzero(np.abs(x[sel] - 0.01) > band)
-            ts = float(t[sel][outside[-1]] - 1.0 + step) if outside.size else 0.0
-            if outside.size and outside[-1] == sel.sum() - 1:
-                ts = float("inf")
-            rep.checks.append(Check(f"settling time of a 0.01 m step in x "
-                                    f"({req['settling']['band']:.0%} band)", "positioning",
-                                    f"{ts:.3g} s", f"<= {req['settling']['max_time_s']:g} s",
-                                    bool(ts <= req["settling"]["max_time_s"])))
-        rep.figures.append(time_response(res, out / "bench_positioning.png",
-                                         f"{controller_fmu.name}: positioning steps"))
+        label = (f"settling time of a {STEP_SIZE:g} m step in x "
+                 f"({req['settling']['band']:.0%} band)")
+        if "r_x" not in iface.inputs:
+            rep.checks.append(Check(label, "positioning", "the controller has no reference "
+                                    "input r_x", f"<= {req['settling']['max_time_s']:g} s",
+                                    None))
+        else:
+            res = _run(harness.positioning(), realtime, rep, "positioning", clock)
+            if record(res, "positioning"):
+                t, x = res.time, res["plant.x"]
+                band = req["settling"]["band"] * STEP_SIZE
+                sel = (t >= 1.0) & (t < 2.0)
+                outside = np.flatnonzero(np.abs(x[sel] - STEP_SIZE) > band)
+                ts = float(t[sel][outside[-1]] - 1.0 + step) if outside.size else 0.0
+                if outside.size and outside[-1] == sel.sum() - 1:
+                    ts = float("inf")
+                rep.checks.append(Check(label, "positioning", f"{ts:.3g} s",
+                                        f"<= {req['settling']['max_time_s']:g} s",
+                                        bool(ts <= req["settling"]["max_time_s"])))
+            rep.figures.append(time_response(res, out / "bench_positioning.png",
+                                             f"{controller_fmu.name}: positioning steps"))
     if "sine" in scenarios:
         a = req["attenuation"]
         for axis in a["axes"]:
@@ -285,10 +328,10 @@ def run_bench(controller_fmu, fmu_dir, out_dir, scenarios=SCENARIOS, requirement
                 stop = round((1.0 + 5 * period) / step) * step
                 amps = []
                 for ctrl in (True, False):
-                    spec = _system("sine", fmu_dir, controller_fmu, start, controlled=ctrl,
-                                   step=step, stop=stop, freq=f, amplitude=a["amplitude"],
-                                   axis=axis, record=[f"plant.{axis}"] + forces * ctrl)
-                    res = _run(spec, realtime and ctrl, rep, f"sine {axis} {f:g} Hz")
+                    spec = harness.system("sine", controlled=ctrl, stop=stop, freq=f,
+                                          amplitude=a["amplitude"], axis=axis,
+                                          record=[f"plant.{axis}"])
+                    res = _run(spec, realtime and ctrl, rep, f"sine {axis} {f:g} Hz", clock)
                     amps.append(_amplitude(res.time, res[f"plant.{axis}"], f, 1.0))
                 gain = 20 * np.log10(amps[1] / amps[0]) if amps[0] > 0 else np.inf
                 rep.checks.append(Check(f"attenuation against the passive table, {axis}, "
@@ -296,9 +339,8 @@ def run_bench(controller_fmu, fmu_dir, out_dir, scenarios=SCENARIOS, requirement
                                         f">= {need:g} dB", bool(gain >= need)))
     if "vc" in scenarios:
         v = req["vc"]
-        spec = _system("vc", fmu_dir, controller_fmu, start, step=step,
-                       stop=v["duration_s"], vc_class=v["floor"])
-        res = _run(spec, realtime, rep, "vc")
+        spec = harness.system("vc", stop=v["duration_s"], vc_class=v["floor"])
+        res = _run(spec, realtime, rep, "vc", clock)
         if record(res, "vc"):
             m = run_metrics(res, "vc")
             got, need = m["vc_class"], v["required"]
@@ -311,8 +353,7 @@ def run_bench(controller_fmu, fmu_dir, out_dir, scenarios=SCENARIOS, requirement
         for label, fault in FAULTS.items():
             fault = dict(fault)
             delay = fault.pop("delay", 0)
-            spec = _system("paper-steps", fmu_dir, controller_fmu, start, fault, step=step,
-                           rise_time=0.02, record=pose)
+            spec = harness.system("paper-steps", fault, rise_time=0.02, record=pose)
             if delay:
                 spec.delays = {"controller": delay}
             try:
@@ -330,13 +371,35 @@ def run_bench(controller_fmu, fmu_dir, out_dir, scenarios=SCENARIOS, requirement
     return rep
 
 
+def _interface_md(iface: Interface | None) -> list[str]:
+    if iface is None:
+        return []
+    md = ["", "## Interface", "",
+          f"Variant: **{iface.variant}**"
+          + (" (the bench forms pose and rate by R⁺ from the sensors and the actuator "
+             "forces by Ba⁺)" if iface.variant == "modal" else "")
+          + (f"; mapping file `{iface.mapping_file}`." if iface.mapping_file else "."), "",
+          "| signal | controller variable | scale | unit |", "|---|---|---|---|"]
+    md += [f"| {ours} | {theirs} | {scale:g} | {unit} |"
+           for ours, theirs, scale, unit in iface.rows()]
+    if iface.unused:
+        md += ["", "Signals the controller does not read: " + ", ".join(iface.unused) + "."]
+    if iface.unconnected:
+        md += ["", "Controller inputs left at their start values: "
+               + ", ".join(iface.unconnected) + "."]
+    return md
+
+
 def _write(rep: BenchReport, out: Path, req: dict) -> None:
     verdict = "PASS" if rep.passed else "FAIL"
+    n_na = len(rep.checks) - len(rep.applicable)
     md = [f"# Controller bench: {rep.controller} — {verdict}", "",
-          f"{sum(c.passed for c in rep.checks)} of {len(rep.checks)} requirements met.", "",
+          f"{sum(bool(c.passed) for c in rep.applicable)} of {len(rep.applicable)} "
+          "requirements met" + (f"; {n_na} not applicable." if n_na else "."), "",
           "| requirement | scenario | value | limit | result |", "|---|---|---|---|---|"]
-    md += [f"| {c.requirement} | {c.scenario} | {c.value} | {c.limit} | "
-           f"{'pass' if c.passed else 'FAIL'} |" for c in rep.checks]
+    md += [f"| {c.requirement} | {c.scenario} | {c.value} | {c.limit} | {c.verdict} |"
+           for c in rep.checks]
+    md += _interface_md(rep.interface)
     if rep.realtime:
         md += ["", "## Real-time pacing", "", "| run | steps | deadline misses | mean late [µs] "
                "| p99 late [µs] | max late [µs] |", "|---|---|---|---|---|---|"]
@@ -354,11 +417,11 @@ def _write(rep: BenchReport, out: Path, req: dict) -> None:
     md += ["", "## Figures", ""] + [f"![{p.stem}]({p.name})" for p in rep.figures]
     md += ["", "## Requirements used", "", "```", repr(req), "```", ""]
     (out / "report.md").write_text("\n".join(md))
+    color = {"pass": "green", "FAIL": "red", "n/a": "gray"}
     rows = "".join(
         f"<tr><td>{html.escape(c.requirement)}</td><td>{c.scenario}</td>"
         f"<td>{html.escape(c.value)}</td><td>{html.escape(c.limit)}</td>"
-        f"<td style='color:{'green' if c.passed else 'red'}'>"
-        f"{'pass' if c.passed else 'FAIL'}</td></tr>" for c in rep.checks)
+        f"<td style='color:{color[c.verdict]}'>{c.verdict}</td></tr>" for c in rep.checks)
     imgs = "".join(f"<p><img src='{p.name}' style='max-width:100%'></p>" for p in rep.figures)
     if rep.faults:
         frows = "".join(f"<tr><td>{html.escape(f[0])}</td><td>{'yes' if f[1] else 'NO'}</td>"

@@ -307,8 +307,22 @@ def build_parser() -> argparse.ArgumentParser:
                                    "fail per requirement. Exit code 0 when every "
                                    "requirement passes, 1 otherwise, 2 when the interface "
                                    "does not fit.")
-    b.add_argument("controller", type=Path, metavar="CONTROLLER.fmu",
+    b.add_argument("controller", type=Path, metavar="CONTROLLER.fmu", nargs="?",
                    help="the controller FMU under test")
+    b.add_argument("--print-interface", action="store_true",
+                   help="print the interface (signals, units, signs, positions, variants, "
+                        "mapping files) and exit; with --template, write a mapping file "
+                        "to fill in instead")
+    b.add_argument("--template", type=Path, default=None, metavar="TOML",
+                   help="with --print-interface: write a mapping template there (names "
+                        "taken from CONTROLLER.fmu where they match)")
+    b.add_argument("--map", type=Path, default=None, metavar="TOML",
+                   help="mapping of the controller's own variable names and units to the "
+                        "interface: [signals] d_x1 = { name = \"pos1_mm\", scale = 1000.0 }")
+    b.add_argument("--interface", choices=("auto", "sensors", "modal"), default="auto",
+                   help="sensors: sensors in, actuator forces out; modal: pose and rate in, "
+                        "generalised forces out (the bench maps them by R+ and Ba+); auto "
+                        "detects it from the controller's variables (default)")
     b.add_argument("--scenarios", default="paper-steps,positioning,sine,vc",
                    help="comma-separated subset of paper-steps, positioning, sine, vc "
                         "(default: all)")
@@ -498,6 +512,23 @@ def _bench(args) -> int:
     from .bench import load_requirements, run_bench
     from .start_values import parse_assignments
 
+    if args.print_interface:
+        from .bench_interface import interface_text, mapping_template
+        if args.template is None:
+            print(interface_text())
+            return 0
+        _writable_file(args.template, "--template")
+        md = None
+        if args.controller is not None:
+            from fmpy import read_model_description
+            md = read_model_description(str(args.controller))
+        args.template.write_text(mapping_template(md))
+        print(f"wrote {args.template}")
+        return 0
+    if args.controller is None:
+        raise UsageError("bench needs CONTROLLER.fmu (or --print-interface)")
+    if not args.controller.is_file():
+        raise UsageError(f"CONTROLLER.fmu {str(args.controller)!r} is not a file")
     _fmu_dir(args.fmus)
     _writable_dir(args.out, "--out")
     start = parse_assignments(args.set_values, "--start")
@@ -505,10 +536,10 @@ def _bench(args) -> int:
     _ensure_fmus(args.fmus)
     rep = run_bench(args.controller, args.fmus, args.out,
                     [s.strip() for s in args.scenarios.split(",")],
-                    requirements, start, args.step, args.realtime)
+                    requirements, start, args.step, args.realtime, mapping=args.map,
+                    interface=args.interface)
     for c in rep.checks:
-        print(f"{'pass' if c.passed else 'FAIL'}  {c.requirement} [{c.scenario}]: {c.value} "
-              f"({c.limit})")
+        print(f"{c.verdict:<4}  {c.requirement} [{c.scenario}]: {c.value} ({c.limit})")
     print(f"{'PASS' if rep.passed else 'FAIL'}: wrote {args.out / 'report.md'} and "
           f"{args.out / 'report.html'}")
     return 0 if rep.passed else 1

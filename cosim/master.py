@@ -74,12 +74,15 @@ def _inputs(md):
     return [v for v in md.modelVariables if v.causality == "input" and v.type == "Real"]
 
 
-def connections(spec: SystemSpec, mds: dict) -> list[tuple[str, str, str, str]]:
-    """``(src, src_var, dst, dst_var)`` for every connected input.
+def connections(spec: SystemSpec, mds: dict) -> list[tuple]:
+    """``(src, src_var, dst, dst_var, gain)`` for every connected input.
 
     An input connects to the output of the same name in another instance;
-    ``spec.connections`` overrides (``"dst.var": "src.var"`` or ``None``).
-    Two candidate sources for one input is an error: say which one to use.
+    ``spec.connections`` overrides: ``"dst.var": "src.var"``, ``None`` (left
+    unconnected), or ``{"src.var": gain, ...}``, a linear combination of outputs
+    (a unit or sign conversion, a coordinate transformation). ``gain`` is ``None``
+    for a plain copy. Two candidate sources for one input is an error: say which
+    one to use.
     """
     outs = {}
     for inst in spec.instances:
@@ -91,6 +94,14 @@ def connections(spec: SystemSpec, mds: dict) -> list[tuple[str, str, str, str]]:
         if dst not in mds or var not in {v.name for v in _inputs(mds[dst])}:
             raise MasterError(f"connection override {key!r}: no Real input {var!r} in "
                               f"instance {dst!r}")
+
+    def source(key, src):
+        s_inst, _, s_var = src.partition(".")
+        if s_inst not in mds or s_var not in {o.name for o in _outputs(mds[s_inst])}:
+            raise MasterError(f"connection {key!r} <- {src!r}: no Real output "
+                              f"{s_var!r} in instance {s_inst!r}")
+        return s_inst, s_var
+
     for inst in spec.instances:
         for v in _inputs(mds[inst.name]):
             key = f"{inst.name}.{v.name}"
@@ -98,18 +109,24 @@ def connections(spec: SystemSpec, mds: dict) -> list[tuple[str, str, str, str]]:
                 src = spec.connections[key]
                 if src is None:
                     continue
-                s_inst, _, s_var = src.partition(".")
-                if s_inst not in mds or s_var not in {o.name for o in _outputs(mds[s_inst])}:
-                    raise MasterError(f"connection {key!r} <- {src!r}: no Real output "
-                                      f"{s_var!r} in instance {s_inst!r}")
-                result.append((s_inst, s_var, inst.name, v.name))
+                if isinstance(src, dict):
+                    if not src:
+                        raise MasterError(f"connection {key!r}: an empty combination")
+                    for name, gain in src.items():
+                        gain = float(gain)
+                        if not np.isfinite(gain):
+                            raise MasterError(f"connection {key!r} <- {name!r}: gain "
+                                              f"{gain!r} is not finite")
+                        result.append((*source(key, name), inst.name, v.name, gain))
+                    continue
+                result.append((*source(key, src), inst.name, v.name, None))
                 continue
             cands = [s for s in outs.get(v.name, []) if s != inst.name]
             if len(cands) > 1:
                 raise MasterError(f"input {key!r} matches outputs of {cands}; add "
                                   f"connections={{{key!r}: '<instance>.{v.name}'}} to choose")
             if cands:
-                result.append((cands[0], v.name, inst.name, v.name))
+                result.append((cands[0], v.name, inst.name, v.name, None))
     return result
 
 
@@ -132,7 +149,7 @@ def step_order(spec: SystemSpec, mds: dict, conns) -> list[str]:
     names = [i.name for i in spec.instances]
     ft = {n: _feedthrough(mds[n]) for n in names}
     edges = {n: set() for n in names}
-    for src, _, dst, dvar in conns:
+    for src, _, dst, dvar, _ in conns:
         if dvar in ft[dst] and src != dst:
             edges[src].add(dst)
     indeg = {n: 0 for n in names}
@@ -237,15 +254,18 @@ class Master:
 
     # --- the loop -------------------------------------------------------------------
     def run(self, progress: bool = False, session: Session | None = None,
-            realtime: bool = False) -> Result:
+            realtime: bool = False, clock=None, sleep=None) -> Result:
         """Run the system; ``realtime`` paces the steps to the wall clock.
 
         With ``realtime`` the master waits before each step until ``t_k - start``
         seconds have passed since the first, for a controller that runs on
         hardware or in another process; ``self.realtime_stats`` then holds the
         count of deadline misses (a step that starts more than one step late)
-        and the lateness statistics.
+        and the lateness statistics. ``clock`` (seconds, default
+        ``time.perf_counter``) and ``sleep`` can be replaced, for tests.
         """
+        self._clock = time.perf_counter if clock is None else clock
+        self._sleep = time.sleep if sleep is None else sleep
         return self._run(progress, session, realtime)
 
     def _run(self, progress, session, realtime) -> Result:
@@ -272,11 +292,17 @@ class Master:
         vr_of_input = {n: {v.name: v.valueReference for v in _inputs(in_vr[n])} for n in names}
         early = {n: [] for n in names}
         late = {n: [] for n in names}
-        for s, svar, d, dvar in self.connections:
-            if spec.algorithm == "gauss-seidel" and position[s] < position[d]:
-                early[d].append((index[f"{s}.{svar}"], vr_of_input[d][dvar]))
-            else:
-                late[d].append((index[f"{s}.{svar}"], vr_of_input[d][dvar]))
+        # per input: its terms (index in vals, gain or None); an input is set early
+        # (before its instance's outputs are read) when every source comes before it
+        terms: dict = {}
+        for s, svar, d, dvar, gain in self.connections:
+            terms.setdefault((d, dvar), []).append((index[f"{s}.{svar}"], gain, s))
+        for (d, dvar), ts in terms.items():
+            first = spec.algorithm == "gauss-seidel" and all(
+                position[s] < position[d] for _, _, s in ts)
+            plain = len(ts) == 1 and ts[0][1] is None
+            entry = (ts[0][0] if plain else [(i, g) for i, g, _ in ts], vr_of_input[d][dvar])
+            (early if first else late)[d].append(entry)
         events = sorted(spec.events, key=lambda e: e.time)
         for e in events:
             inst, _, var = e.target.partition(".")
@@ -315,10 +341,14 @@ class Master:
                     if not pairs:
                         out.append(None)
                         continue
-                    src = np.array([p[0] for p in pairs], dtype=np.intp)
                     vr = (ctypes.c_uint * len(pairs))(*[p[1] for p in pairs])
                     c_vals = (ctypes.c_double * len(pairs))()
                     np_vals = np.ctypeslib.as_array(c_vals)
+                    if all(not isinstance(p[0], list) for p in pairs):
+                        src = np.array([p[0] for p in pairs], dtype=np.intp)
+                    else:           # some input is a combination: one matrix product
+                        src = _Linear([p[0] if isinstance(p[0], list) else [(p[0], 1.0)]
+                                       for p in pairs])
                     out.append((src, vr, len(pairs), c_vals, np_vals))
                 return out
 
@@ -334,7 +364,11 @@ class Master:
                 delay = int(spec.delays.get(n, 0))
                 for p, target in groups:
                     if p is not None:
-                        src = p[0] if not delay else _Delay(p[0], delay, p[4])
+                        src = p[0]
+                        if src.__class__ is _Linear:
+                            src = src.bind(p[4], delay)
+                        elif delay:
+                            src = _Delay(src, delay, p[4])
                         target.append((s.setReal, s.comp, p[1], p[2], p[3], src, p[4], s,
                                        "fmi2SetReal"))
                 if out_vrs[n]:
@@ -352,9 +386,11 @@ class Master:
                 bar = _progress(n_steps, "co-simulation", "step", leave=False)
             chunk = max(1, n_steps // 100)
             take = np.take
+            ndarray = np.ndarray
             fname = ""
             lateness = np.zeros(n_steps + 1) if realtime else None
-            clock = time.perf_counter
+            clock = getattr(self, "_clock", time.perf_counter)
+            sleep = getattr(self, "_sleep", time.sleep)
             t_loop = clock()
             for k in range(n_steps + 1):
                 t = t0 + k * h
@@ -363,7 +399,7 @@ class Master:
                     now = clock()
                     while now < target:          # sleep most of the wait, spin the rest
                         if target - now > 2e-3:
-                            time.sleep(target - now - 1e-3)
+                            sleep(target - now - 1e-3)
                         now = clock()
                     lateness[k] = now - target
                 while ev_i < n_ev and events[ev_i].time <= t + 1e-9 * h:
@@ -375,10 +411,10 @@ class Master:
                 for ops in (reads, writes):
                     for fn, comp, vr, n, cbuf, src, dst, slot, fname in ops:
                         if src is not None:
-                            if src.__class__ is _Delay:
-                                src.push(vals, k)
-                            else:
+                            if src.__class__ is ndarray:
                                 take(vals, src, out=dst)
+                            else:                 # delayed or combined inputs
+                                src.push(vals, k)
                         st = fn(comp, vr, n, cbuf)
                         if st > 1:
                             cur = slot
@@ -397,7 +433,7 @@ class Master:
                         raise _Fail(fname, st)
                 if bar is not None and k % chunk == 0:
                     bar.update(chunk if k + chunk <= n_steps else n_steps - k)
-            self.loop_seconds = time.perf_counter() - t_loop
+            self.loop_seconds = clock() - t_loop
             if realtime:
                 self.realtime_stats = {
                     "steps": int(n_steps + 1), "deadline_misses": int(np.sum(lateness > h)),
@@ -450,6 +486,34 @@ class _Delay:
     def push(self, vals, k):
         np.take(vals, self.src, out=self.ring[k % (self.n + 1)])
         self.dst[:] = self.ring[(k - self.n) % (self.n + 1)]
+
+
+class _Linear:
+    """Inputs that are linear combinations of outputs: ``dst = M vals[src]``, then
+    optionally ``n`` steps late (a ring of the combined values, zeros before)."""
+
+    def __init__(self, rows):
+        cols = sorted({i for row in rows for i, _ in row})
+        at = {i: j for j, i in enumerate(cols)}
+        self.src = np.array(cols, dtype=np.intp)
+        self.M = np.zeros((len(rows), len(cols)))
+        for r, row in enumerate(rows):
+            for i, g in row:
+                self.M[r, at[i]] += g
+        self.buf = np.zeros(len(cols))
+
+    def bind(self, dst, n):
+        self.dst, self.n = dst, int(n)
+        self.ring = np.zeros((self.n + 1, len(dst)))
+        return self
+
+    def push(self, vals, k):
+        np.take(vals, self.src, out=self.buf)
+        if self.n == 0:
+            np.dot(self.M, self.buf, out=self.dst)
+        else:
+            np.dot(self.M, self.buf, out=self.ring[k % (self.n + 1)])
+            self.dst[:] = self.ring[(k - self.n) % (self.n + 1)]
 
 
 class _Fail(Exception):

@@ -12,7 +12,7 @@ import numpy as np  # noqa: E402
 
 from .parameters import AXES  # noqa: E402
 
-__all__ = ["STYLES", "bode_grid", "step_figure"]
+__all__ = ["STYLES", "bode_grid", "step_figure", "interface_layout"]
 
 #: One line style per controller, used in every figure.
 STYLES = {
@@ -176,3 +176,60 @@ def robustness_figure(rows, path):
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def interface_layout(path, params=None):
+    """Top and side views of the springs, actuators (arrows along their positive force;
+    a dot or a cross across the page) and sensors, at the parameters' positions (the
+    interface document's figure)."""
+    from .parameters import ACTUATORS, AvisParameters
+    p = AvisParameters() if params is None else params
+    act, sen, spr = p.actuator_positions, p.sensor_positions, p.spring_positions
+    dirs = p.actuator_directions
+    fig, (top, side) = plt.subplots(1, 2, figsize=(11, 5.2),
+                                    gridspec_kw={"width_ratios": [1.25, 1]})
+    a, b = p.a, p.b
+    for ax, (i, j), title, labels in ((top, (0, 1), "top view (z up, out of the page)",
+                                       ("x [m]", "y [m]")),
+                                      (side, (0, 2), "side view (y into the page)",
+                                       ("x [m]", "z [m]"))):
+        ax.scatter(spr[:, i], spr[:, j], marker="s", s=60, color="0.5", label="springs")
+        for k in range(len(ACTUATORS)):
+            d = dirs[k]
+            if abs(d[i]) + abs(d[j]) > 0:       # in the plane: an arrow along the axis
+                ax.annotate("", xy=(act[k, i] + 0.12 * d[i], act[k, j] + 0.12 * d[j]),
+                            xytext=(act[k, i], act[k, j]),
+                            arrowprops=dict(arrowstyle="-|>", color="tab:blue", lw=1.6))
+            else:           # across the plane: a dot out of the page, a cross into it
+                out = np.cross(np.eye(3)[i], np.eye(3)[j])
+                ax.plot(act[k, i], act[k, j], "o", mfc="white", mec="tab:blue", ms=11)
+                ax.plot(act[k, i], act[k, j], "." if d @ out > 0 else "x",
+                        color="tab:blue", ms=5 if d @ out > 0 else 7)
+        at: dict = {}                 # actuators that coincide in this view share a label
+        for k, name in enumerate(ACTUATORS):
+            at.setdefault((round(act[k, i], 6), round(act[k, j], 6)), []).append(name)
+        for (x0, y0), names in at.items():
+            ax.annotate(", ".join(names), (x0, y0), textcoords="offset points",
+                        xytext=(6, -12), fontsize=8, color="tab:blue")
+        ax.scatter(sen[:, i], sen[:, j], marker="x", s=40, color="tab:red",
+                   label="sensors d, s (at their actuators by default)", zorder=3)
+        ax.plot(0, 0, "k+", ms=12)
+        ax.annotate("centre of mass", (0, 0), textcoords="offset points", xytext=(6, 6),
+                    fontsize=8)
+        ax.set_title(title, fontsize=10)
+        ax.set_xlabel(labels[0])
+        ax.set_ylabel(labels[1])
+        pts = np.vstack([spr[:, [i, j]], act[:, [i, j]], act[:, [i, j]] + 0.12 * dirs[:, [i, j]]])
+        lo, hi = pts.min(axis=0) - 0.08, pts.max(axis=0) + 0.08
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ax.set_aspect("equal")
+        ax.grid(alpha=0.3)
+    top.add_patch(plt.Rectangle((-a, -b), 2 * a, 2 * b, fill=False, ls=":", color="0.5"))
+    top.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, fontsize=8)
+    fig.suptitle("Actuators (blue): arrow along the positive force, dot out of the page, "
+                 "cross into it; sensors (red)", fontsize=11)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)

@@ -6,6 +6,7 @@ import zipfile
 from pathlib import Path
 from xml.etree.ElementTree import Element, SubElement, tostring
 
+from .errors import ParameterError
 from .fmi import extracted
 from .master import connections
 from .system import SystemSpec
@@ -78,9 +79,18 @@ def export_ssp(spec: SystemSpec, path, name: str = "avis") -> Path:
                 p = SubElement(params, "ssv:Parameter", {"name": pname})
                 _value_element(p, "ssv", byname[pname].type, value)
     cs = SubElement(system, "ssd:Connections")
-    for s, sv, d, dv in conns:
-        SubElement(cs, "ssd:Connection", {"startElement": s, "startConnector": sv,
-                                          "endElement": d, "endConnector": dv})
+    fan_in = {}
+    for _, _, d, dv, _ in conns:
+        fan_in[(d, dv)] = fan_in.get((d, dv), 0) + 1
+    for s, sv, d, dv, gain in conns:
+        if fan_in[(d, dv)] > 1:
+            raise ParameterError(f"connection {d}.{dv} combines {fan_in[(d, dv)]} outputs; "
+                                 "SSP 1.0 connections have one source each, so this system "
+                                 "cannot be exported")
+        c = SubElement(cs, "ssd:Connection", {"startElement": s, "startConnector": sv,
+                                              "endElement": d, "endConnector": dv})
+        if gain is not None and gain != 1.0:   # a scale: SSP's linear transformation
+            SubElement(c, "ssc:LinearTransformation", {"factor": repr(float(gain))})
     de = SubElement(root, "ssd:DefaultExperiment",
                     {"startTime": repr(float(spec.start)), "stopTime": repr(float(spec.stop))})
     ann = SubElement(SubElement(de, "ssd:Annotations"), "ssc:Annotation",

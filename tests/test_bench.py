@@ -48,16 +48,30 @@ def _renamed(src, dst, renames):
     return rewrite_fmu(src, dst, "modelDescription.xml", rename)
 
 
-def test_missing_feedforward_inputs_refused_before_running(fmu_dir, tmp_path):
-    bad = _renamed(fmu_dir / "NoninteractingController.fmu", tmp_path / "NoFF.fmu",
-                   {"x_b": "xb", "omega_zb": "wzb"})
+def test_missing_sensors_refused_before_running(fmu_dir, tmp_path):
+    bad = _renamed(fmu_dir / "NoninteractingController.fmu", tmp_path / "NoS.fmu",
+                   {"d_x1": "dx1", "s_z4": "sz4"})
     problems = check_interface(bad)
-    assert problems == ["missing input 'x_b' [m]", "missing input 'omega_zb' [rad/s]"]
-    with pytest.raises(BenchError, match=r"NoFF.fmu does not fit the interface \(README, The "
-                                         r"FMUs: Interface\): missing input 'x_b' \[m\]"):
+    assert problems == ["missing input d_x1 [m]", "missing input s_z4 [m/s]"]
+    with pytest.raises(BenchError, match=r"NoS.fmu does not fit the interface \(docs/interface"
+                                         r".md, or `cosim bench --print-interface`\): missing "
+                                         r"input d_x1 \[m\]"):
         run_bench(bad, fmu_dir, tmp_path / "out")
     assert not (tmp_path / "out").exists()                 # nothing ran
     assert main(["bench", str(bad), "--fmus", str(fmu_dir), "--out", str(tmp_path)]) == 2
+
+
+def test_ground_signals_are_optional(fmu_dir):
+    """A controller without the ground inputs fits; they are listed as unused, and its
+    renamed inputs stay unconnected."""
+    from cosim.bench import resolve_interface
+    bad = _renamed(fmu_dir / "NoninteractingController.fmu",
+                   fmu_dir.parent / "NoFF.fmu", {"x_b": "xb", "omega_zb": "wzb"})
+    assert check_interface(bad) == []
+    iface = resolve_interface(bad)
+    assert iface.variant == "sensors"
+    assert "x_b" in iface.unused and "omega_zb" in iface.unused and "y_b" not in iface.unused
+    assert iface.unconnected == ["wzb", "xb"]
 
 
 def test_mistyped_unit_reported(fmu_dir, tmp_path):
@@ -72,7 +86,8 @@ def test_mistyped_unit_reported(fmu_dir, tmp_path):
 
     dst = rewrite_fmu(fmu_dir / "ItsController.fmu", tmp_path / "Units.fmu",
                       "modelDescription.xml", force_in_metres)
-    assert check_interface(dst) == ["'f_x1' has unit 'm', expected 'N'"]
+    assert check_interface(dst) == ["'f_x1' has unit 'm', expected 'N' (or map it with a "
+                                    "scale)"]
 
 
 def test_requirements_from_toml(fmu_dir, tmp_path):
@@ -91,15 +106,44 @@ def test_requirements_from_toml(fmu_dir, tmp_path):
 
 
 def test_realtime_pacing_counts_misses(fmu_dir):
-    """Wall time follows simulated time; misses and lateness are reported."""
-    spec = scenario("paper-steps", fmu_dir, "noninteracting", stop=0.3, record=["plant.x"])
+    """A clock that makes steps 3 and 7 start 2.5 steps late and step 5 exactly one step
+    late (a miss is more than one step): 2 misses, and the lateness statistics."""
+    spec = scenario("paper-steps", fmu_dir, "noninteracting", stop=0.005, record=["plant.x"])
+    h, n = spec.step, spec.n_steps
+    late = {3: 2.5 * h, 7: 2.5 * h, 5: h}
+    reads = iter([0.0] + [k * h + late.get(k, 0.0) for k in range(n + 1)] + [n * h])
+    slept = []
     m = Master(spec)
-    m.run(realtime=True)
+    m.run(realtime=True, clock=lambda: next(reads), sleep=slept.append)
     s = m.realtime_stats
-    assert s["steps"] == round(0.3 / spec.step) + 1 and s["simulated_s"] == pytest.approx(0.3)
-    assert s["wall_s"] >= 0.3 - 1e-3                       # never ahead of the clock
-    assert 0 <= s["deadline_misses"] <= s["steps"]
-    assert s["lateness_max_s"] >= s["lateness_p99_s"] >= 0
+    assert s["steps"] == n + 1 == 21
+    assert s["deadline_misses"] == 2
+    assert s["lateness_max_s"] == pytest.approx(2.5 * h, rel=1e-12)
+    assert s["lateness_mean_s"] == pytest.approx(6 * h / 21, rel=1e-12)
+    assert s["wall_s"] == pytest.approx(n * h, rel=1e-12)
+    assert slept == []              # never early, so it never waited
+
+
+def test_realtime_waits_for_the_clock(fmu_dir):
+    """Steps due later than now wait: the master sleeps until about 1 ms before the
+    target and reads the clock again."""
+    spec = scenario("paper-steps", fmu_dir, "noninteracting", stop=0.01, record=["plant.x"])
+    h = spec.step
+    now = [0.0]
+
+    def sleep(dt):
+        now[0] += dt
+
+    def clock():
+        now[0] += 1e-4              # each reading advances the fake clock a little
+        return now[0]
+
+    m = Master(spec)
+    m.run(realtime=True, clock=clock, sleep=sleep)
+    s = m.realtime_stats
+    assert s["deadline_misses"] == 0
+    assert 0.0 <= s["lateness_max_s"] <= 1e-4 + 1e-12
+    assert s["wall_s"] >= spec.n_steps * h
 
 
 def test_fault_table_shows_how_the_controller_copes(fmu_dir, tmp_path):

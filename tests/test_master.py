@@ -275,3 +275,73 @@ print("\\n".join(EXTRACTED))
     dirs = r.stdout.split()
     assert len(dirs) == 3
     assert not any(Path(d).exists() for d in dirs)
+
+
+def _ground_steps(fmu_dir, amplitude, connections=None, delays=None):
+    spec = scenario("paper-steps", fmu_dir, "none", stop=1.3, rise_time=0.02,
+                    record=["plant.x", "plant.phi_y", "plant.v_x"])
+    spec.instances[0].start_values["step_amplitude[1]"] = amplitude
+    spec.connections = dict(connections or {})
+    spec.delays = dict(delays or {})
+    return simulate(spec)
+
+
+def test_linear_connections(fmu_dir, tmp_path):
+    """A connection may be a linear combination of outputs (a unit or sign change, a
+    coordinate transformation). Doubling the ground's x step through the connection
+    equals doubling it in the source, bit for bit (scaling by 2 is exact), delays
+    included; an identity combination equals a plain connection."""
+    double = {"plant.x_b": {"ground.x_b": 2.0}, "plant.v_xb": {"ground.v_xb": 2.0}}
+    a = _ground_steps(fmu_dir, 0.02)
+    b = _ground_steps(fmu_dir, 0.01, double)
+    assert np.abs(a["plant.x"]).max() > 1e-3
+    for c in ("plant.x", "plant.phi_y", "plant.v_x"):
+        np.testing.assert_array_equal(a[c], b[c])
+    a = _ground_steps(fmu_dir, 0.02, delays={"plant": 3})
+    b = _ground_steps(fmu_dir, 0.01, double, delays={"plant": 3})
+    np.testing.assert_array_equal(a["plant.x"], b["plant.x"])
+    c = _ground_steps(fmu_dir, 0.01, {"plant.x_b": {"ground.x_b": 1.0}})
+    d = _ground_steps(fmu_dir, 0.01)
+    np.testing.assert_array_equal(c["plant.x"], d["plant.x"])
+
+
+def test_linear_connection_combines_sources():
+    from cosim.master import _Linear
+    lin = _Linear([[(0, 1.0), (2, 0.5)], [(1, -1.0)], [(2, 1.0), (2, 1.0)]])
+    out = np.zeros(3)
+    lin.bind(out, 0)
+    vals = np.array([1.0, 2.0, 4.0])
+    lin.push(vals, 0)
+    np.testing.assert_array_equal(out, [3.0, -2.0, 8.0])
+    late = np.zeros(3)
+    lin2 = _Linear([[(0, 1.0)], [(1, 1.0)], [(2, 1.0)]]).bind(late, 2)
+    seen = []
+    for k in range(4):
+        lin2.push(vals * (k + 1), k)
+        seen.append(late.copy())
+    np.testing.assert_array_equal(seen[0], 0.0)          # nothing arrived yet
+    np.testing.assert_array_equal(seen[2], vals)         # step 0's values, two steps late
+    np.testing.assert_array_equal(seen[3], 2 * vals)
+
+
+def test_linear_connection_errors_and_ssp(fmu_dir, tmp_path):
+    import zipfile
+
+    from cosim.errors import ParameterError
+    from cosim.ssp import export_ssp
+    spec = scenario("paper-steps", fmu_dir, "noninteracting", stop=0.01)
+    spec.connections = {"controller.d_x1": {"plant.nope": 1.0}}
+    with pytest.raises(MasterError, match=r"connection 'controller.d_x1' <- 'plant.nope': "
+                                          r"no Real output 'nope'"):
+        Master(spec)
+    spec.connections = {"controller.d_x1": {"plant.d_x1": float("inf")}}
+    with pytest.raises(MasterError, match=r"gain inf is not finite"):
+        Master(spec)
+    spec.connections = {"controller.d_x1": {"plant.d_x1": 0.5, "plant.d_x2": 0.5}}
+    with pytest.raises(ParameterError, match=r"combines 2 outputs; SSP 1.0 connections have "
+                                             r"one source each"):
+        export_ssp(spec, tmp_path / "s.ssp")
+    spec.connections = {"controller.d_x1": {"plant.d_x1": -1.0}}
+    export_ssp(spec, tmp_path / "s.ssp")
+    ssd = zipfile.ZipFile(tmp_path / "s.ssp").read("SystemStructure.ssd").decode()
+    assert '<ssc:LinearTransformation factor="-1.0" />' in ssd

@@ -1,0 +1,341 @@
+"""The bench's controller interface: signals, mapping files, variants and harness connections."""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import CosimError
+from .ground import GROUND_NAMES
+from .parameters import (
+    ACTUATORS,
+    AXES,
+    POSE_UNITS,
+    RATE_UNITS,
+    RATES,
+    REFERENCES,
+    SENSORS_D,
+    SENSORS_S,
+)
+
+__all__ = ["BenchError", "Interface", "SIGNALS", "GENERALISED", "load_mapping",
+           "resolve_interface", "mapping_template", "harness_connections", "interface_text"]
+
+#: Generalised forces and torques of a controller in modal coordinates (``U``).
+GENERALISED = ("f_x", "f_y", "f_z", "tau_x", "tau_y", "tau_z")
+_GEN_UNITS = ("N", "N", "N", "N.m", "N.m", "N.m")
+
+#: Every signal of the interface: name -> (direction seen from the controller, unit,
+#: group, meaning).
+SIGNALS: dict[str, tuple[str, str, str, str]] = {}
+for _n in SENSORS_D:
+    SIGNALS[_n] = ("input", "m", "sensors", f"displacement sensor {_n[2:]}: the top "
+                   "plate's displacement along the sensor's axis at its point")
+for _n in SENSORS_S:
+    SIGNALS[_n] = ("input", "m/s", "sensors", f"velocity sensor {_n[2:]}: the top "
+                   "plate's velocity along the sensor's axis at its point")
+for _n, _u in zip(GROUND_NAMES, POSE_UNITS + RATE_UNITS, strict=True):
+    SIGNALS[_n] = ("input", _u, "ground", "ground (bottom plate) pose or rate, from the "
+                   "bottom-plate sensors; for feedforward")
+for _n, _u, _a in zip(REFERENCES, POSE_UNITS, AXES, strict=True):
+    SIGNALS[_n] = ("input", _u, "references", f"pose reference of {_a}")
+for _n, _u, _a in zip(AXES + RATES, POSE_UNITS + RATE_UNITS, AXES + AXES, strict=True):
+    SIGNALS[_n] = ("input", _u, "modal", f"top-plate {'pose' if _n in AXES else 'rate'} of "
+                   f"{_a}, estimated from the sensors (R⁺ d, R⁺ s)")
+for _n in ACTUATORS:
+    SIGNALS[_n] = ("output", "N", "forces", f"force of actuator {_n[2:]} along its axis")
+for _n, _u in zip(GENERALISED, _GEN_UNITS, strict=True):
+    _kind = "force" if _u == "N" else "torque"
+    SIGNALS[_n] = ("output", _u, "generalised", f"generalised {_kind} {_n}, mapped to the "
+                   "actuators by Ba⁺")
+
+_REQUIRED_IN = {"sensors": SENSORS_D + SENSORS_S, "modal": AXES + RATES}
+_REQUIRED_OUT = {"sensors": ACTUATORS, "modal": GENERALISED}
+_OPTIONAL = GROUND_NAMES + REFERENCES
+_GROUPS = {"sensors": ("sensors", "forces", "ground", "references"),
+           "modal": ("modal", "generalised", "ground", "references")}
+
+
+class BenchError(CosimError, ValueError):
+    """The controller FMU does not fit the interface (nothing was run)."""
+
+
+@dataclass
+class Interface:
+    """How the bench connects a controller.
+
+    ``variant`` is ``"sensors"`` (sixteen sensors in, eight actuator forces out) or
+    ``"modal"`` (pose and rate in, six generalised forces out). ``inputs`` and
+    ``outputs`` map our signal names to ``(controller variable, scale)``, where the
+    controller's value is ``scale`` times ours. ``unused`` lists our optional signals
+    the controller does not read; ``unconnected`` the controller's own Real inputs
+    that the bench leaves at their start values.
+    """
+
+    variant: str
+    inputs: dict = field(default_factory=dict)
+    outputs: dict = field(default_factory=dict)
+    unused: list = field(default_factory=list)
+    unconnected: list = field(default_factory=list)
+    mapping_file: str | None = None
+
+    def has(self, *signals) -> bool:
+        return all(s in self.inputs or s in self.outputs for s in signals)
+
+    def rows(self) -> list[tuple[str, str, float, str]]:
+        """``(our signal, controller variable, scale, unit)`` of every connection."""
+        out = []
+        for table in (self.inputs, self.outputs):
+            for ours, (theirs, scale) in table.items():
+                out.append((ours, theirs, scale, SIGNALS[ours][1]))
+        return out
+
+
+def _toml(path):
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:   # pragma: no cover
+        import tomli as tomllib
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh), tomllib.TOMLDecodeError
+    except OSError as exc:
+        raise BenchError(f"--map {str(path)!r} cannot be read: {exc.strerror or exc}") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise BenchError(f"--map {str(path)!r} is not valid TOML: {exc}") from None
+
+
+def load_mapping(path) -> dict[str, tuple[str, float]]:
+    """Read a mapping file: ``[signals]`` with ``our_name = { name = "theirs", scale = k }``.
+
+    ``scale`` (default 1) is the controller's units per ours: the controller reads
+    ``scale * value`` and its output is divided by ``scale`` (1000 for a sensor in
+    mm, -1 for one mounted reversed, 0.001 for a force in kN). ``name`` defaults to
+    our name (a scale alone).
+    """
+    data, _ = _toml(path)
+    unknown = sorted(set(data) - {"signals"})
+    if unknown:
+        raise BenchError(f"{path}: unknown table(s) {unknown}; expected [signals]")
+    out, problems = {}, []
+    for ours, spec in data.get("signals", {}).items():
+        if ours not in SIGNALS:
+            problems.append(f"{ours!r} is not a signal of the interface (see "
+                            "`cosim bench --print-interface`)")
+            continue
+        if isinstance(spec, str):
+            spec = {"name": spec}
+        if not isinstance(spec, dict) or set(spec) - {"name", "scale"}:
+            problems.append(f"{ours} = {spec!r}: expected {{ name = \"...\", scale = k }}")
+            continue
+        name, scale = spec.get("name", ours), spec.get("scale", 1.0)
+        if not isinstance(name, str) or not name:
+            problems.append(f"{ours}: name = {name!r} is not a variable name")
+            continue
+        if isinstance(scale, bool) or not isinstance(scale, (int, float)) or \
+                not np.isfinite(scale) or scale == 0:
+            problems.append(f"{ours}: scale = {scale!r}; expected a finite non-zero number")
+            continue
+        out[ours] = (name, float(scale))
+    theirs = [n for n, _ in out.values()]
+    dup = sorted({n for n in theirs if theirs.count(n) > 1})
+    if dup:
+        problems.append(f"controller variable(s) {dup} mapped to more than one signal")
+    if problems:
+        raise BenchError(f"{path}: " + "; ".join(problems))
+    return out
+
+
+def resolve_interface(md, mapping: dict | None = None, variant: str = "auto",
+                      mapping_file: str | None = None) -> Interface:
+    """Match a controller's model description to the interface, after the mapping.
+
+    Sensors (or, for ``modal``, pose and rate) and forces (or generalised forces) are
+    required; ground signals and references are optional. Raises
+    :class:`BenchError` with every problem at once.
+    """
+    if variant not in ("auto", "sensors", "modal"):
+        raise BenchError(f"interface variant {variant!r}; expected auto, sensors or modal")
+    mapping = dict(mapping or {})
+    by = {v.name: v for v in md.modelVariables}
+
+    def where(ours):
+        name, scale = mapping.get(ours, (ours, 1.0))
+        return name, scale, by.get(name)
+
+    def present(sig):
+        return where(sig)[2] is not None
+
+    if variant == "auto":
+        ins = "sensors" if all(present(s) for s in _REQUIRED_IN["sensors"]) else \
+            "modal" if all(present(s) for s in _REQUIRED_IN["modal"]) else None
+        outs = "sensors" if all(present(s) for s in _REQUIRED_OUT["sensors"]) else \
+            "modal" if all(present(s) for s in _REQUIRED_OUT["modal"]) else None
+        if ins is None or outs is None or ins != outs:
+            ins = outs = ins or outs or "sensors"     # report against the likelier one
+        variant = ins
+    problems, inputs, outputs = [], {}, {}
+    wanted = [(s, "input", True) for s in _REQUIRED_IN[variant]]
+    wanted += [(s, "input", False) for s in _OPTIONAL]
+    wanted += [(s, "output", True) for s in _REQUIRED_OUT[variant]]
+    unused = []
+    for sig, causality, required in wanted:
+        name, scale, v = where(sig)
+        unit = SIGNALS[sig][1]
+        label = sig if name == sig else f"{sig} (mapped to {name!r})"
+        if v is None:
+            if required:
+                problems.append(f"missing {causality} {label} [{unit}]")
+            else:
+                unused.append(sig)
+            continue
+        bad = False
+        if v.causality != causality:
+            problems.append(f"{name!r} has causality {v.causality!r}, expected {causality!r}")
+            bad = True
+        if v.type != "Real":
+            problems.append(f"{name!r} is {v.type}, expected Real")
+            bad = True
+        # a mapping with a scale states the controller's unit; without one, it must match
+        if sig not in mapping and v.unit not in (None, "", unit):
+            problems.append(f"{name!r} has unit {v.unit!r}, expected {unit!r} (or map it "
+                            "with a scale)")
+            bad = True
+        if not bad:
+            (inputs if causality == "input" else outputs)[sig] = (name, scale)
+    groups = _GROUPS[variant]
+    for sig in mapping:
+        if SIGNALS[sig][2] not in groups:
+            problems.append(f"the mapping names {sig}, which the {variant} interface does "
+                            "not use")
+    if problems:
+        raise BenchError("; ".join(problems))
+    taken = {n for n, _ in inputs.values()}
+    unconnected = sorted(v.name for v in md.modelVariables
+                         if v.causality == "input" and v.type == "Real" and v.name not in taken)
+    return Interface(variant, inputs, outputs, unused, unconnected, mapping_file)
+
+
+def harness_connections(iface: Interface, model) -> dict:
+    """``SystemSpec.connections`` that wire a controller instance named ``controller``
+    to ``plant`` and ``ground`` through the interface (scales, and R⁺ / Ba⁺ for the
+    modal variant); the controller's other inputs stay unconnected."""
+    conns: dict = {}
+    if iface.variant == "sensors":
+        for sig in SENSORS_D + SENSORS_S:
+            name, k = iface.inputs[sig]
+            conns[f"controller.{name}"] = {f"plant.{sig}": k}
+        for sig in ACTUATORS:
+            name, k = iface.outputs[sig]
+            conns[f"plant.{sig}"] = {f"controller.{name}": 1.0 / k}
+    else:
+        Rp, Bp = np.asarray(model.R_pinv), np.asarray(model.Ba_pinv)
+        for rows, sensors in ((AXES, SENSORS_D), (RATES, SENSORS_S)):
+            for i, sig in enumerate(rows):
+                name, k = iface.inputs[sig]
+                conns[f"controller.{name}"] = {f"plant.{s}": k * float(Rp[i, j])
+                                               for j, s in enumerate(sensors)
+                                               if Rp[i, j] != 0.0}
+        for a, act in enumerate(ACTUATORS):
+            terms = {}
+            for i, sig in enumerate(GENERALISED):
+                name, k = iface.outputs[sig]
+                if Bp[a, i] != 0.0:
+                    terms[f"controller.{name}"] = float(Bp[a, i]) / k
+            conns[f"plant.{act}"] = terms
+    for sig in GROUND_NAMES:
+        if sig in iface.inputs:
+            name, k = iface.inputs[sig]
+            conns[f"controller.{name}"] = {f"ground.{sig}": k}
+    for name in iface.unconnected:
+        conns[f"controller.{name}"] = None
+    return conns
+
+
+def mapping_template(md=None) -> str:
+    """A mapping file to fill in: every signal, with the controller's likely variable
+    when ``md`` is given (same name), else our name."""
+    names = {v.name for v in md.modelVariables} if md is not None else set()
+    lines = ["# Mapping of the bench's signals to the controller's variables.",
+             "# scale: the controller's units per ours (1000 for mm, -1 for a reversed "
+             "sensor, 0.001 for kN);",
+             "# the controller reads scale * value; its outputs are divided by scale.",
+             "# Ground signals and references are optional: delete the lines the "
+             "controller does not have.",
+             "# For a controller in modal coordinates use the 'modal' and 'generalised' "
+             "groups instead", "# of 'sensors' and 'forces'.", "", "[signals]"]
+    group = None
+    for sig, (_, unit, g, meaning) in SIGNALS.items():
+        if g != group:
+            lines += ["", f"# {g}"]
+            group = g
+        guess = sig if (not names or sig in names) else f"<{sig}>"
+        lines.append(f'{sig} = {{ name = "{guess}", scale = 1.0 }}   # [{unit}] {meaning}')
+    return "\n".join(lines) + "\n"
+
+
+def interface_text(params=None) -> str:
+    """The interface as Markdown: frame and sign conventions, positions, every signal,
+    the two variants and the mapping file (``cosim bench --print-interface``)."""
+    from .parameters import AvisParameters
+    p = AvisParameters() if params is None else params
+    act, sen = p.actuator_positions, p.sensor_positions
+    lines = [
+        "## Frame, units and signs", "",
+        "- Frame: x, y horizontal, z up, origin at the top plate's centre of mass; "
+        "rotations phi_x, phi_y, phi_z right-handed about x, y, z. SI units: m, rad, "
+        "m/s, rad/s, N, N.m.",
+        "- A sensor measures the top plate's motion (inertial frame, from the rest "
+        "position) along its axis (+x, +y or +z) at its point: d = R q for the plate's "
+        "pose q (Eq. A4), positive when the plate moves towards +axis; s = R dq for "
+        "the rate.",
+        "- An actuator force acts on the top plate along +axis at its point: a positive "
+        "f_z pushes the plate up.",
+        "- Ground signals are the bottom plate's pose and rate in the same frame.",
+        "- References are pose set points of the top plate; the integral action "
+        "tracks them.", "",
+        "## Positions (default table)", "",
+        "| actuator | point [m] | axis | sensors (d, s) | point [m] |",
+        "|---|---|---|---|---|"]
+    axis = "xxyyzzzz"
+    for i, (a, d, s) in enumerate(zip(ACTUATORS, SENSORS_D, SENSORS_S, strict=True)):
+        pa = ", ".join(f"{v:+.3f}" for v in act[i])
+        ps = ", ".join(f"{v:+.3f}" for v in sen[i])
+        lines.append(f"| {a} | ({pa}) | +{axis[i]} | {d}, {s} | ({ps}) |")
+    lines += ["", "By default each sensor sits at its actuator (the paper gives no sensor "
+              "offsets); the plant FMU's dL_* parameters move them.", "",
+              "## Signals", "",
+              "| signal | controller | unit | group | meaning |", "|---|---|---|---|---|"]
+    for sig, (direction, unit, group, meaning) in SIGNALS.items():
+        lines.append(f"| `{sig}` | {direction} | {unit} | {group} | {meaning} |")
+    lines += [
+        "", "## Variants", "",
+        "- **sensors** (the default): the controller reads the sixteen sensors `d_*`, "
+        "`s_*` and writes the eight actuator forces `f_x1` ... `f_z4`. Required.",
+        "- **modal**: the controller reads the pose and rate `x` ... `omega_z` and "
+        "writes the generalised forces and torques `f_x` ... `tau_z`. The bench forms "
+        "the pose and rate from the sensors by R⁺ (R⁺ d, R⁺ s) and the actuator forces "
+        "by Ba⁺ (f = Ba⁺ U), so a controller designed in the paper's coordinates "
+        "needs no knowledge of the layout. Required.",
+        "- Either variant may read the ground signals (feedforward) and the references; "
+        "both are optional. The bench connects what the controller has and lists what "
+        "it does not use; a requirement that needs a missing signal (the positioning "
+        "step needs `r_x`) is reported as not applicable.",
+        "- The bench detects the variant from the controller's variables, or takes "
+        "`--interface sensors|modal`.", "",
+        "## Mapping file", "",
+        "`cosim bench CONTROLLER.fmu --map map.toml` maps the controller's own names and "
+        "units to the interface; `cosim bench --print-interface --template map.toml` "
+        "writes a template:", "",
+        "```toml", "[signals]",
+        'd_x1 = { name = "pos_x1_mm", scale = 1000.0 }   # the controller reads mm',
+        'd_z3 = { name = "gap_z3", scale = -1.0 }        # a sensor mounted reversed',
+        'f_x1 = { name = "F1_kN", scale = 0.001 }        # the controller writes kN',
+        "```", "",
+        "`scale` is the controller's units per ours: the controller reads `scale * value` "
+        "and its outputs are divided by `scale`. `name` defaults to the signal's own "
+        "name. The interface check runs after the mapping, and the report shows the "
+        "mapping used.", ""]
+    return "\n".join(lines)
