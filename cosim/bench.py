@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import copy
-import html
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -154,12 +153,22 @@ FAULTS = {
 
 @dataclass
 class BenchReport:
+    """What the bench found: the checks, the data behind the pictures, the figures
+    (``(caption, path)``), the fault table and the controller's identity."""
+
     controller: str
     checks: list = field(default_factory=list)
     figures: list = field(default_factory=list)
     realtime: list = field(default_factory=list)
     faults: list = field(default_factory=list)
     interface: Interface | None = None
+    identity: dict = field(default_factory=dict)
+    #: axis -> dict(freqs, controlled_dB, passive_dB, limit_dB): the sine runs
+    sine: dict = field(default_factory=dict)
+    #: the VC chart: fc, controlled, passive, floor (per band, largest over x, y, z)
+    vc: dict = field(default_factory=dict)
+    #: (peak, end) of the fault-free ground-step run, for the fault chart
+    fault_free: tuple | None = None
 
     @property
     def applicable(self) -> list:
@@ -245,7 +254,14 @@ def run_bench(controller_fmu, fmu_dir, out_dir, scenarios=SCENARIOS, requirement
     when the interface does not fit (with every problem listed), before anything
     runs. A requirement that needs a signal the controller lacks is not applicable.
     """
-    from .plotting import time_response
+    from .bench_report import controller_identity, write_reports
+    from .plotting import (
+        bench_time_response,
+        fault_bars,
+        time_response,
+        transmissibility_chart,
+        vc_chart,
+    )
 
     controller_fmu = Path(controller_fmu)
     try:
@@ -264,7 +280,8 @@ def run_bench(controller_fmu, fmu_dir, out_dir, scenarios=SCENARIOS, requirement
     Master(harness.system("paper-steps"))
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    rep = BenchReport(controller_fmu.name, interface=iface)
+    rep = BenchReport(controller_fmu.name, interface=iface,
+                      identity=controller_identity(controller_fmu))
     flim = req["force"]["limit_N"]
     pose = [f"plant.{a}" for a in AXES]
 
@@ -296,8 +313,15 @@ def run_bench(controller_fmu, fmu_dir, out_dir, scenarios=SCENARIOS, requirement
             fpk = float(np.abs(harness.actuator_forces(res)).max())
             rep.checks.append(Check("peak actuator force", "paper-steps", f"{fpk:.4g} N",
                                     f"<= {flim:g} N", bool(fpk <= flim)))
-        rep.figures.append(time_response(res, out / "bench_paper_steps.png",
-                                         f"{controller_fmu.name}: ground steps (20 ms rise)"))
+        P = np.column_stack([res[k] for k in pose])
+        rep.fault_free = (float(np.abs(P).max()), float(np.abs(P[-1]).max()))
+        passive = Master(harness.system("paper-steps", controlled=False, rise_time=0.02,
+                                        record=pose)).run()
+        rep.figures.append(("Ground steps of 0.01 m or rad, 20 ms rise: passive, "
+                            "controlled, cross-axis", bench_time_response(
+                                res.time, P, np.column_stack([passive[k] for k in pose]),
+                                out / "bench_paper_steps.png",
+                                f"{controller_fmu.name}: ground steps (20 ms rise)")))
     if "positioning" in scenarios:
         label = (f"settling time of a {STEP_SIZE:g} m step in x "
                  f"({req['settling']['band']:.0%} band)")
@@ -318,8 +342,9 @@ def run_bench(controller_fmu, fmu_dir, out_dir, scenarios=SCENARIOS, requirement
                 rep.checks.append(Check(label, "positioning", f"{ts:.3g} s",
                                         f"<= {req['settling']['max_time_s']:g} s",
                                         bool(ts <= req["settling"]["max_time_s"])))
-            rep.figures.append(time_response(res, out / "bench_positioning.png",
-                                             f"{controller_fmu.name}: positioning steps"))
+            rep.figures.append(("Positioning: reference steps of 0.01 m or rad",
+                                time_response(res, out / "bench_positioning.png",
+                                              f"{controller_fmu.name}: positioning steps")))
     if "sine" in scenarios:
         a = req["attenuation"]
         for axis in a["axes"]:
@@ -337,6 +362,18 @@ def run_bench(controller_fmu, fmu_dir, out_dir, scenarios=SCENARIOS, requirement
                 rep.checks.append(Check(f"attenuation against the passive table, {axis}, "
                                         f"{f:g} Hz", "sine", f"{gain:.1f} dB",
                                         f">= {need:g} dB", bool(gain >= need)))
+                d = rep.sine.setdefault(axis, {"freqs": [], "controlled_dB": [],
+                                               "passive_dB": [], "limit_dB": []})
+                amp = a["amplitude"]
+                d["freqs"].append(f)
+                d["controlled_dB"].append(float(20 * np.log10(max(amps[0], 1e-300) / amp)))
+                d["passive_dB"].append(float(20 * np.log10(max(amps[1], 1e-300) / amp)))
+                d["limit_dB"].append(d["passive_dB"][-1] - need)
+        if rep.sine:
+            rep.figures.append(("Transmissibility from the ground sine runs",
+                                transmissibility_chart(rep.sine, out / "bench_sine.png",
+                                                       f"{controller_fmu.name}: "
+                                                       "transmissibility")))
     if "vc" in scenarios:
         v = req["vc"]
         spec = harness.system("vc", stop=v["duration_s"], vc_class=v["floor"])
@@ -344,6 +381,16 @@ def run_bench(controller_fmu, fmu_dir, out_dir, scenarios=SCENARIOS, requirement
         if record(res, "vc"):
             m = run_metrics(res, "vc")
             got, need = m["vc_class"], v["required"]
+            passive = Master(harness.system("vc", controlled=False, stop=v["duration_s"],
+                                            vc_class=v["floor"])).run()
+            rep.vc = _vc_bands(res, passive, got)
+            rep.figures.append((f"VC chart: one-third-octave RMS velocity on a {v['floor']} "
+                                "floor", vc_chart(
+                                    rep.vc["fc"], {"controlled table": rep.vc["controlled"],
+                                                   "passive table": rep.vc["passive"],
+                                                   "floor": rep.vc["floor"]}, VC_CLASSES,
+                                    out / "bench_vc.png",
+                                    f"{controller_fmu.name}: {got} on a {v['floor']} floor")))
             order = sorted(VC_CLASSES, key=VC_CLASSES.get)          # tightest first
             ok = got != "none" and order.index(got) <= order.index(need)
             rep.checks.append(Check(f"VC class reached on a {v['floor']} floor", "vc",
@@ -367,72 +414,32 @@ def run_bench(controller_fmu, fmu_dir, out_dir, scenarios=SCENARIOS, requirement
                                    float(np.abs(P[sel, 1:]).max()), ""))
             except CosimError as exc:
                 rep.faults.append((label, False, np.nan, np.nan, np.nan, str(exc)[:200]))
-    _write(rep, out, req)
+    if rep.faults and rep.fault_free is not None:
+        rep.figures.append(("Fault injection: peak and end pose against the fault-free run",
+                            fault_bars([f[0] for f in rep.faults], [f[2] for f in rep.faults],
+                                       [f[3] for f in rep.faults], *rep.fault_free,
+                                       out / "bench_faults.png",
+                                       f"{controller_fmu.name}: injected faults",
+                                       bounded=[f[1] for f in rep.faults])))
+    write_reports(rep, out, req)
     return rep
 
 
-def _interface_md(iface: Interface | None) -> list[str]:
-    if iface is None:
-        return []
-    md = ["", "## Interface", "",
-          f"Variant: **{iface.variant}**"
-          + (" (the bench forms pose and rate by R⁺ from the sensors and the actuator "
-             "forces by Ba⁺)" if iface.variant == "modal" else "")
-          + (f"; mapping file `{iface.mapping_file}`." if iface.mapping_file else "."), "",
-          "| signal | controller variable | scale | unit |", "|---|---|---|---|"]
-    md += [f"| {ours} | {theirs} | {scale:g} | {unit} |"
-           for ours, theirs, scale, unit in iface.rows()]
-    if iface.unused:
-        md += ["", "Signals the controller does not read: " + ", ".join(iface.unused) + "."]
-    if iface.unconnected:
-        md += ["", "Controller inputs left at their start values: "
-               + ", ".join(iface.unconnected) + "."]
-    return md
+def _vc_bands(res, passive, cls: str, settle: float = 1.0) -> dict:
+    """Per one-third-octave band, the largest RMS velocity over x, y, z after ``settle``
+    (the quantity :func:`cosim.metrics.run_metrics` judges), for the controlled and the
+    passive table and the floor."""
+    from .metrics import band_rms
 
+    def worst(r, names):
+        t = r.time
+        sel = t >= settle
+        bands = [band_rms(t[sel], r[n][sel]) for n in names]
+        return bands[0][0], np.max([b for _, b in bands], axis=0)
 
-def _write(rep: BenchReport, out: Path, req: dict) -> None:
-    verdict = "PASS" if rep.passed else "FAIL"
-    n_na = len(rep.checks) - len(rep.applicable)
-    md = [f"# Controller bench: {rep.controller} — {verdict}", "",
-          f"{sum(bool(c.passed) for c in rep.applicable)} of {len(rep.applicable)} "
-          "requirements met" + (f"; {n_na} not applicable." if n_na else "."), "",
-          "| requirement | scenario | value | limit | result |", "|---|---|---|---|---|"]
-    md += [f"| {c.requirement} | {c.scenario} | {c.value} | {c.limit} | {c.verdict} |"
-           for c in rep.checks]
-    md += _interface_md(rep.interface)
-    if rep.realtime:
-        md += ["", "## Real-time pacing", "", "| run | steps | deadline misses | mean late [µs] "
-               "| p99 late [µs] | max late [µs] |", "|---|---|---|---|---|---|"]
-        md += [f"| {n} | {s['steps']} | {s['deadline_misses']} | {s['lateness_mean_s'] * 1e6:.1f}"
-               f" | {s['lateness_p99_s'] * 1e6:.1f} | {s['lateness_max_s'] * 1e6:.1f} |"
-               for n, s in rep.realtime]
-    if rep.faults:
-        md += ["", "## Fault injection", "",
-               "Each fault injected into the ground-step run (20 ms rise). Informational: "
-               "how the controller copes, not a requirement.", "",
-               "| fault | bounded | peak pose | pose at the end | cross-axis peak (1-2 s) "
-               "| error |", "|---|---|---|---|---|---|"]
-        md += [f"| {f[0]} | {'yes' if f[1] else 'NO'} | {f[2]:.3g} | {f[3]:.3g} | "
-               f"{f[4]:.3g} | {f[5]} |" for f in rep.faults]
-    md += ["", "## Figures", ""] + [f"![{p.stem}]({p.name})" for p in rep.figures]
-    md += ["", "## Requirements used", "", "```", repr(req), "```", ""]
-    (out / "report.md").write_text("\n".join(md))
-    color = {"pass": "green", "FAIL": "red", "n/a": "gray"}
-    rows = "".join(
-        f"<tr><td>{html.escape(c.requirement)}</td><td>{c.scenario}</td>"
-        f"<td>{html.escape(c.value)}</td><td>{html.escape(c.limit)}</td>"
-        f"<td style='color:{color[c.verdict]}'>{c.verdict}</td></tr>" for c in rep.checks)
-    imgs = "".join(f"<p><img src='{p.name}' style='max-width:100%'></p>" for p in rep.figures)
-    if rep.faults:
-        frows = "".join(f"<tr><td>{html.escape(f[0])}</td><td>{'yes' if f[1] else 'NO'}</td>"
-                        f"<td>{f[2]:.3g}</td><td>{f[3]:.3g}</td><td>{f[4]:.3g}</td>"
-                        f"<td>{html.escape(f[5])}</td></tr>" for f in rep.faults)
-        imgs = (f"<h2>Fault injection</h2><table border='1' cellpadding='4'><tr><th>fault</th>"
-                f"<th>bounded</th><th>peak pose</th><th>pose at the end</th>"
-                f"<th>cross-axis peak (1-2 s)</th><th>error</th></tr>{frows}</table>") + imgs
-    (out / "report.html").write_text(
-        f"<!doctype html><html><head><meta charset='utf-8'><title>{rep.controller} bench"
-        f"</title></head><body><h1>Controller bench: {html.escape(rep.controller)} — "
-        f"{verdict}</h1><table border='1' cellpadding='4'><tr><th>requirement</th>"
-        f"<th>scenario</th><th>value</th><th>limit</th><th>result</th></tr>{rows}</table>"
-        f"{imgs}</body></html>")
+    fc, top = worst(res, ("plant.v_x", "plant.v_y", "plant.v_z"))
+    _, pas = worst(passive, ("plant.v_x", "plant.v_y", "plant.v_z"))
+    _, floor = worst(res, ("ground.v_xb", "ground.v_yb", "ground.v_zb"))
+    return {"fc": fc.tolist(), "controlled": top.tolist(), "passive": pas.tolist(),
+            "floor": floor.tolist(), "band_max": float(top.max()), "class": cls,
+            "settle": settle}

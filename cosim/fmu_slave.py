@@ -416,12 +416,12 @@ class ArraySlave(Fmi2Slave):
                         "last step ended (restore an FMU state to go back)")
             return False
         if self.error_message is not None:
-            self.log(f"doStep refused at t = {current_time!r}: {self.error_message}",
+            self.log(f"doStep refused at t = {current_time:.9g} s: {self.error_message}",
                      Fmi2Status.error)
             return False
         if not (math.isfinite(step_size) and step_size > 0):
             self.fail(f"doStep: communicationStepSize = {step_size!r} at t = "
-                      f"{current_time!r}; expected a positive step")
+                      f"{current_time:.9g} s; expected a positive step")
             return False
         if self._params_dirty or (self._stale and self.outputs_before_step):
             self._refresh()

@@ -471,7 +471,7 @@ class Master:
                 if msgs:
                     log = f"; the FMU said: {msgs[-1]}"
         what = f"{function} returned status {status}" if status is not None else str(exc)
-        return MasterError(f"instance {name!r}, {what}, at t = {t!r} (step {k}){log}",
+        return MasterError(f"instance {name!r}, {what}, at t = {t:.9g} s (step {k}){log}",
                            instance=name, function=function, time=t, step=k, status=status,
                            result=result)
 

@@ -12,7 +12,8 @@ import numpy as np  # noqa: E402
 
 from .parameters import AXES  # noqa: E402
 
-__all__ = ["STYLES", "bode_grid", "step_figure", "interface_layout"]
+__all__ = ["STYLES", "bode_grid", "step_figure", "interface_layout", "vc_chart",
+           "transmissibility_chart", "bench_time_response", "fault_bars"]
 
 #: One line style per controller, used in every figure.
 STYLES = {
@@ -231,5 +232,140 @@ def interface_layout(path, params=None):
                  "cross into it; sensors (red)", fontsize=11)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+# --- bench report -------------------------------------------------------------------
+_MICRO = {a: ("µm" if i < 3 else "µrad") for i, a in enumerate(AXES)}
+_AXIS_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
+
+
+def vc_chart(fc, curves: dict, classes: dict, path, title: str):
+    """One-third-octave RMS velocity [µm/s] per band against the VC criterion lines.
+
+    ``curves``: label -> band values [m/s] (the first is drawn boldest); ``classes``:
+    name -> limit [m/s], drawn as horizontal lines.
+    """
+    fig, ax = plt.subplots(figsize=(8.5, 5))
+    styles = [dict(color="tab:blue", lw=2.2, marker="o", ms=4),
+              dict(color="0.45", lw=1.4, ls="--", marker="s", ms=3),
+              dict(color="k", lw=1.0, ls=":", marker="^", ms=3)]
+    for (label, values), st in zip(curves.items(), styles, strict=False):
+        ax.plot(fc, np.asarray(values) * 1e6, label=label, **st)
+    for name, lim in sorted(classes.items(), key=lambda kv: -kv[1]):
+        ax.axhline(lim * 1e6, color="tab:red", lw=0.7, alpha=0.6)
+        ax.annotate(name, (fc[-1], lim * 1e6), textcoords="offset points", xytext=(4, -3),
+                    fontsize=7, color="tab:red", annotation_clip=False)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("one-third-octave band centre [Hz]")
+    ax.set_ylabel("RMS velocity in the band [µm/s]")
+    ax.set_title(title, fontsize=10)
+    ax.grid(True, which="both", lw=0.3)
+    ax.legend(fontsize=8, loc="lower left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return Path(path)
+
+
+def transmissibility_chart(data: dict, path, title: str):
+    """Controlled and passive transmissibility [dB] against frequency per excited axis,
+    with the requirement drawn as the largest allowed controlled value.
+
+    ``data``: axis -> dict(freqs, controlled_dB, passive_dB, limit_dB).
+    """
+    n = max(1, len(data))
+    fig, axes = plt.subplots(1, n, figsize=(5.2 * n, 4.2), squeeze=False)
+    for ax, (axis, d) in zip(axes[0], data.items(), strict=True):
+        f = np.asarray(d["freqs"])
+        ax.semilogx(f, d["passive_dB"], "s--", color="0.45", label="passive table")
+        ax.semilogx(f, d["controlled_dB"], "o-", color="tab:blue", lw=2, label="controlled")
+        ax.semilogx(f, d["limit_dB"], "v", color="tab:red", ms=7,
+                    label="requirement (controlled at most)")
+        ax.axhline(0, color="k", lw=0.6)
+        ax.set_xlabel("frequency [Hz]")
+        ax.set_ylabel(f"|${_TEX[axis]}$ / ground| [dB]")
+        ax.set_title(f"ground sine along {axis}", fontsize=10)
+        ax.grid(True, which="both", lw=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(title, fontsize=11)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return Path(path)
+
+
+def bench_time_response(t, controlled, passive, path, title: str, window=(1.0, 2.0)):
+    """Ground-step responses a reader can see: the passive table on its scale, the
+    controlled one on its own (µm, µrad), and the cross-axis motion during the x step.
+
+    ``controlled`` and ``passive``: arrays (n, 6) of the pose.
+    """
+    t = np.asarray(t)
+    C, P = np.asarray(controlled) * 1e6, np.asarray(passive) * 1e6
+    fig, (a, b, c) = plt.subplots(3, 1, figsize=(9, 10))
+    for i, axis in enumerate(AXES):
+        a.plot(t, P[:, i] / 1e3, color=_AXIS_COLORS[i], lw=1.0, label=axis)
+        b.plot(t, C[:, i], color=_AXIS_COLORS[i], lw=1.2, label=axis)
+    a.set_title("passive table (no controller)", fontsize=10)
+    a.set_ylabel("pose [mm, mrad]")
+    b.set_title("controlled, on its own scale", fontsize=10)
+    b.set_ylabel("pose [µm, µrad]")
+    sel = (t >= window[0]) & (t < window[1])
+    for i, axis in enumerate(AXES[1:], start=1):
+        c.plot(t[sel], C[sel, i], color=_AXIS_COLORS[i], lw=1.2, label=axis)
+    c.set_title(f"controlled cross-axis motion during the x step ({window[0]:g}–"
+                f"{window[1]:g} s), zoomed", fontsize=10)
+    c.set_ylabel(f"[{_MICRO['y']}, {_MICRO['phi_x']}]")
+    c.set_xlabel("time [s]")
+    for ax in (a, b, c):
+        ax.grid(True, lw=0.3)
+        ax.legend(fontsize=7, ncol=6, loc="upper right")
+    fig.suptitle(title, fontsize=11)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return Path(path)
+
+
+def fault_bars(labels, peaks, ends, base_peak: float, base_end: float, path, title: str,
+               bounded=None):
+    """Each fault's peak and end pose against the fault-free run (log scale, µm/µrad).
+
+    A fault whose run did not stay bounded (``bounded`` false, or no finite peak) gets
+    no bars but a red "diverged" mark; values below the axis floor sit on it.
+    """
+    y = np.arange(len(labels))
+    fig, ax = plt.subplots(figsize=(9, 0.45 * len(labels) + 1.8))
+    pk = np.asarray(peaks, float) * 1e6
+    en = np.asarray(ends, float) * 1e6
+    ok = np.isfinite(pk) & (np.ones(len(pk), bool) if bounded is None
+                            else np.asarray(bounded, bool))
+    finite = np.concatenate([pk[ok], en[ok], [base_peak * 1e6]])
+    floor = max(finite[finite > 0].min() / 100 if np.any(finite > 0) else 1e-6, 1e-9)
+    ax.barh(y[ok] - 0.2, np.maximum(pk[ok], floor), height=0.38, color="tab:blue",
+            label="peak pose")
+    ax.barh(y[ok] + 0.2, np.maximum(en[ok], floor), height=0.38, color="tab:orange",
+            label="pose at the end")
+    for k in np.flatnonzero(~ok):
+        ax.annotate("diverged (not bounded)", (floor, y[k]), xytext=(6, -3),
+                    textcoords="offset points", color="tab:red", fontsize=8, weight="bold")
+    ax.axvline(base_peak * 1e6, color="tab:blue", ls="--", lw=1, label="fault-free peak")
+    if base_end * 1e6 > floor:
+        ax.axvline(base_end * 1e6, color="tab:orange", ls=":", lw=1, label="fault-free end")
+    ax.set_yticks(y)
+    ax.set_yticklabels(labels, fontsize=8)
+    ax.invert_yaxis()
+    ax.set_xscale("log")
+    ax.set_xlim(left=floor)
+    ax.set_xlabel("largest |pose| over the axes [µm, µrad]; bars at the left edge are "
+                  "below it")
+    ax.set_title(title, fontsize=10)
+    ax.grid(True, axis="x", which="both", lw=0.3)
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
     plt.close(fig)
     return Path(path)

@@ -22,8 +22,86 @@ def test_our_controllers_pass_their_bench(fmu_dir, tmp_path, name):
     assert len(rep.checks) >= 14
     text = (tmp_path / "report.md").read_text()
     assert text.startswith(f"# Controller bench: {name}.fmu — PASS")
-    assert "<td style='color:green'>pass</td>" in (tmp_path / "report.html").read_text()
+    assert '<header class="banner pass"><h1>PASS' in (tmp_path / "report.html").read_text()
     assert (tmp_path / "bench_paper_steps.png").stat().st_size > 10_000
+    _check_html(tmp_path / "report.html", rep)
+    # the VC chart's controlled curve is what decides the VC requirement
+    [vc] = [c for c in rep.checks if c.requirement.startswith("VC class")]
+    assert max(rep.vc["controlled"]) == rep.vc["band_max"]
+    assert vc.value == f"{rep.vc['class']} ({rep.vc['band_max'] * 1e6:.3g} µm/s)"
+    assert rep.vc["passive"] and max(rep.vc["passive"]) > rep.vc["band_max"]
+
+
+class _Page:
+    """What an HTML page contains, from the standard library's parser."""
+
+    def __init__(self, text):
+        from html.parser import HTMLParser
+        self.refs, self.images, self.cells = [], [], []
+        page = self
+
+        class P(HTMLParser):
+            cell = None
+
+            def handle_starttag(self, tag, attrs):
+                a = dict(attrs)
+                for key in ("src", "href"):
+                    if key in a:
+                        page.refs.append(a[key])
+                if tag == "img":
+                    page.images.append(a.get("src", ""))
+                if tag == "link" or tag == "script" and "src" in a:
+                    page.refs.append(a.get("href") or a.get("src"))
+                if tag == "td":
+                    self.cell = ""
+
+            def handle_data(self, data):
+                if self.cell is not None:
+                    self.cell += data
+
+            def handle_endtag(self, tag):
+                if tag == "td" and self.cell is not None:
+                    page.cells.append(self.cell)
+                    self.cell = None
+
+        P().feed(text)
+
+
+def _check_html(path, rep):
+    """One self-contained file: it parses, holds every requirement row and every figure
+    as an embedded image, and refers to no other file."""
+    import base64
+
+    html5lib = pytest.importorskip("html5lib")
+    text = path.read_text()
+    parser = html5lib.HTMLParser(strict=True)
+    parser.parse(text)                               # raises on a parse error
+    page = _Page(text)
+    assert page.refs and all(r.startswith("data:") for r in page.refs), page.refs
+    assert len(page.images) == len(rep.figures) >= 4
+    for src in page.images:
+        assert src.startswith("data:image/png;base64,")
+        assert base64.b64decode(src.split(",", 1)[1])[:8] == b"\x89PNG\r\n\x1a\n"
+    for c in rep.checks:
+        assert c.requirement in page.cells and c.value in page.cells
+    assert "5.3870000000000005" not in text and "0000000001" not in text
+
+
+def test_report_renders_in_a_headless_browser(fmu_dir, tmp_path):
+    import shutil
+    import subprocess
+    browser = shutil.which("chromium") or shutil.which("chromium-browser") or \
+        shutil.which("google-chrome")
+    if browser is None:
+        pytest.skip("no Chromium on this machine: the headless render is not checked here")
+    run_bench(fmu_dir / "NoninteractingController.fmu", fmu_dir, tmp_path,
+              scenarios=["paper-steps"], faults=False)
+    r = subprocess.run([browser, "--headless", "--no-sandbox", "--disable-gpu",
+                        "--enable-logging=stderr", "--v=0", "--dump-dom",
+                        (tmp_path / "report.html").as_uri()],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and "PASS" in r.stdout, r.stderr[-2000:]
+    assert "Uncaught" not in r.stderr and ":ERROR:CONSOLE" not in r.stderr
 
 
 def test_wrong_signs_fail(fmu_dir, tmp_path):
@@ -35,8 +113,13 @@ def test_wrong_signs_fail(fmu_dir, tmp_path):
     assert code == 1
     text = (tmp_path / "report.md").read_text()
     assert "— FAIL" in text
-    assert re.search(r"stability: bounded pose \| paper-steps \| [0-9.e+]+ \| <= 0.05 m or rad "
-                     r"\| FAIL", text)
+    paper = text.split("## paper-steps")[1].split("## ")[0]
+    assert re.search(r"\| stability: bounded pose \| [0-9.e+]+ \| <= 0.05 m or rad \| FAIL \|",
+                     paper)
+    # failing rows first within the scenario
+    results = [line.rsplit("|", 2)[-2].strip() for line in paper.splitlines()
+               if line.startswith("| ") and "requirement" not in line]
+    assert results == sorted(results, key=lambda r: {"FAIL": 0, "pass": 1, "n/a": 2}[r])
 
 
 def _renamed(src, dst, renames):

@@ -56,10 +56,15 @@ def _bench(fmu, fmu_dir, out, *extra):
 
 
 def _rows(report: Path) -> list[list[str]]:
-    """The requirement rows of report.md: requirement, scenario, value, limit, result."""
-    text = report.read_text().split("## Interface")[0]
-    return [[c.strip() for c in line.strip("|").split("|")] for line in text.splitlines()
-            if line.startswith("| ") and not line.startswith("| requirement")]
+    """The requirement rows of report.md: scenario, requirement, value, limit, result."""
+    rows, scenario = [], None
+    for line in report.read_text().splitlines():
+        if line.startswith("## "):
+            scenario = line[3:]
+        elif scenario in ("paper-steps", "positioning", "sine", "vc") and \
+                line.startswith("| ") and not line.startswith("| requirement"):
+            rows.append([scenario] + [c.strip() for c in line.strip("|").split("|")])
+    return rows
 
 
 def _trajectory(pairs, fmu_dir, rise=0.02):
@@ -109,13 +114,13 @@ def test_a_foreign_controller_gets_a_complete_report(pd_bench):
     rows = _rows(out / "report.md")
     assert len(rows) >= 8
     assert all(row[4] in ("pass", "FAIL", "n/a") for row in rows), rows
-    verdicts = {(row[0], row[1]): row[4] for row in rows}
+    verdicts = {(row[1], row[0]): row[4] for row in rows}
     assert verdicts[("stability: bounded pose", "paper-steps")] == "pass"
     assert verdicts[("stability: bounded pose", "vc")] == "pass"
     [na] = [row for row in rows if row[4] == "n/a"]
-    assert na[1] == "positioning" and na[2] == "the controller has no reference input r_x"
+    assert na[0] == "positioning" and na[2] == "the controller has no reference input r_x"
     text = (out / "report.md").read_text()
-    assert "Variant: **sensors**" in text
+    assert "Variant sensors." in text
     assert "Signals the controller does not read: x_b, y_b, z_b, phi_xb" in text
     assert "r_x, r_y, r_z, r_phi_x, r_phi_y, r_phi_z." in text
     assert "| d_x1 | d_x1 | 1 | m |" in text
@@ -137,7 +142,7 @@ def test_renamed_controller_in_mm_and_kN_through_a_mapping(pd_bench, fmu_dir, tm
     assert r.returncode in (0, 1), r.stderr[-3000:]
     assert _rows(tmp_path / "out" / "report.md") == _rows(out / "report.md")
     text = (tmp_path / "out" / "report.md").read_text()
-    assert f"mapping file `{tmp_path / 'map.toml'}`" in text
+    assert f"| interface | sensors, mapping {tmp_path / 'map.toml'} |" in text
     assert "| d_x1 | pos_x1_mm | 1000 | m |" in text and "| f_z4 | F_z4_kN | 0.001 | N |" in text
     a, b = _trajectory([(str(fmu), None, "auto"),
                         (str(renamed), str(tmp_path / "map.toml"), "auto")], fmu_dir)
@@ -164,8 +169,8 @@ def test_a_modal_controller_runs_through_R_and_Ba(fmu_dir, tmp_path):
     assert abs(a).max() > 1e-6
     r = _bench(modal, fmu_dir, tmp_path / "out", "--scenarios", "paper-steps,positioning")
     text = (tmp_path / "out" / "report.md").read_text()
-    assert "Variant: **modal**" in text, r.stderr[-2000:]
-    assert "n/a" not in text.split("## Interface")[0]      # it has the references
+    assert "Variant modal (pose and rate formed by R⁺" in text, r.stderr[-2000:]
+    assert not [row for row in _rows(tmp_path / "out" / "report.md") if row[4] == "n/a"]
     assert r.returncode == 0, text
 
 

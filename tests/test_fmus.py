@@ -258,7 +258,7 @@ def _init(inst):
     ("AvisPlant", _init, {"l_xy": 0.0, "l_yx": 0.0}, "fmi2ExitInitializationMode",
      r"parameters rejected: Ba has rank 5, expected 6"),
     ("AvisPlant", lambda i: (_init(i), i.fmu.doStep(0.0, 0.0)), {}, "fmi2DoStep",
-     r"doStep: communicationStepSize = 0.0 at t = 0.0; expected a positive step"),
+     r"doStep: communicationStepSize = 0.0 at t = 0 s; expected a positive step"),
     ("AvisPlant", lambda i: (_init(i), i.fmu.doStep(0.0, -1e-3)), {}, "fmi2DoStep",
      r"communicationStepSize = -0.001"),
     ("NoninteractingController", lambda i: (_init(i), i.set("F[1,1]", float("inf"))), {},
@@ -289,7 +289,7 @@ def test_error_state_refuses_later_steps(fmu_dir):
         with pytest.raises(FMICallException) as exc:
             inst.fmu.doStep(0.0, 1e-3)
         assert exc.value.status == 3
-        assert "doStep refused at t = 0.0: setReal: f_x1 = nan" in inst.messages(3)[-1]
+        assert "doStep refused at t = 0 s: setReal: f_x1 = nan" in inst.messages(3)[-1]
     finally:
         inst.close()
 

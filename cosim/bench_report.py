@@ -1,0 +1,221 @@
+"""The bench's reports: one self-contained HTML file and the same content as Markdown."""
+
+from __future__ import annotations
+
+import base64
+import hashlib
+import html
+import json
+import zipfile
+from datetime import datetime, timezone
+from pathlib import Path
+
+__all__ = ["controller_identity", "write_reports", "grouped_checks", "fmt"]
+
+_CSS = """
+body{font:14px/1.45 system-ui,sans-serif;margin:0 auto;max-width:1100px;padding:0 18px 40px;
+color:#222}
+h1{margin:0;font-size:24px} h2{margin-top:34px;border-bottom:1px solid #ddd;padding-bottom:4px}
+h3{margin:18px 0 6px}
+.banner{padding:16px 20px;margin:18px 0;border-radius:6px;color:#fff}
+.banner.pass{background:#2e7d32} .banner.fail{background:#c62828}
+.banner p{margin:4px 0 0}
+table{border-collapse:collapse;margin:6px 0 10px;width:100%}
+th,td{border:1px solid #ccc;padding:4px 8px;text-align:left;vertical-align:top}
+th{background:#f3f3f3} td.num{text-align:right;font-variant-numeric:tabular-nums}
+tr.fail td{background:#fdecea} tr.na td{color:#777}
+.verdict{font-weight:600} .pass .verdict{color:#2e7d32} .fail .verdict{color:#c62828}
+.na .verdict{color:#777}
+img{max-width:100%;border:1px solid #eee;margin:8px 0}
+.ident td:first-child{width:220px;color:#555}
+pre{background:#f7f7f7;padding:8px;overflow-x:auto;font-size:12px}
+"""
+
+
+def fmt(x, digits: int = 4) -> str:
+    """A number with ``digits`` significant digits (no float noise such as
+    5.3870000000000005); text passes through."""
+    if isinstance(x, str):
+        return x
+    try:
+        return f"{float(x):.{digits}g}"
+    except (TypeError, ValueError):
+        return str(x)
+
+
+def controller_identity(path) -> dict:
+    """What identifies the controller under test: file, model name, GUID, generation
+    tool and, where the FMU bakes gains (``resources/baked.json``), their hash."""
+    from fmpy import read_model_description
+    path = Path(path)
+    out = {"file": path.name}
+    try:
+        md = read_model_description(str(path))
+        out.update({"model": md.modelName, "GUID": md.guid,
+                    "generation tool": md.generationTool or "(not stated)"})
+    except Exception:   # noqa: BLE001 - the identity is informative only
+        pass
+    try:
+        with zipfile.ZipFile(path) as z:
+            baked = json.loads(z.read("resources/baked.json"))
+        gains = {k: baked[k] for k in ("F", "G", "Kff") if k in baked}
+        if gains:
+            text = json.dumps(gains, sort_keys=True, separators=(",", ":"))
+            out["gains (sha256 of F, G, Kff)"] = hashlib.sha256(text.encode()).hexdigest()[:16]
+            if "gain_set" in baked:
+                out["gain set"] = baked["gain_set"]
+    except (KeyError, OSError, ValueError, zipfile.BadZipFile):
+        pass
+    return out
+
+
+def _version() -> str:
+    try:
+        from importlib.metadata import version
+        return version("avis-cosim")
+    except Exception:   # noqa: BLE001 - not installed: a checkout on sys.path
+        return "unknown"
+
+
+def grouped_checks(checks) -> list[tuple[str, list]]:
+    """Checks by scenario, in the order the scenarios ran; failing rows first in each,
+    then passing, then not applicable."""
+    order = {"FAIL": 0, "pass": 1, "n/a": 2}
+    groups: dict = {}
+    for c in checks:
+        groups.setdefault(c.scenario, []).append(c)
+    return [(s, sorted(cs, key=lambda c: order[c.verdict])) for s, cs in groups.items()]
+
+
+def _img(path: Path, alt: str) -> str:
+    data = base64.b64encode(Path(path).read_bytes()).decode()
+    return f'<figure><img alt="{html.escape(alt)}" src="data:image/png;base64,{data}"></figure>'
+
+
+def write_reports(rep, out: Path, req: dict) -> tuple[Path, Path]:
+    """Write ``report.md`` and the self-contained ``report.html`` for ``rep``."""
+    out = Path(out)
+    applicable = rep.applicable
+    n_pass = sum(bool(c.passed) for c in applicable)
+    n_na = len(rep.checks) - len(applicable)
+    verdict = "PASS" if rep.passed else "FAIL"
+    summary = (f"{n_pass} of {len(applicable)} requirements met"
+               + (f", {len(applicable) - n_pass} failed" if n_pass < len(applicable) else "")
+               + (f"; {n_na} not applicable" if n_na else "") + ".")
+    when = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    ident = dict(rep.identity)
+    ident.update({"bench run": when, "project version": _version()})
+    if rep.interface is not None:
+        ident["interface"] = rep.interface.variant + (
+            f", mapping {rep.interface.mapping_file}" if rep.interface.mapping_file else "")
+    groups = grouped_checks(rep.checks)
+
+    # --- Markdown: the same content, tables instead of pictures --------------------
+    md = [f"# Controller bench: {rep.controller} — {verdict}", "", summary, ""]
+    md += ["| | |", "|---|---|"] + [f"| {k} | {v} |" for k, v in ident.items()]
+    for scen, cs in groups:
+        md += ["", f"## {scen}", "", "| requirement | value | limit | result |",
+               "|---|---|---|---|"]
+        md += [f"| {c.requirement} | {c.value} | {c.limit} | {c.verdict} |" for c in cs]
+    md += _tables_md(rep)
+    md += ["", "## Requirements used", "", "```", json.dumps(req, indent=1), "```", ""]
+    (out / "report.md").write_text("\n".join(md))
+
+    # --- HTML -----------------------------------------------------------------------
+    e = html.escape
+    body = [f'<header class="banner {verdict.lower()}"><h1>{verdict} — {e(rep.controller)}'
+            f'</h1><p>{e(summary)}</p></header>',
+            '<table class="ident">' + "".join(f"<tr><td>{e(k)}</td><td>{e(str(v))}</td></tr>"
+                                              for k, v in ident.items()) + "</table>",
+            "<h2>Requirements</h2>"]
+    for scen, cs in groups:
+        rows = "".join(
+            f'<tr class="{ {"FAIL": "fail", "pass": "pass", "n/a": "na"}[c.verdict] }">'
+            f"<td>{e(c.requirement)}</td><td>{e(c.value)}</td><td>{e(c.limit)}</td>"
+            f'<td class="verdict">{c.verdict}</td></tr>' for c in cs)
+        body.append(f"<h3>{e(scen)}</h3><table><tr><th>requirement</th><th>value</th>"
+                    f"<th>limit</th><th>result</th></tr>{rows}</table>")
+    if rep.figures:
+        body.append("<h2>Pictures</h2>")
+        body += [f"<h3>{e(caption)}</h3>{_img(p, caption)}" for caption, p in rep.figures]
+    body += _tables_html(rep)
+    body.append(f"<h2>Requirements used</h2><pre>{e(json.dumps(req, indent=1))}</pre>")
+    page = (f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
+            f"<title>{e(rep.controller)} bench: {verdict}</title><style>{_CSS}</style>"
+            f"</head><body>{''.join(body)}</body></html>\n")
+    (out / "report.html").write_text(page)
+    return out / "report.md", out / "report.html"
+
+
+def _tables(rep) -> list[tuple[str, list[str], list[list[str]], str]]:
+    """``(title, header, rows, note)`` of the report's other tables."""
+    out = []
+    if rep.sine:
+        rows = [[axis, fmt(f, 3), fmt(d["controlled_dB"][i], 3), fmt(d["passive_dB"][i], 3),
+                 fmt(d["limit_dB"][i], 3)]
+                for axis, d in rep.sine.items() for i, f in enumerate(d["freqs"])]
+        out.append(("Transmissibility", ["axis", "frequency [Hz]", "controlled [dB]",
+                                         "passive [dB]", "requirement: controlled at most "
+                                         "[dB]"], rows,
+                    "Steady-state amplitude of the top plate over the ground's."))
+    if rep.vc:
+        v = rep.vc
+        rows = [[fmt(f, 3), fmt(a * 1e6, 3), fmt(b * 1e6, 3), fmt(c * 1e6, 3)]
+                for f, a, b, c in zip(v["fc"], v["controlled"], v["passive"], v["floor"],
+                                      strict=True)]
+        out.append(("One-third-octave velocity (VC chart)",
+                    ["band [Hz]", "controlled [µm/s]", "passive [µm/s]", "floor [µm/s]"], rows,
+                    f"Largest over x, y, z per band, after {fmt(v['settle'], 3)} s. The "
+                    f"controlled table's worst band, {fmt(v['band_max'] * 1e6, 3)} µm/s, "
+                    f"meets {v['class']}."))
+    if rep.faults:
+        rows = [[f[0], "yes" if f[1] else "NO", fmt(f[2], 3), fmt(f[3], 3), fmt(f[4], 3), f[5]]
+                for f in rep.faults]
+        note = "Each fault injected into the ground-step run (20 ms rise). Informational: " \
+               "how the controller copes, not a requirement."
+        if rep.fault_free is not None:
+            note += (f" Fault-free: peak {fmt(rep.fault_free[0], 3)}, end "
+                     f"{fmt(rep.fault_free[1], 3)} m or rad.")
+        out.append(("Fault injection", ["fault", "bounded", "peak pose [m, rad]",
+                                        "pose at the end", "cross-axis peak (1-2 s)", "error"],
+                    rows, note))
+    if rep.realtime:
+        rows = [[n, str(s["steps"]), str(s["deadline_misses"]),
+                 fmt(s["lateness_mean_s"] * 1e6, 3), fmt(s["lateness_p99_s"] * 1e6, 3),
+                 fmt(s["lateness_max_s"] * 1e6, 3)] for n, s in rep.realtime]
+        out.append(("Real-time pacing", ["run", "steps", "deadline misses", "mean late [µs]",
+                                         "p99 late [µs]", "max late [µs]"], rows, ""))
+    iface = rep.interface
+    if iface is not None:
+        rows = [[ours, theirs, fmt(scale, 6), unit] for ours, theirs, scale, unit in iface.rows()]
+        note = f"Variant {iface.variant}" + (
+            " (pose and rate formed by R⁺ from the sensors, actuator forces by Ba⁺)"
+            if iface.variant == "modal" else "") + "."
+        if iface.unused:
+            note += " Signals the controller does not read: " + ", ".join(iface.unused) + "."
+        if iface.unconnected:
+            note += (" Controller inputs left at their start values: "
+                     + ", ".join(iface.unconnected) + ".")
+        out.append(("Interface", ["signal", "controller variable", "scale", "unit"], rows,
+                    note))
+    return out
+
+
+def _tables_md(rep) -> list[str]:
+    md = []
+    for title, header, rows, note in _tables(rep):
+        md += ["", f"## {title}", ""] + ([note, ""] if note else [])
+        md += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+        md += ["| " + " | ".join(r) + " |" for r in rows]
+    return md
+
+
+def _tables_html(rep) -> list[str]:
+    e = html.escape
+    out = []
+    for title, header, rows, note in _tables(rep):
+        head = "".join(f"<th>{e(h)}</th>" for h in header)
+        body = "".join("<tr>" + "".join(f"<td>{e(c)}</td>" for c in r) + "</tr>" for r in rows)
+        out.append(f"<h2>{e(title)}</h2>" + (f"<p>{e(note)}</p>" if note else "")
+                   + f"<table><tr>{head}</tr>{body}</table>")
+    return out
