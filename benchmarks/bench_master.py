@@ -3,7 +3,7 @@
 Run: ``python benchmarks/bench_master.py [--fmus DIR] [--steps N]``. Prints the
 wall time per macro step and the real-time factor at the controller step (0.25 ms) for
 
-* the master (``cosim.master.Master``): its step loop, timed inside ``run``
+* the master (``cosim.run.master.Master``): its step loop, timed inside ``run``
   (loading and initialisation excluded);
 * (a) the floor: a bare loop of exactly the master's FMI calls through fmpy's
   low-level ctypes functions, with preallocated arrays;
@@ -11,7 +11,7 @@ wall time per macro step and the real-time factor at the controller step (0.25 m
   with Python lists);
 * (c) fmpy's ``simulate_ssp`` on the exported SSP, per step from two run
   lengths (it loads and initialises inside);
-* (d) the monolithic numpy loop (``cosim.monolithic.sampled_loop``);
+* (d) the monolithic numpy loop (``cosim.core.monolithic.sampled_loop``);
 
 and the ratios between them.
 """
@@ -29,12 +29,12 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from cosim import AvisModel, load_gains  # noqa: E402
-from cosim.fmi import FmuInstance  # noqa: E402
-from cosim.ground import Steps  # noqa: E402
-from cosim.master import Master, connections, step_order  # noqa: E402
-from cosim.monolithic import sampled_loop  # noqa: E402
-from cosim.parameters import CONTROLLER_STEP  # noqa: E402
-from cosim.scenarios import scenario  # noqa: E402
+from cosim.core.ground import Steps  # noqa: E402
+from cosim.core.monolithic import sampled_loop  # noqa: E402
+from cosim.core.parameters import CONTROLLER_STEP  # noqa: E402
+from cosim.run.fmi import FmuInstance  # noqa: E402
+from cosim.run.master import Master, connections, step_order  # noqa: E402
+from cosim.run.scenarios import scenario  # noqa: E402
 
 H = CONTROLLER_STEP
 
@@ -151,7 +151,7 @@ def ssp_per_step(fmu_dir, n):
 
     from fmpy.ssp.simulation import simulate_ssp
 
-    from cosim.ssp import export_ssp, fmpy_parameter_set
+    from cosim.run.ssp import export_ssp, fmpy_parameter_set
     spec = scenario("paper-steps", fmu_dir, "noninteracting", step=H, stop=n * H)
     with tempfile.TemporaryDirectory() as tmp:
         ssp = export_ssp(spec, Path(tmp) / "avis.ssp")
@@ -181,7 +181,7 @@ def main(argv=None):
     p.add_argument("--repeat", type=int, default=5, help="repeats; the best is reported")
     a = p.parse_args(argv)
     if not (a.fmus / "AvisPlant.fmu").exists():
-        from cosim.fmu_build import build_all
+        from cosim.fmu.build import build_all
         build_all(a.fmus)
     n = a.steps
     cases = {"master": lambda: master_per_step(a.fmus, n),

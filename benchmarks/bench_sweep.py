@@ -23,8 +23,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from cosim.parameters import CONTROLLER_STEP  # noqa: E402
-from cosim.sweep import SweepSpec, expand_runs, run_chunk  # noqa: E402
+from cosim.apps.sweep import SweepSpec, expand_runs, run_chunk  # noqa: E402
+from cosim.core.parameters import CONTROLLER_STEP  # noqa: E402
 
 
 def _sweep(n):
@@ -75,7 +75,7 @@ def main(argv=None):
     p.add_argument("--chunk", type=int, default=4, help="runs per task (default 4)")
     a = p.parse_args(argv)
     if not (a.fmus / "AvisPlant.fmu").exists():
-        from cosim.fmu_build import build_all
+        from cosim.fmu.build import build_all
         build_all(a.fmus)
     r = {"serial loop in this process": serial(a.fmus, a.runs, a.chunk),
          "dask, 1 worker process": dask_rate(a.fmus, a.runs, a.chunk, 1, 1),

@@ -3,23 +3,24 @@
 from importlib import import_module
 
 # Top-level names load their module on first use (PEP 562): a co-simulation, a dask
-# worker or an FMU host imports cosim.master without the LMI stack (cvxpy, slycot).
+# worker or an FMU host imports cosim.run.master without the LMI stack (cvxpy, slycot).
 _LAZY = {
-    "ClosedLoop": "closedloop", "closed_loop": "closedloop", "open_loop": "closedloop",
-    "performance_channel": "closedloop",
-    "DesignSpec": "design", "certify": "design", "design_all": "design",
-    "design_its": "design", "design_noninteracting": "design",
-    "PlantDiscretizer": "discretize", "PlantStepper": "discretize",
-    "CertificationError": "errors", "CosimError": "errors", "DesignError": "errors",
-    "ParameterError": "errors",
-    "GAIN_SET_NAMES": "gains", "GainSet": "gains", "load_gains": "gains",
-    "save_gains": "gains",
-    "PoleRegion": "lmi", "SolverOptions": "lmi",
-    "AvisModel": "model",
-    "decoupling_structure": "noninteracting", "ground_feedforward": "noninteracting",
-    "relative_degrees": "noninteracting",
-    "AXES": "parameters", "AvisParameters": "parameters",
-    "paper_its": "presets", "paper_noninteracting": "presets",
+    "ClosedLoop": "design.closedloop", "closed_loop": "design.closedloop",
+    "open_loop": "design.closedloop", "performance_channel": "design.closedloop",
+    "DesignSpec": "design.synthesis", "certify": "design.synthesis",
+    "design_all": "design.synthesis", "design_its": "design.synthesis",
+    "design_noninteracting": "design.synthesis",
+    "PlantDiscretizer": "core.discretize", "PlantStepper": "core.discretize",
+    "CertificationError": "core.errors", "CosimError": "core.errors", "DesignError": "core.errors",
+    "ParameterError": "core.errors",
+    "GAIN_SET_NAMES": "core.gains", "GainSet": "core.gains", "load_gains": "core.gains",
+    "save_gains": "core.gains",
+    "PoleRegion": "design.lmi", "SolverOptions": "design.lmi",
+    "AvisModel": "core.model",
+    "decoupling_structure": "design.noninteracting", "ground_feedforward": "design.noninteracting",
+    "relative_degrees": "design.noninteracting",
+    "AXES": "core.parameters", "AvisParameters": "core.parameters",
+    "paper_its": "core.presets", "paper_noninteracting": "core.presets",
 }
 
 __all__ = sorted(_LAZY)

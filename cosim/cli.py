@@ -8,9 +8,9 @@ import os
 import sys
 from pathlib import Path
 
-from .design_defaults import CONTROLLER_STEP, EFFORT_CORNER_HZ, EFFORT_WEIGHT
-from .errors import CosimError
-from .ground import VC_CLASSES
+from .core.errors import CosimError
+from .core.ground import VC_CLASSES
+from .design.defaults import CONTROLLER_STEP, EFFORT_CORNER_HZ, EFFORT_WEIGHT
 
 VC_CHOICES = tuple(VC_CLASSES)
 
@@ -122,8 +122,8 @@ class UsageError(CosimError, ValueError):
 
 
 def _spec(args):
-    from .design import DesignSpec
-    from .lmi import PoleRegion, SolverOptions
+    from .design.lmi import PoleRegion, SolverOptions
+    from .design.synthesis import DesignSpec
     return DesignSpec(PoleRegion(args.alpha, args.omega_max, args.zeta_min),
                       args.effort_weight, SolverOptions(),
                       args.controller_step, effort_corner_hz=args.effort_corner)
@@ -169,7 +169,7 @@ INSTANCES = ("plant", "controller", "ground")
 
 
 def _scenario_kwargs(args) -> dict:
-    """Keyword arguments of :func:`cosim.scenarios.scenario` from the scenario options."""
+    """Keyword arguments of :func:`cosim.run.scenarios.scenario` from the scenario options."""
     return {"step": args.step, "stop": args.stop, "rise_time": args.rise_time,
             "freq": args.freq, "amplitude": args.amplitude, "axis": args.axis,
             "vc_class": args.vc_class, "seed": args.vc_seed,
@@ -371,10 +371,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _simulate(args) -> int:
-    from .master import MasterError
-    from .metrics import DIVERGED, divergence
-    from .scenarios import scenario
-    from .start_values import group_by_instance, parse_assignments
+    from .run.master import MasterError
+    from .run.metrics import DIVERGED, divergence
+    from .run.scenarios import scenario
+    from .run.start_values import group_by_instance, parse_assignments
 
     _fmu_dir(args.fmus)
     _writable_file(args.out, "--out")
@@ -406,10 +406,10 @@ def _simulate(args) -> int:
         if args.controller == "none":
             raise UsageError("--delay needs a controller (--controller none has none)")
         spec.delays = {"controller": args.delay}
-    from .master import Master
+    from .run.master import Master
     master = Master(spec)             # start values checked before anything is written
     if args.ssp is not None:
-        from .ssp import export_ssp
+        from .run.ssp import export_ssp
         print(f"wrote {export_ssp(spec, args.ssp)}")
     try:
         res = master.run(progress=True)
@@ -434,7 +434,7 @@ def _simulate(args) -> int:
     if args.metrics is not None:
         import json
 
-        from .metrics import run_metrics
+        from .run.metrics import run_metrics
         m = run_metrics(res, spec.metrics)
         doc = {"scenario": args.scenario, "controller": args.controller,
                # non-finite as in the sweep's CSV ("nan", "inf"): JSON has no such numbers
@@ -444,7 +444,7 @@ def _simulate(args) -> int:
         args.metrics.write_text(json.dumps(doc, indent=1) + "\n")
         print(f"wrote {args.metrics}")
     if args.plot is not None:
-        from .plotting import time_response
+        from .apps.plotting import time_response
         time_response(res, args.plot, f"{args.scenario}, controller {args.controller}, "
                                       f"h = {args.step:g} s")
         print(f"wrote {args.plot}")
@@ -456,13 +456,13 @@ PLOT_FORMATS = {".png", ".pdf", ".svg", ".jpg", ".jpeg", ".eps", ".ps", ".tif", 
 
 
 def _n_outputs(spec) -> int:
-    from .fmi import extracted
+    from .run.fmi import extracted
     return sum(1 for i in spec.instances for v in extracted(i.fmu)[0].modelVariables
                if v.causality == "output" and v.type == "Real")
 
 
 def _ensure_fmus(fmus: Path) -> None:
-    from .fmu_build import build_all
+    from .fmu.build import build_all
     needed = ["AvisPlant.fmu", "GroundVibration.fmu", "NoninteractingController.fmu",
               "ItsController.fmu"]
     if not all((fmus / n).exists() for n in needed):
@@ -473,8 +473,8 @@ def _ensure_fmus(fmus: Path) -> None:
 def _sweep(args) -> int:
     import re
 
-    from .start_values import parse_assignments
-    from .sweep import SweepSpec, parse_sample, parse_vary, robustness_study, run_sweep
+    from .apps.sweep import SweepSpec, parse_sample, parse_vary, robustness_study, run_sweep
+    from .run.start_values import parse_assignments
 
     _fmu_dir(args.fmus)
     _writable_dir(args.out, "--out")
@@ -503,17 +503,17 @@ def _sweep(args) -> int:
     print(f"wrote {args.out / 'runs.csv'} and {args.out / 'runs.parquet'}: {len(rows)} runs, "
           f"{failed} failed")
     if args.study == "robustness":
-        from .plotting import robustness_figure
+        from .apps.plotting import robustness_figure
         print(f"wrote {robustness_figure(rows, args.out / 'robustness.png')}")
     return EXIT_FAILED if failed else 0
 
 
 def _bench(args) -> int:
-    from .bench import load_requirements, run_bench
-    from .start_values import parse_assignments
+    from .apps.bench import load_requirements, run_bench
+    from .run.start_values import parse_assignments
 
     if args.print_interface:
-        from .bench_interface import interface_text, mapping_template
+        from .apps.bench_interface import interface_text, mapping_template
         if args.template is None:
             print(interface_text())
             return 0
@@ -547,7 +547,7 @@ def _bench(args) -> int:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    from .workflow import run_design, run_figures
+    from .apps.workflow import run_design, run_figures
     try:
         if args.command in ("design", "figures", "demo", "build"):
             _writable_dir(args.out, "--out")          # before any work
@@ -565,12 +565,12 @@ def main(argv=None) -> int:
         elif args.command == "bench":
             return _bench(args)
         elif args.command == "build":
-            from .fmu_build import build_all
+            from .fmu.build import build_all
             for path in build_all(args.out, args.gains, gateway=not args.no_gateway):
                 print(f"wrote {Path(path).resolve()}")
         elif args.command == "demo":
-            from .fmu_build import build_all
-            from .progress import progress
+            from .fmu.build import build_all
+            from .run.progress import progress
             with progress(total=5, desc="demo", unit="job") as bar:
                 bar.set_postfix_str("design")
                 sets = run_design(args.out, _spec(args))
@@ -581,7 +581,7 @@ def main(argv=None) -> int:
                 bar.set_postfix_str("figures")
                 paths = run_figures(args.out, sets)
                 bar.update()
-                from .cosim_demo import run_cosim_figures, write_summary
+                from .apps.demo import run_cosim_figures, write_summary
                 bar.set_postfix_str("co-simulated Fig. 4")
                 paths += run_cosim_figures(args.out, args.out / "fmus")
                 bar.update()

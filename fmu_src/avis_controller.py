@@ -14,11 +14,11 @@ from pythonfmu import Fmi2Causality, Fmi2Variability
 # In the FMU this file is <module>_core/shell.py, beside its own copy of the numerical
 # core; imported from a checkout, it runs over the cosim package.
 _BASE = __package__ if (__package__ or "").endswith("_core") else "cosim"
-_slave = importlib.import_module(_BASE + ".fmu_slave")
-_par = importlib.import_module(_BASE + ".parameters")
-_model = importlib.import_module(_BASE + ".model")
-_law = importlib.import_module(_BASE + ".control_law")
-_err = importlib.import_module(_BASE + ".errors")
+_slave = importlib.import_module(_BASE + ".fmu.slave")
+_par = importlib.import_module(_BASE + ".core.parameters")
+_model = importlib.import_module(_BASE + ".core.model")
+_law = importlib.import_module(_BASE + ".core.control_law")
+_err = importlib.import_module(_BASE + ".core.errors")
 
 C, V = Fmi2Causality, Fmi2Variability
 GROUND, GROUND_RATE, REFS = _par.GROUND_POSE, _par.GROUND_RATE, _par.REFERENCES

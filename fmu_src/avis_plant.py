@@ -8,12 +8,12 @@ from pythonfmu import Fmi2Causality, Fmi2Variability
 # In the FMU this file is <module>_core/shell.py, beside its own copy of the numerical
 # core; imported from a checkout, it runs over the cosim package.
 _BASE = __package__ if (__package__ or "").endswith("_core") else "cosim"
-_slave = importlib.import_module(_BASE + ".fmu_slave")
-_par = importlib.import_module(_BASE + ".parameters")
-_model = importlib.import_module(_BASE + ".model")
-_disc = importlib.import_module(_BASE + ".discretize")
-_err = importlib.import_module(_BASE + ".errors")
-_faults = importlib.import_module(_BASE + ".faults")
+_slave = importlib.import_module(_BASE + ".fmu.slave")
+_par = importlib.import_module(_BASE + ".core.parameters")
+_model = importlib.import_module(_BASE + ".core.model")
+_disc = importlib.import_module(_BASE + ".core.discretize")
+_err = importlib.import_module(_BASE + ".core.errors")
+_faults = importlib.import_module(_BASE + ".core.faults")
 
 C, V = Fmi2Causality, Fmi2Variability
 POSE, RATE, GROUND, GROUND_RATE = _par.AXES, _par.RATES, _par.GROUND_POSE, _par.GROUND_RATE

@@ -7,10 +7,10 @@ from pythonfmu import Fmi2Causality, Fmi2Variability
 # In the FMU this file is <module>_core/shell.py, beside its own copy of the numerical
 # core; imported from a checkout, it runs over the cosim package.
 _BASE = __package__ if (__package__ or "").endswith("_core") else "cosim"
-_slave = importlib.import_module(_BASE + ".fmu_slave")
-_ground = importlib.import_module(_BASE + ".ground")
-_err = importlib.import_module(_BASE + ".errors")
-_par = importlib.import_module(_BASE + ".parameters")
+_slave = importlib.import_module(_BASE + ".fmu.slave")
+_ground = importlib.import_module(_BASE + ".core.ground")
+_err = importlib.import_module(_BASE + ".core.errors")
+_par = importlib.import_module(_BASE + ".core.parameters")
 
 C, V = Fmi2Causality, Fmi2Variability
 LIN, VEL, AXES = _par.POSE_UNITS, _par.RATE_UNITS, _par.AXES

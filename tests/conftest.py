@@ -25,8 +25,8 @@ def designed(model, spec):
 @pytest.fixture(scope="session")
 def fmu_dir(tmp_path_factory, designed, model):
     """The four FMUs built once from the session's designed gains."""
-    from cosim.fmu_build import build_all
-    from cosim.gains import save_gains
+    from cosim.core.gains import save_gains
+    from cosim.fmu.build import build_all
 
     out = tmp_path_factory.mktemp("fmus")
     gains = save_gains(out / "gains.json", list(designed.values()), model.params.to_dict())

@@ -4,10 +4,10 @@ import re
 
 import pytest
 
-from cosim.bench import BenchError, check_interface, load_requirements, run_bench
+from cosim.apps.bench import BenchError, check_interface, load_requirements, run_bench
 from cosim.cli import main
-from cosim.master import Master
-from cosim.scenarios import scenario
+from cosim.run.master import Master
+from cosim.run.scenarios import scenario
 
 from .reference import rewrite_fmu
 
@@ -147,7 +147,7 @@ def test_missing_sensors_refused_before_running(fmu_dir, tmp_path):
 def test_ground_signals_are_optional(fmu_dir):
     """A controller without the ground inputs fits; they are listed as unused, and its
     renamed inputs stay unconnected."""
-    from cosim.bench import resolve_interface
+    from cosim.apps.bench import resolve_interface
     bad = _renamed(fmu_dir / "NoninteractingController.fmu",
                    fmu_dir.parent / "NoFF.fmu", {"x_b": "xb", "omega_zb": "wzb"})
     assert check_interface(bad) == []

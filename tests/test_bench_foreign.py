@@ -77,8 +77,8 @@ def _trajectory(pairs, fmu_dir, rise=0.02):
     code = f"""
 import json, sys
 import numpy as np
-from cosim.bench import _Harness, resolve_interface
-from cosim.master import Master
+from cosim.apps.bench import _Harness, resolve_interface
+from cosim.run.master import Master
 out = []
 for fmu, mapping, variant in {pairs!r}:
     iface = resolve_interface(fmu, mapping, variant)
@@ -187,7 +187,7 @@ def test_print_interface_and_template(tmp_path):
     r = subprocess.run([sys.executable, "-m", "cosim", "bench", "--print-interface",
                         "--template", str(t)], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and t.is_file()
-    from cosim.bench_interface import SIGNALS, load_mapping
+    from cosim.apps.bench_interface import SIGNALS, load_mapping
     assert set(load_mapping(t)) == set(SIGNALS)
     assert re.search(r'^d_x1 = \{ name = "d_x1", scale = 1.0 \}', t.read_text(), re.M)
     shutil.rmtree(tmp_path, ignore_errors=True)

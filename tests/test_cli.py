@@ -12,8 +12,8 @@ from scipy.linalg import expm
 
 from cosim import AvisModel, AvisParameters, GainSet, load_gains
 from cosim.cli import build_parser, main
-from cosim.design_defaults import EFFORT_CORNER_HZ, EFFORT_WEIGHT
-from cosim.parameters import CONTROLLER_STEP
+from cosim.core.parameters import CONTROLLER_STEP
+from cosim.design.defaults import EFFORT_CORNER_HZ, EFFORT_WEIGHT
 
 pytestmark = pytest.mark.integration
 

@@ -16,8 +16,8 @@ from cosim import (
     performance_channel,
     relative_degrees,
 )
-from cosim.closedloop import decoupling_ratio, freqresp
-from cosim.design import certify
+from cosim.design.closedloop import decoupling_ratio, freqresp
+from cosim.design.synthesis import certify
 
 pytestmark = pytest.mark.slow
 
@@ -166,7 +166,7 @@ def test_objective_separates_designs(model, spec, designed):
     detuned = certify(model, design_noninteracting(model, detuned_spec), spec, strict=False)
     assert detuned.certificate["hinf"] > 1.2 * best
     # the ranking is the isolation's: the detuned set transmits more at 5 Hz on every axis
-    from cosim.analysis import transmissibility
+    from cosim.design.analysis import transmissibility
     T = [np.abs(np.diagonal(transmissibility(closed_loop(model, g), [5.0])[0]))
          for g in (designed["noninteracting"], detuned)]
     assert np.all(T[1] > T[0])
@@ -175,7 +175,7 @@ def test_objective_separates_designs(model, spec, designed):
 def test_decoupling_worst_case_is_the_peak(model, designed):
     """The reported worst case is the worst case to 1e-6: a 600-point grid alone misses
     the narrow resonance of the printed ITS gains (211.27 there, against 211.41)."""
-    from cosim.closedloop import closed_loop, decoupling_ratio, freqresp, worst_decoupling
+    from cosim.design.closedloop import closed_loop, decoupling_ratio, freqresp, worst_decoupling
     cl = closed_loop(model, designed["paper-its"], feedforward=False)
     ss = cl.ground_ss()
     worst, f_worst = worst_decoupling(*ss)
@@ -206,8 +206,8 @@ def test_design_at_corners_of_the_pole_region(model, alpha, omega_max, zeta_min)
     """Fast or tight regions design and certify without error: a loose or unfinished
     analysis LMI is a note, the norm stays the certified figure, and `certified`
     means every check passed."""
-    from cosim.design import DesignSpec, design_all
-    from cosim.lmi import PoleRegion
+    from cosim.design.lmi import PoleRegion
+    from cosim.design.synthesis import DesignSpec, design_all
     spec = DesignSpec(PoleRegion(alpha, omega_max, zeta_min))
     sets, _ = design_all(model, spec)
     for g in sets[:2]:

@@ -5,11 +5,11 @@ import numpy as np
 import pytest
 
 from cosim import AvisModel, AvisParameters, PlantStepper
-from cosim.fmi import FmuInstance
-from cosim.master import simulate
-from cosim.parameters import CONTROLLER_STEP, SENSORS_D
-from cosim.scenarios import scenario
-from cosim.system import InstanceSpec, SystemSpec
+from cosim.core.parameters import CONTROLLER_STEP, SENSORS_D
+from cosim.run.fmi import FmuInstance
+from cosim.run.master import simulate
+from cosim.run.scenarios import scenario
+from cosim.run.system import InstanceSpec, SystemSpec
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 H = 1e-3

@@ -11,10 +11,10 @@ from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
 from cosim import AvisModel, AvisParameters, PlantStepper
-from cosim.control_law import SampledController
-from cosim.fmi import FmuInstance
-from cosim.ground import GROUND_NAMES, VCFloor
-from cosim.parameters import ACTUATORS, AXES, CONTROLLER_STEP, SENSORS_D, SENSORS_S
+from cosim.core.control_law import SampledController
+from cosim.core.ground import GROUND_NAMES, VCFloor
+from cosim.core.parameters import ACTUATORS, AXES, CONTROLLER_STEP, SENSORS_D, SENSORS_S
+from cosim.run.fmi import FmuInstance
 
 from .reference import ode_step, quad_step, rewrite_fmu
 
@@ -379,7 +379,7 @@ def test_two_controllers_each_with_own_gains(fmu_dir, designed):
 
 def test_paper_gains_through_start_values(fmu_dir):
     """The README example: load paper-noninteracting into the controller FMU."""
-    from cosim.presets import paper_noninteracting
+    from cosim.core.presets import paper_noninteracting
     g = paper_noninteracting()
     start = {f"{k}[{i + 1},{j + 1}]": float(M[i, j]) for k, M in (("F", g.F), ("G", g.G),
                                                                   ("Kff", g.Kff))
@@ -491,7 +491,7 @@ def test_process_exits_cleanly_after_errors(fmu_dir):
     import sys
     script = f"""
 import math
-from cosim.fmi import FmuInstance
+from cosim.run.fmi import FmuInstance
 for name in ("AvisPlant", "NoninteractingController"):
     inst = FmuInstance(r"{fmu_dir}/" + name + ".fmu", "x").initialize()
     try:
@@ -518,10 +518,30 @@ def test_gateway_layout_handshake(fmu_dir):
         assert p.md.modelVariables[0].name == "_gateway_layout"
         text = p.fmu.getString([0])[0]
         text = text.decode() if isinstance(text, bytes) else text
-        assert re.fullmatch(r"0x[0-9a-f]+ 0x[0-9a-f]+ 0x[0-9a-f]+ \d+ 0x[0-9a-f]+", text)
+        assert re.fullmatch(r"AVISGW1 0x[0-9a-f]+ 0x[0-9a-f]+ 0x[0-9a-f]+ \d+ 0x[0-9a-f]+ "
+                            r"8 8 1 2", text)
         p.fmu.setReal(p.vr(["f_x1", "x_b"]), [12.5, 0.001])      # served by the gateway
         assert p.get(["f_x1", "x_b"]) == [12.5, 0.001]            # outputs stale: Python
         assert p.get(["f_x1"]) == [12.5]                          # fresh: the gateway
+
+
+def test_a_layout_of_another_version_turns_the_fast_path_off(fmu_dir, tmp_path):
+    """The C binary checks the layout's version and element sizes: a mismatch logs a
+    warning and every call goes to Python, with the same values."""
+    member = "resources/avis_plant_core/fmu/slave.py"
+    dst = rewrite_fmu(fmu_dir / "AvisPlant.fmu", tmp_path / "AvisPlant.fmu", member,
+                      lambda b: b.replace(b"GATEWAY_LAYOUT_VERSION = 1",
+                                          b"GATEWAY_LAYOUT_VERSION = 2"))
+    inst = FmuInstance(dst, "v2", {})
+    try:
+        assert any("is not version 1 with 8-byte values and indices; the fast path is off"
+                   in m for m in inst.messages(1))
+        inst.initialize()
+        inst.fmu.setReal(inst.vr(["f_x1"]), [12.5])
+        assert inst.get(["f_x1"]) == [12.5]
+        inst.fmu.doStep(0.0, CONTROLLER_STEP)
+    finally:
+        inst.close()
 
 
 def test_percent_in_a_message_is_text(fmu_dir):
@@ -632,7 +652,7 @@ def test_bad_state_bytes_are_refused_cleanly(fmu_dir, tmp_path, case):
     random, a pickle that would run a command, an array reference beyond the bytes, an
     unknown format version: setFMUstate returns fmi2Error with a message, no code runs,
     and the instance keeps its state and goes on."""
-    from cosim.fmu_state import MAGIC
+    from cosim.fmu.state import MAGIC
     marker = tmp_path / "pwned"
     good = _state_bytes(fmu_dir, "NoninteractingController")
     data = {"foreign": lambda: _state_bytes(fmu_dir, "ItsController"),
@@ -660,7 +680,7 @@ def test_bad_state_bytes_are_refused_cleanly(fmu_dir, tmp_path, case):
 
 
 def test_state_format_header(fmu_dir):
-    from cosim.fmu_state import MAGIC, VERSION, decode_state
+    from cosim.fmu.state import MAGIC, VERSION, decode_state
     data = _state_bytes(fmu_dir, "AvisPlant")
     assert data.startswith(MAGIC) and int.from_bytes(data[8:12], "little") == VERSION
     model, guid, tree = decode_state(data)
@@ -694,9 +714,9 @@ def test_two_first_builds_at_once(fmu_dir, tmp_path):
     import subprocess
     import sys
 
-    from cosim.fmu_gateway import install_gateway
+    from cosim.fmu.gateway import install_gateway
     out = tmp_path / "fmus"
-    code = ("import sys; from cosim.fmu_build import build_all; "
+    code = ("import sys; from cosim.fmu.build import build_all; "
             f"build_all({str(out)!r}, {str(fmu_dir / 'gains.json')!r}, only_missing=True)")
     procs = [subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE, text=True)
              for _ in range(2)]
@@ -780,7 +800,7 @@ def test_communication_point_must_be_the_instance_time(fmu_dir, t, match):
 
 def _tampered_state(fmu_dir, name, edit):
     """A state of ``name`` decoded, changed by ``edit(tree)`` and encoded again."""
-    from cosim.fmu_state import decode_state, encode_state
+    from cosim.fmu.state import decode_state, encode_state
     model, guid, tree = decode_state(_state_bytes(fmu_dir, name))
     edit(tree)
     return encode_state(model, guid, tree)
@@ -826,7 +846,7 @@ def test_a_refused_state_serialises_without_fatal(fmu_dir):
 
 
 def test_decode_state_raises_only_state_format_errors():
-    from cosim.fmu_state import MAGIC, StateFormatError, decode_state, encode_state
+    from cosim.fmu.state import MAGIC, StateFormatError, decode_state, encode_state
 
     def framed(header: bytes, payload=b""):
         return MAGIC + (1).to_bytes(4, "little") + len(header).to_bytes(4, "little") \
@@ -910,7 +930,7 @@ def test_memory_is_flat_over_a_thousand_instances(fmu_dir):
     import sys
     code = f"""
 import gc, sys
-from cosim.fmi import FmuInstance
+from cosim.run.fmi import FmuInstance
 def rss():
     for line in open("/proc/self/status"):
         if line.startswith("VmRSS"):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from cosim import ParameterError
-from cosim.ground import (
+from cosim.core.ground import (
     VC_CLASSES,
     Chirp,
     Sine,

@@ -174,7 +174,7 @@ def test_override_names_the_python(host, unzipped, tmp_path):
 def test_linux64_binary_runs_on_glibc_2_17(unzipped, name):
     """The manylinux2014 baseline: no GLIBC_ symbol version above 2.17, no libpython
     needed at link time, and pythonfmu's C++ library not shipped."""
-    from cosim.fmu_gateway import GLIBC_TARGET, glibc_versions
+    from cosim.fmu.gateway import GLIBC_TARGET, glibc_versions
     folder = unzipped[name][0] / "binaries" / "linux64"
     binaries = sorted(folder.iterdir())
     assert [b.name for b in binaries] == [f"{name}.so"]

@@ -8,8 +8,8 @@ import pytest
 import cosim
 
 
-@pytest.mark.parametrize("module", ["cosim.master", "cosim.sweep", "cosim.bench",
-                                    "cosim.scenarios", "cosim.ssp"])
+@pytest.mark.parametrize("module", ["cosim.run.master", "cosim.apps.sweep", "cosim.apps.bench",
+                                    "cosim.run.scenarios", "cosim.run.ssp"])
 def test_runtime_modules_do_not_import_the_design_stack(module):
     code = (f"import sys, {module}; "
             "print(sorted(m for m in ('cvxpy', 'control', 'slycot', 'clarabel', 'matplotlib') "
@@ -23,7 +23,7 @@ def test_runtime_modules_do_not_import_the_design_stack(module):
 def test_top_level_names_resolve_and_unknown_ones_fail():
     for name in cosim.__all__:
         assert getattr(cosim, name) is not None
-    assert cosim.AvisModel.__module__ == "cosim.model"
+    assert cosim.AvisModel.__module__ == "cosim.core.model"
     with pytest.raises(AttributeError, match=r"module 'cosim' has no attribute 'nope'"):
         cosim.nope  # noqa: B018
     assert "design_all" in dir(cosim)

@@ -5,12 +5,12 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from cosim import closed_loop
-from cosim.ground import Steps
-from cosim.master import Master, MasterError, simulate
-from cosim.monolithic import sampled_loop
-from cosim.parameters import CONTROLLER_STEP
-from cosim.scenarios import scenario
-from cosim.system import InputEvent, SystemSpec
+from cosim.core.ground import Steps
+from cosim.core.monolithic import sampled_loop
+from cosim.core.parameters import CONTROLLER_STEP
+from cosim.run.master import Master, MasterError, simulate
+from cosim.run.scenarios import scenario
+from cosim.run.system import InputEvent, SystemSpec
 
 from .reference import rewrite_fmu
 
@@ -116,7 +116,7 @@ def test_sine_amplitude_matches_transmissibility(fmu_dir, designed, model, freq)
     controller's delay), an error of order 2 pi f h: h = 1e-4 s below 20 Hz, and
     f h = 1.25e-3 above.
     """
-    from cosim.analysis import transmissibility
+    from cosim.design.analysis import transmissibility
     amp = 1e-4
     h = min(1e-4, 1.25e-3 / freq)
     period = 1.0 / freq
@@ -245,7 +245,7 @@ def test_record_subset_interval_and_csv(fmu_dir, tmp_path):
 
 def test_session_reuses_instances_with_identical_results(fmu_dir):
     """Reset and reuse (batch runs) gives the same numbers as fresh instances."""
-    from cosim.master import Session
+    from cosim.run.master import Session
     a = scenario("paper-steps", fmu_dir, "noninteracting", stop=1.2, plant_start={"m": 320.0})
     b = scenario("paper-steps", fmu_dir, "noninteracting", stop=1.2)
     fresh = [_pose(simulate(s)) for s in (a, b, a)]
@@ -263,9 +263,9 @@ def test_extracted_fmus_are_removed_at_exit(fmu_dir):
     import sys
     from pathlib import Path
     code = f"""
-from cosim.fmi import EXTRACTED
-from cosim.master import simulate
-from cosim.scenarios import scenario
+from cosim.run.fmi import EXTRACTED
+from cosim.run.master import simulate
+from cosim.run.scenarios import scenario
 simulate(scenario("paper-steps", {str(fmu_dir)!r}, "noninteracting", stop=0.01))
 print("\\n".join(EXTRACTED))
 """
@@ -306,7 +306,7 @@ def test_linear_connections(fmu_dir, tmp_path):
 
 
 def test_linear_connection_combines_sources():
-    from cosim.master import _Linear
+    from cosim.run.master import _Linear
     lin = _Linear([[(0, 1.0), (2, 0.5)], [(1, -1.0)], [(2, 1.0), (2, 1.0)]])
     out = np.zeros(3)
     lin.bind(out, 0)
@@ -327,8 +327,8 @@ def test_linear_connection_combines_sources():
 def test_linear_connection_errors_and_ssp(fmu_dir, tmp_path):
     import zipfile
 
-    from cosim.errors import ParameterError
-    from cosim.ssp import export_ssp
+    from cosim.core.errors import ParameterError
+    from cosim.run.ssp import export_ssp
     spec = scenario("paper-steps", fmu_dir, "noninteracting", stop=0.01)
     spec.connections = {"controller.d_x1": {"plant.nope": 1.0}}
     with pytest.raises(MasterError, match=r"connection 'controller.d_x1' <- 'plant.nope': "

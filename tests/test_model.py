@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from cosim import AvisModel, AvisParameters
-from cosim.model import point_jacobian, skew
+from cosim.core.model import point_jacobian, skew
 
 
 def test_skew_is_cross_product():

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from cosim import design_its
-from cosim.paper_lmi import dc_gain_r_to_Y, paper_lmi29_matrices, solve_paper_lmi29, vv_block
+from cosim.design.paper_lmi import dc_gain_r_to_Y, paper_lmi29_matrices, solve_paper_lmi29, vv_block
 
 pytestmark = pytest.mark.slow
 

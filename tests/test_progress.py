@@ -2,7 +2,7 @@
 
 import io
 
-from cosim.progress import PlainProgress, progress
+from cosim.run.progress import PlainProgress, progress
 
 
 class _Tty(io.StringIO):

@@ -2,7 +2,7 @@
 
 The loop is rebuilt here as an interconnection of discrete-time systems (the
 plant by ``control.c2d``, the controller, a chain of one-step delays and a
-gain), not from :mod:`cosim.sampled`'s matrix; only the eigenvalues of the
+gain), not from :mod:`cosim.design.sampled`'s matrix; only the eigenvalues of the
 closed loop are compared.
 """
 
@@ -10,8 +10,8 @@ import control
 import numpy as np
 import pytest
 
-from cosim.design_defaults import DELAY_MARGIN_TARGET, GAIN_MARGIN_TARGET
-from cosim.sampled import delayed_loop_matrix
+from cosim.design.defaults import DELAY_MARGIN_TARGET, GAIN_MARGIN_TARGET
+from cosim.design.sampled import delayed_loop_matrix
 
 pytestmark = pytest.mark.slow
 
@@ -97,7 +97,7 @@ def test_one_step_of_delay_destabilises_the_printed_gains_at_1ms(model, designed
 def test_predictor_restores_the_undelayed_loop(model, designed):
     """The route compared in design.md: for the nominal plant a one-step predictor gives
     the poles of the loop without delay (plus zeros for the buffer)."""
-    from cosim.sampled import predictor_loop_matrix
+    from cosim.design.sampled import predictor_loop_matrix
     g, h = designed["noninteracting"], 2.5e-4
     undelayed = np.linalg.eigvals(delayed_loop_matrix(model, g, h, 0))
     pred = np.linalg.eigvals(predictor_loop_matrix(model, g, h, 0))

@@ -4,9 +4,9 @@ the whole 7 s of Fig. 4: a slow instability would hide in a short run."""
 import numpy as np
 import pytest
 
-from cosim.master import simulate
-from cosim.scenarios import scenario
-from cosim.ssp import NS, export_ssp, fmpy_parameter_set
+from cosim.run.master import simulate
+from cosim.run.scenarios import scenario
+from cosim.run.ssp import NS, export_ssp, fmpy_parameter_set
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -93,7 +93,7 @@ def test_fmpy_default_step_is_refused(system):
     script = f"""
 from fmpy.fmi1 import FMICallException
 from fmpy.ssp.simulation import simulate_ssp
-from cosim.ssp import fmpy_parameter_set
+from cosim.run.ssp import fmpy_parameter_set
 try:
     simulate_ssp({str(ssp)!r}, stop_time=2.0, parameter_set=fmpy_parameter_set({str(ssp)!r}))
 except FMICallException as exc:

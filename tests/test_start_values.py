@@ -4,8 +4,13 @@ from types import SimpleNamespace
 
 import pytest
 
-from cosim.errors import ParameterError
-from cosim.start_values import coerce, group_by_instance, parse_assignments, resolve_start_values
+from cosim.core.errors import ParameterError
+from cosim.run.start_values import (
+    coerce,
+    group_by_instance,
+    parse_assignments,
+    resolve_start_values,
+)
 
 
 def _var(name, type_="Real", causality="parameter"):

@@ -5,10 +5,10 @@ import csv
 import numpy as np
 import pytest
 
+from cosim.apps.sweep import SweepSpec, expand_runs, parse_sample, parse_vary, run_sweep
 from cosim.cli import main
-from cosim.errors import ParameterError
-from cosim.metrics import band_rms, vc_class_reached
-from cosim.sweep import SweepSpec, expand_runs, parse_sample, parse_vary, run_sweep
+from cosim.core.errors import ParameterError
+from cosim.run.metrics import band_rms, vc_class_reached
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 

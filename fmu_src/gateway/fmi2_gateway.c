@@ -564,12 +564,21 @@ static PyObject *vr_list(const fmi2ValueReference vr[], size_t n)
     return l;
 }
 
+/* The layout string of fmu/slave.py (GATEWAY_LAYOUT_VERSION there): version, the
+ * addresses of values, index, fast-input mask, the VR count, the flags, then the
+ * element sizes and the number of flag slots, all checked before the fast path is on. */
+#define LAYOUT_VERSION 1
+#define FLAG_STALE 0      /* outputs must be computed in Python before a read */
+#define FLAG_ERRORS 1     /* the slave's count of refusals so far */
+
 static void handshake(Instance *g)
 {
     void *values, *index, *fast_in, *flags;
-    size_t n;
+    size_t n, s_value, s_index, s_mask, n_flags;
+    int version = 0;
     PyObject *r, *s;
     const char *text;
+    char msg[512];
     fmi2ValueReference vr = 0;
     g->values = NULL;
     r = call(g, g->slave, "get_string", tuple(1, vr_list(&vr, 1)), "fmi2Instantiate");
@@ -578,15 +587,28 @@ static void handshake(Instance *g)
     s = py.PyList_GetItem(r, 0);
     text = s ? py.PyUnicode_AsUTF8(s) : NULL;
     if (py.PyErr_Occurred()) py.PyErr_Clear();
-    if (text != NULL &&
-        sscanf(text, "%p %p %p %zu %p", &values, &index, &fast_in, &n, &flags) == 5 &&
-        values != NULL && index != NULL && fast_in != NULL && flags != NULL && n > 0) {
+    if (text == NULL || text[0] == '\0') {   /* a slave without the fast path */
+        DECREF(r);
+        return;
+    }
+    if (sscanf(text, "AVISGW%d %p %p %p %zu %p %zu %zu %zu %zu", &version, &values, &index,
+               &fast_in, &n, &flags, &s_value, &s_index, &s_mask, &n_flags) != 10 ||
+        version != LAYOUT_VERSION || s_value != sizeof(double) ||
+        s_index != sizeof(long long) || s_mask != 1 || n_flags < 2) {
+        snprintf(msg, sizeof msg, "fmi2Instantiate: the slave's memory layout '%.200s' is "
+                 "not version %d with 8-byte values and indices; the fast path is off (every "
+                 "call goes to Python)", text, LAYOUT_VERSION);
+        host_log(g, fmi2Warning, "logStatusWarning", msg);
+        DECREF(r);
+        return;
+    }
+    if (values != NULL && index != NULL && fast_in != NULL && flags != NULL && n > 0) {
         g->index = (const long long *)index;
         g->fast_in = (const unsigned char *)fast_in;
         g->n_vr = n;
         g->flags = (long long *)flags;
         g->values = (double *)values;
-        if (g->flags[1] != 0) g->pending = 1;   /* the constructor refused its baked values */
+        if (g->flags[FLAG_ERRORS] != 0) g->pending = 1;   /* the constructor refused its baked values */
     }
     DECREF(r);
 }
@@ -665,7 +687,7 @@ static PyObject *find_class(Instance *g, char *err, size_t n)
 /* --- FMI functions ---------------------------------------------------------------- */
 
 #define G ((Instance *)c)
-#define ERRORS(g) ((g)->values != NULL ? (g)->flags[1] : 0)
+#define ERRORS(g) ((g)->values != NULL ? (g)->flags[FLAG_ERRORS] : 0)
 
 /* Status of a call: the worst logged status, fmi2Error when the slave's error counter
  * moved or an error was logged outside any call (by the constructor). */
@@ -676,7 +698,7 @@ static fmi2Status settle(Instance *g, fmi2Status s, long long errors_before)
         return fmi2Error;
     }
     if (g->worst >= (int)fmi2Error && s < fmi2Error) s = fmi2Error;
-    if (g->values != NULL && g->flags[1] != errors_before && s < fmi2Error) s = fmi2Error;
+    if (g->values != NULL && g->flags[FLAG_ERRORS] != errors_before && s < fmi2Error) s = fmi2Error;
     if (g->worst == (int)fmi2Warning && s == fmi2OK) s = fmi2Warning;
     return s;
 }
@@ -899,7 +921,7 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
     Instance *g = G;
     PyObject *r;
     size_t i;
-    if (g != NULL && g->values != NULL && !g->pending && g->flags[0] == 0) {
+    if (g != NULL && g->values != NULL && !g->pending && g->flags[FLAG_STALE] == 0) {
         for (i = 0; i < n; i++)
             if (vr[i] >= g->n_vr || g->index[vr[i]] < 0) break;
         if (i == n) {
@@ -992,7 +1014,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
             if (vr[i] >= g->n_vr || !g->fast_in[vr[i]] || !isfinite(v[i])) break;
         if (i == n) {
             for (i = 0; i < n; i++) g->values[g->index[vr[i]]] = v[i];
-            g->flags[0] = 1;
+            g->flags[FLAG_STALE] = 1;
             return fmi2OK;
         }
     }

@@ -8,8 +8,8 @@ from functools import lru_cache
 import numpy as np
 from scipy.linalg import expm
 
-from .gains import GainSet
-from .model import AvisModel
+from ..core.gains import GainSet
+from ..core.model import AvisModel
 
 __all__ = ["CONTROLLER_DELAY", "SampledMargins", "plant_zoh", "delayed_loop_matrix",
            "predictor_loop_matrix",

@@ -6,12 +6,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .analysis import ground_step_response, loops, positioning, transmissibility
-from .design import DECOUPLING_BAND_HZ, DesignSpec, design_all
-from .design_defaults import DELAY_MARGIN_TARGET, GAIN_MARGIN_TARGET
-from .gains import GAIN_SET_NAMES, GainSet, load_gains, save_gains
-from .model import AvisModel
-from .parameters import AvisParameters
+from ..core.gains import GAIN_SET_NAMES, GainSet, load_gains, save_gains
+from ..core.model import AvisModel
+from ..core.parameters import AvisParameters
+from ..design.analysis import ground_step_response, loops, positioning, transmissibility
+from ..design.defaults import DELAY_MARGIN_TARGET, GAIN_MARGIN_TARGET
+from ..design.synthesis import DECOUPLING_BAND_HZ, DesignSpec, design_all
 
 __all__ = ["run_design", "run_figures", "design_report", "tradeoff_section"]
 
@@ -85,7 +85,13 @@ def design_report(sets, timings: dict, spec: DesignSpec, model: AvisModel,
 
 def tradeoff_section(model: AvisModel, sets, spec: DesignSpec) -> list[str]:
     """The trade-off tables of ``design.md`` at the design's controller step."""
-    from .tradeoff import passive_row, route_table, step_table, tradeoff_markdown, tradeoff_row
+    from ..design.tradeoff import (
+        passive_row,
+        route_table,
+        step_table,
+        tradeoff_markdown,
+        tradeoff_row,
+    )
     h = spec.controller_step
     rows = [tradeoff_row(model, g, h) for g in sets] + [passive_row(model)]
     return tradeoff_markdown(rows, step_table(model, sets), route_table(model, sets, h), h)

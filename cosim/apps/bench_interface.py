@@ -7,9 +7,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import CosimError
-from .ground import GROUND_NAMES
-from .parameters import (
+from ..core.errors import CosimError
+from ..core.ground import GROUND_NAMES
+from ..core.parameters import (
     ACTUATORS,
     AXES,
     POSE_UNITS,
@@ -279,7 +279,7 @@ def mapping_template(md=None) -> str:
 def interface_text(params=None) -> str:
     """The interface as Markdown: frame and sign conventions, positions, every signal,
     the two variants and the mapping file (``cosim bench --print-interface``)."""
-    from .parameters import AvisParameters
+    from ..core.parameters import AvisParameters
     p = AvisParameters() if params is None else params
     act, sen = p.actuator_positions, p.sensor_positions
     lines = [

@@ -5,10 +5,10 @@ from __future__ import annotations
 import cvxpy as cp
 import numpy as np
 
+from ..core.gains import GainSet
+from ..core.model import AvisModel
 from .closedloop import time_scaled
-from .gains import GainSet
 from .lmi import SolverOptions
-from .model import AvisModel
 from .noninteracting import decoupling_structure
 
 __all__ = ["paper_lmi29_matrices", "vv_block", "solve_paper_lmi29", "dc_gain_r_to_Y"]

@@ -8,21 +8,21 @@ from dataclasses import asdict, dataclass, field
 import control
 import numpy as np
 
+from ..core.errors import CertificationError, DesignError, ParameterError
+from ..core.gains import GainSet
+from ..core.model import AvisModel
+from ..core.parameters import AXES
+from ..core.presets import paper_its, paper_noninteracting
 from .closedloop import closed_loop, performance_channel, time_scaled, worst_decoupling
-from .design_defaults import (
+from .defaults import (
     CONTROLLER_STEP,
     DELAY_MARGIN_TARGET,
     EFFORT_CORNER_HZ,
     EFFORT_WEIGHT,
     GAIN_MARGIN_TARGET,
 )
-from .errors import CertificationError, DesignError, ParameterError
-from .gains import GainSet
 from .lmi import PoleRegion, SolverOptions, hinf_analysis, hinf_state_feedback
-from .model import AvisModel
 from .noninteracting import decoupling_structure, ground_feedforward
-from .parameters import AXES
-from .presets import paper_its, paper_noninteracting
 from .sampled import CONTROLLER_DELAY, sampled_margins
 
 __all__ = ["DesignSpec", "design_noninteracting", "design_its", "certify", "design_all",
@@ -270,7 +270,7 @@ def certify(model: AvisModel, gains: GainSet, spec: DesignSpec = DesignSpec(),
     * spectral radius of the sampled-data loop at ``spec.controller_step``;
     * decoupling: worst off-diagonal/diagonal magnitude over 0.01-1000 Hz, for
       ``r -> Y`` and ``q_b -> Y`` with and without feedforward, refined at each
-      peak (:func:`cosim.closedloop.worst_decoupling`).
+      peak (:func:`cosim.design.closedloop.worst_decoupling`).
 
     With ``strict`` a failed check raises :class:`CertificationError`.
     """

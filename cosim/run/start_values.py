@@ -5,7 +5,7 @@ from __future__ import annotations
 import difflib
 import math
 
-from .errors import ParameterError
+from ..core.errors import ParameterError
 
 __all__ = ["parse_assignments", "group_by_instance", "resolve_start_values", "coerce"]
 

@@ -6,7 +6,7 @@ import zipfile
 from pathlib import Path
 from xml.etree.ElementTree import Element, SubElement, tostring
 
-from .errors import ParameterError
+from ..core.errors import ParameterError
 from .fmi import extracted
 from .master import connections
 from .system import SystemSpec
@@ -40,7 +40,7 @@ def _value_element(parent, prefix, vtype, value, unit=None):
 
 def export_ssp(spec: SystemSpec, path, name: str = "avis") -> Path:
     """Write ``path`` (.ssp): the instances as components, their start values as inline
-    parameter bindings, the connections of :func:`cosim.master.connections`, and a
+    parameter bindings, the connections of :func:`cosim.run.master.connections`, and a
     DefaultExperiment with the start and stop time. SSP 1.0 has no field for the
     step size, so it goes into the DefaultExperiment as the Open Simulation
     Platform's ``FixedStepAlgorithm`` annotation, which libcosim reads; other

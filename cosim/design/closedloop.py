@@ -6,8 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .gains import GainSet
-from .model import AvisModel
+from ..core.gains import GainSet
+from ..core.model import AvisModel
 
 __all__ = ["worst_decoupling", "ClosedLoop", "closed_loop", "open_loop", "performance_channel",
            "freqresp", "decoupling_ratio", "time_scaled"]

@@ -1,6 +1,6 @@
 """Design defaults shared by the LMI design, the command line and the reports (numpy-free)."""
 
-from .parameters import CONTROLLER_STEP
+from ..core.parameters import CONTROLLER_STEP
 
 __all__ = ["CONTROLLER_STEP", "EFFORT_WEIGHT", "EFFORT_CORNER_HZ", "DELAY_MARGIN_TARGET",
            "GAIN_MARGIN_TARGET"]

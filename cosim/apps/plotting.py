@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .parameters import AXES  # noqa: E402
+from ..core.parameters import AXES  # noqa: E402
 
 __all__ = ["STYLES", "bode_grid", "step_figure", "interface_layout", "vc_chart",
            "transmissibility_chart", "bench_time_response", "fault_bars"]
@@ -183,7 +183,7 @@ def interface_layout(path, params=None):
     """Top and side views of the springs, actuators (arrows along their positive force;
     a dot or a cross across the page) and sensors, at the parameters' positions (the
     interface document's figure)."""
-    from .parameters import ACTUATORS, AvisParameters
+    from ..core.parameters import ACTUATORS, AvisParameters
     p = AvisParameters() if params is None else params
     act, sen, spr = p.actuator_positions, p.sensor_positions, p.spring_positions
     dirs = p.actuator_directions

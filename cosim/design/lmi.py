@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import cvxpy as cp
 import numpy as np
 
-from .errors import DesignError, ParameterError
+from ..core.errors import DesignError, ParameterError
 
 __all__ = ["PoleRegion", "SolverOptions", "SynthesisResult", "hinf_state_feedback",
            "hinf_analysis", "pole_region_lmis", "solve"]

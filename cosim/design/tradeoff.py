@@ -7,13 +7,13 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
+from ..core.gains import GainSet
+from ..core.ground import Steps
+from ..core.model import AvisModel
+from ..core.monolithic import sampled_loop
+from ..core.parameters import AXES
 from .analysis import transmissibility
 from .closedloop import closed_loop, open_loop
-from .gains import GainSet
-from .ground import Steps
-from .model import AvisModel
-from .monolithic import sampled_loop
-from .parameters import AXES
 from .sampled import (
     delay_margin_steps,
     gain_margin,

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .ground import GROUND_NAMES, VC_CLASSES, third_octave_bands
-from .parameters import AXES
+from ..core.ground import GROUND_NAMES, VC_CLASSES, third_octave_bands
+from ..core.parameters import AXES
 
 __all__ = ["run_metrics", "metric_settings", "METRIC_COLUMNS", "vc_class_reached", "band_rms",
            "divergence", "DIVERGED"]
@@ -78,7 +78,7 @@ def run_metrics(result, settings) -> dict:
     """Metrics of a run from its recorded plant pose and rates.
 
     ``settings`` is the scenario's :func:`metric_settings` (a :class:`SystemSpec`
-    built by :func:`cosim.scenarios.scenario` carries them as ``.metrics``), or a
+    built by :func:`cosim.run.scenarios.scenario` carries them as ``.metrics``), or a
     scenario name for its defaults.
 
     * ``peak_*``, ``rms_*``: per pose DoF over the whole run [m, rad];

@@ -6,9 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .master import simulate
-from .parameters import AXES, CONTROLLER_STEP
-from .scenarios import scenario
+from ..core.parameters import AXES, CONTROLLER_STEP
+from ..run.master import simulate
+from ..run.scenarios import scenario
 
 __all__ = ["run_cosim_figures", "axis_step_summary", "residue_ratios", "write_summary"]
 

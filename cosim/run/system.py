@@ -6,8 +6,8 @@ import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from .errors import ParameterError
-from .parameters import CONTROLLER_STEP
+from ..core.errors import ParameterError
+from ..core.parameters import CONTROLLER_STEP
 
 __all__ = ["InstanceSpec", "SystemSpec", "InputEvent"]
 
@@ -40,7 +40,7 @@ class SystemSpec:
     ``record`` lists ``"instance.variable"`` outputs to record (``None``: every
     output of every instance) every ``output_interval`` (a multiple of
     ``step``; ``None``: every step). ``metrics`` holds the settings that
-    :func:`cosim.metrics.run_metrics` judges a run by.
+    :func:`cosim.run.metrics.run_metrics` judges a run by.
     """
 
     instances: list[InstanceSpec]
@@ -53,7 +53,7 @@ class SystemSpec:
     events: list[InputEvent] = field(default_factory=list)
     algorithm: str = "gauss-seidel"
     delays: dict = field(default_factory=dict)
-    #: How to judge a run of this system (:func:`cosim.metrics.metric_settings`); the
+    #: How to judge a run of this system (:func:`cosim.run.metrics.metric_settings`); the
     #: scenarios fill it in, the master does not read it.
     metrics: dict = field(default_factory=dict)
 

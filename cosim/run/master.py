@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import CosimError
-from .fmi import FmuInstance, extracted
+from ..core.errors import CosimError
+from .fmi import STATUS_NAMES, FmuInstance, extracted, fmi2Warning
 from .start_values import resolve_start_values
 from .system import SystemSpec
 
@@ -387,6 +387,7 @@ class Master:
             chunk = max(1, n_steps // 100)
             take = np.take
             ndarray = np.ndarray
+            worst_ok = fmi2Warning          # a status above it ends the run
             fname = ""
             lateness = np.zeros(n_steps + 1) if realtime else None
             clock = getattr(self, "_clock", time.perf_counter)
@@ -416,7 +417,7 @@ class Master:
                             else:                 # delayed or combined inputs
                                 src.push(vals, k)
                         st = fn(comp, vr, n, cbuf)
-                        if st > 1:
+                        if st > worst_ok:
                             cur = slot
                             raise _Fail(fname, st)
                 if k % every == 0:
@@ -428,7 +429,7 @@ class Master:
                     break
                 for fn, comp, slot in steps:
                     st = fn(comp, t, h, 1)
-                    if st > 1:
+                    if st > worst_ok:
                         cur, fname = slot, "fmi2DoStep"
                         raise _Fail(fname, st)
                 if bar is not None and k % chunk == 0:
@@ -470,7 +471,9 @@ class Master:
                 msgs = inst.messages(min_status=2)
                 if msgs:
                     log = f"; the FMU said: {msgs[-1]}"
-        what = f"{function} returned status {status}" if status is not None else str(exc)
+        what = (f"{function} returned "
+                f"{STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else status}"
+                if status is not None else str(exc))
         return MasterError(f"instance {name!r}, {what}, at t = {t:.9g} s (step {k}){log}",
                            instance=name, function=function, time=t, step=k, status=status,
                            result=result)

@@ -6,8 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import DesignError, ParameterError
-from .model import AvisModel
+from ..core.errors import DesignError, ParameterError
+from ..core.model import AvisModel
 
 __all__ = ["DecouplingStructure", "decoupling_structure", "relative_degrees",
            "ground_feedforward"]

@@ -7,7 +7,13 @@ import itertools
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["FmuInstance", "extracted", "LogRecord", "EXTRACTED"]
+__all__ = ["FmuInstance", "extracted", "LogRecord", "EXTRACTED", "fmi2OK", "fmi2Warning",
+           "fmi2Discard", "fmi2Error", "fmi2Fatal", "fmi2Pending", "STATUS_NAMES"]
+
+#: fmi2Status values (FMI 2.0, fmi2FunctionTypes.h), under the standard's names.
+fmi2OK, fmi2Warning, fmi2Discard, fmi2Error, fmi2Fatal, fmi2Pending = range(6)
+STATUS_NAMES = ("fmi2OK", "fmi2Warning", "fmi2Discard", "fmi2Error", "fmi2Fatal",
+                "fmi2Pending")
 
 # fmpy formats an FMU's variadic log call in a native proxy that forwards to one global
 # Python callback, the one named by the latest addLoggerProxy call. So every instance
@@ -159,7 +165,7 @@ class FmuInstance:
     def set(self, name, value):
         v = self.vars.get(name)
         if v is None:
-            from .errors import ParameterError
+            from ..core.errors import ParameterError
             raise ParameterError(f"instance {self.name!r} ({self.md.modelName}) has no "
                                  f"variable {name!r}")
         if v.type == "Real":

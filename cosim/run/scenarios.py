@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .errors import ParameterError
-from .gains import GainSet
+from ..core.errors import ParameterError
+from ..core.gains import GainSet
+from ..core.parameters import CONTROLLER_STEP, REFERENCES
 from .metrics import metric_settings
-from .parameters import CONTROLLER_STEP, REFERENCES
 from .system import InputEvent, InstanceSpec, SystemSpec
 
 __all__ = ["SCENARIOS", "CONTROLLERS", "scenario", "controller_fmu", "gain_start_values"]
@@ -55,10 +55,10 @@ def controller_fmu(controller: str, fmu_dir, presets: dict | None = None):
     g = (presets or {}).get(controller)
     if g is None and (fmu_dir / "gains.json").exists():
         # the FMU folder carries the gains it was built from, certificates included
-        from .gains import load_gains
+        from ..core.gains import load_gains
         g = load_gains(fmu_dir / "gains.json").get(controller)
     if g is None:
-        from .presets import paper_its, paper_noninteracting
+        from ..core.presets import paper_its, paper_noninteracting
         g = paper_noninteracting() if controller == "paper-noninteracting" else paper_its()
     return fmu_dir / "ItsController.fmu", gain_start_values(g, feedforward=False)
 
@@ -78,7 +78,7 @@ def scenario(name: str, fmu_dir, controller: str = "noninteracting",
     size and times, still ground. ``sine``: ground sine of ``amplitude``
     along ``axis`` at ``freq`` Hz. ``vc``: floor vibration of ``vc_class``.
     ``table``: recorded motion from ``file``. The spec's ``metrics`` holds how a
-    run of it is judged (:func:`cosim.metrics.run_metrics`).
+    run of it is judged (:func:`cosim.run.metrics.run_metrics`).
     """
     if name not in SCENARIOS:
         raise ParameterError(f"scenario must be one of {list(SCENARIOS)}, got {name!r}")

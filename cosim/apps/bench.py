@@ -9,16 +9,16 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.errors import CosimError
+from ..core.ground import VC_CLASSES
+from ..core.parameters import ACTUATORS, AXES, CONTROLLER_STEP
+from ..run.master import Master
+from ..run.metrics import run_metrics
+from ..run.scenarios import STEP_SIZE, scenario
+from ..run.start_values import group_by_instance
+from ..run.system import InputEvent, InstanceSpec
 from .bench_interface import BenchError, Interface, harness_connections, load_mapping
 from .bench_interface import resolve_interface as _resolve
-from .errors import CosimError
-from .ground import VC_CLASSES
-from .master import Master
-from .metrics import run_metrics
-from .parameters import ACTUATORS, AXES, CONTROLLER_STEP
-from .scenarios import STEP_SIZE, scenario
-from .start_values import group_by_instance
-from .system import InputEvent, InstanceSpec
 
 __all__ = ["check_interface", "resolve_interface", "DEFAULT_REQUIREMENTS", "load_requirements",
            "run_bench", "BenchError", "SCENARIOS", "Check", "BenchReport"]
@@ -88,7 +88,7 @@ def _kind_of(default) -> str:
 
 
 def resolve_interface(path, mapping=None, variant: str = "auto") -> Interface:
-    """The :class:`~cosim.bench_interface.Interface` of a controller FMU: its variant,
+    """The :class:`~cosim.apps.bench_interface.Interface` of a controller FMU: its variant,
     what it connects (after ``mapping``, a dict or a mapping file) and what not.
     Raises :class:`BenchError` with every problem when it does not fit."""
     from fmpy import read_model_description
@@ -183,8 +183,8 @@ class _Harness:
     """Builds the bench's systems around the controller under test."""
 
     def __init__(self, controller_fmu, fmu_dir, iface: Interface, start: dict, step: float):
-        from .model import AvisModel
-        from .parameters import AvisParameters
+        from ..core.model import AvisModel
+        from ..core.parameters import AvisParameters
         self.fmu, self.fmu_dir, self.iface, self.start, self.step = (
             str(controller_fmu), fmu_dir, iface, start, step)
         # R⁺ and Ba⁺ of the modal variant: the plant's geometry, start values included
@@ -427,9 +427,9 @@ def run_bench(controller_fmu, fmu_dir, out_dir, scenarios=SCENARIOS, requirement
 
 def _vc_bands(res, passive, cls: str, settle: float = 1.0) -> dict:
     """Per one-third-octave band, the largest RMS velocity over x, y, z after ``settle``
-    (the quantity :func:`cosim.metrics.run_metrics` judges), for the controlled and the
+    (the quantity :func:`cosim.run.metrics.run_metrics` judges), for the controlled and the
     passive table and the floor."""
-    from .metrics import band_rms
+    from ..run.metrics import band_rms
 
     def worst(r, names):
         t = r.time

@@ -10,10 +10,10 @@ import sys
 import tempfile
 from pathlib import Path
 
-from .errors import CosimError
-from .fmu_slave import BAKED_FILE
-from .gains import GainSet, load_gains, save_gains
-from .parameters import AvisParameters
+from ..core.errors import CosimError
+from ..core.gains import GainSet, load_gains, save_gains
+from ..core.parameters import AvisParameters
+from .slave import BAKED_FILE
 
 __all__ = ["build_all", "build_fmu", "CORE_MODULES", "FMU_NAMES", "FmuBuildError"]
 
@@ -22,17 +22,18 @@ __all__ = ["build_all", "build_fmu", "CORE_MODULES", "FMU_NAMES", "FmuBuildError
 def _fmu_src() -> Path:
     """The slave shells and the gateway source: ``fmu_src/`` in a checkout, the package
     data ``cosim/_fmu_src`` in an installed wheel."""
-    here = Path(__file__).resolve().parent
-    for folder in (here.parent / "fmu_src", here / "_fmu_src"):
+    package = Path(__file__).resolve().parent.parent
+    for folder in (package.parent / "fmu_src", package / "_fmu_src"):
         if (folder / "avis_plant.py").is_file():
             return folder
-    return here.parent / "fmu_src"          # named in the error that follows
+    return package.parent / "fmu_src"          # named in the error that follows
 
 
 FMU_SRC = _fmu_src()
 #: Modules of ``cosim`` bundled into every FMU: numpy/scipy only, no cvxpy or plotting.
-CORE_MODULES = ("errors", "parameters", "model", "discretize", "gains", "control_law",
-                "ground", "faults", "fmu_state", "fmu_slave")
+CORE_MODULES = {"core": ("errors", "parameters", "model", "discretize", "gains",
+                         "control_law", "ground", "faults"),
+                "fmu": ("state", "slave")}
 #: The four FMUs: model identifier -> (template script, module name)
 FMU_NAMES = {
     "AvisPlant": ("avis_plant.py", "avis_plant"),
@@ -89,8 +90,12 @@ def _stage(identifier: str, baked: dict, stage: Path) -> tuple[Path, Path, Path]
     core = stage / f"{module}_core"
     core.mkdir()
     (core / "__init__.py").write_text(f'"""Numerical core of {identifier} (from cosim)."""\n')
-    for name in CORE_MODULES:
-        shutil.copy2(Path(__file__).resolve().parent / f"{name}.py", core / f"{name}.py")
+    package = Path(__file__).resolve().parent.parent
+    for sub, names in CORE_MODULES.items():      # the same layout as in cosim
+        (core / sub).mkdir()
+        shutil.copy2(package / sub / "__init__.py", core / sub / "__init__.py")
+        for name in names:
+            shutil.copy2(package / sub / f"{name}.py", core / sub / f"{name}.py")
     (core / "shell.py").write_text(text)
     baked_path = stage / BAKED_FILE
     baked_path.write_text(json.dumps(baked, indent=1))
@@ -131,7 +136,7 @@ def build_fmu(identifier: str, out_dir, baked: dict, gateway: bool = True) -> Pa
         raise FmuBuildError(f"{path.name}: pythonfmu did not name the model {identifier!r}")
     _bake_guid(path)
     if gateway:
-        from .fmu_gateway import install_gateway
+        from .gateway import install_gateway
         install_gateway(path, identifier)
     return path
 
@@ -187,7 +192,7 @@ def _build_all(stage: Path, out_dir: Path, gains_path, gateway: bool) -> list[Pa
     from fmpy.validation import validate_fmu
 
     if gains_path is None:
-        from .design import design_all
+        from ..design.synthesis import design_all
         sets, _ = design_all()
         gains = {g.name: g for g in sets}
         params = AvisParameters().to_dict()

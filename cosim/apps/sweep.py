@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ParameterError
-from .metrics import METRIC_COLUMNS, run_metrics
-from .start_values import group_by_instance
+from ..core.errors import ParameterError
+from ..run.metrics import METRIC_COLUMNS, run_metrics
+from ..run.start_values import group_by_instance
 
 __all__ = ["SweepSpec", "RunSpec", "expand_runs", "run_sweep", "parse_vary", "parse_sample",
            "robustness_study", "run_chunk"]
@@ -49,7 +49,7 @@ class SweepSpec:
     ``sample`` draws ``runs`` random points with generator seed ``seed``:
     ``{"plant.m": ("uniform", 250, 350)}`` (``uniform``, ``normal``
     mean:std). Each grid point is combined with each draw and each
-    controller. ``scenario_kwargs`` go to :func:`cosim.scenarios.scenario`;
+    controller. ``scenario_kwargs`` go to :func:`cosim.run.scenarios.scenario`;
     ``start`` holds start values every run shares, ``{"plant.force_limit": 200}``.
     Every name reads ``instance.variable``.
     """
@@ -162,8 +162,8 @@ def run_chunk(runs, sweep: SweepSpec, fmus, trajectories: str | None = None) -> 
     ``fmus`` is a folder or ``{file name: bytes}`` (shipped once to each
     worker). A failing run is recorded with its error; the others go on.
     """
-    from .master import Session, simulate
-    from .scenarios import scenario
+    from ..run.master import Session, simulate
+    from ..run.scenarios import scenario
 
     folder = fmus if isinstance(fmus, (str, Path)) else _local_fmus(fmus)
     rows = []
@@ -288,7 +288,7 @@ def run_sweep(sweep: SweepSpec, fmu_dir, out_dir, scheduler: str | None = None,
     chunks = [todo[i:i + chunk_size] for i in range(0, len(todo), chunk_size)]
     bar = None
     if progress:
-        from .progress import progress as _progress
+        from ..run.progress import progress as _progress
         bar = _progress(len(runs), "sweep", "run", initial=len(runs) - len(todo))
 
     def emit(rows):
@@ -407,7 +407,7 @@ def robustness_study(runs: int = 32, seed: int = 0, spread: float = 0.3,
                      com: float = 0.03) -> SweepSpec:
     """The built-in example: payload mass and inertia ±``spread``, centre of mass offset
     up to ``com`` m along x and y, noninteracting against ITS (nominal controllers)."""
-    from .parameters import AvisParameters
+    from ..core.parameters import AvisParameters
     p = AvisParameters()
     sample = {"plant.m": ("uniform", p.m * (1 - spread), p.m * (1 + spread))}
     for n in ("Jxx", "Jyy", "Jzz"):

@@ -12,7 +12,7 @@ import warnings
 import zipfile
 from pathlib import Path
 
-from .fmu_build import FMU_SRC
+from .build import FMU_SRC
 
 __all__ = ["compile_gateway", "install_gateway", "GATEWAY_SOURCE", "GLIBC_TARGET",
            "glibc_versions"]

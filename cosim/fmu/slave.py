@@ -27,9 +27,10 @@ from pythonfmu import (
 )
 from pythonfmu.enums import Fmi2Status
 
-from .fmu_state import StateFormatError, check_like, decode_state, encode_state
+from .state import StateFormatError, check_like, decode_state, encode_state
 
 __all__ = ["ArraySlave", "UNIT_DEFINITIONS", "BAKED_FILE", "unit_ratio", "GATEWAY_VARIABLE",
+           "GATEWAY_LAYOUT_VERSION", "FLAG_STALE", "FLAG_ERRORS",
            "TIME_RTOL"]
 
 #: A communication point within this of the instance's time (relative to the time or the
@@ -39,6 +40,11 @@ TIME_RTOL = 1e-9
 #: Name of the String variable (value reference 0) through which the gateway finds
 #: the slave's value array.
 GATEWAY_VARIABLE = "_gateway_layout"
+#: Version of the layout string the C binary reads; it checks the version and the
+#: element sizes, and turns its fast path off on a mismatch.
+GATEWAY_LAYOUT_VERSION = 1
+#: Slots of the flag array shared with the C binary (``FLAG_STALE``, ``FLAG_ERRORS`` there).
+FLAG_STALE, FLAG_ERRORS = 0, 1
 
 #: Name of the baked-parameter file in an FMU's resources folder.
 BAKED_FILE = "baked.json"
@@ -204,11 +210,11 @@ class ArraySlave(Fmi2Slave):
 
     @property
     def _stale(self) -> bool:
-        return bool(self._flags[0])
+        return bool(self._flags[FLAG_STALE])
 
     @_stale.setter
     def _stale(self, value: bool) -> None:
-        self._flags[0] = 1 if value else 0
+        self._flags[FLAG_STALE] = 1 if value else 0
 
     def _gateway(self) -> str:
         """Addresses for the gateway: values, VR->index, fast-input mask, VR count, flags.
@@ -217,9 +223,11 @@ class ArraySlave(Fmi2Slave):
         fmi2GetReal of fresh values from this memory without entering Python;
         anything else (a non-finite value, a parameter, stale outputs) comes here.
         """
-        return (f"{self.real.ctypes.data:#x} {self._ridx.ctypes.data:#x} "
-                f"{self._fast_in.ctypes.data:#x} {self._ridx.size} "
-                f"{self._flags.ctypes.data:#x}")
+        return (f"AVISGW{GATEWAY_LAYOUT_VERSION} {self.real.ctypes.data:#x} "
+                f"{self._ridx.ctypes.data:#x} {self._fast_in.ctypes.data:#x} "
+                f"{self._ridx.size} {self._flags.ctypes.data:#x} "
+                f"{self.real.itemsize} {self._ridx.itemsize} {self._fast_in.itemsize} "
+                f"{self._flags.size}")
 
     def _refuse_layout(self, value) -> None:
         self.refuse(f"setString: {GATEWAY_VARIABLE} is internal to this FMU and cannot be "
@@ -242,7 +250,7 @@ class ArraySlave(Fmi2Slave):
     def refuse(self, message: str) -> None:
         """Log ``message`` at fmi2Error for the current call only: the call fails (the
         gateway reads the error counter), the instance goes on as before."""
-        self._flags[1] += 1
+        self._flags[FLAG_ERRORS] += 1
         self.log(message, Fmi2Status.error)
 
     def fail(self, message: str) -> None:
@@ -252,7 +260,7 @@ class ArraySlave(Fmi2Slave):
         failed, whatever the host's logging settings.
         """
         self.error_message = message
-        self._flags[1] += 1
+        self._flags[FLAG_ERRORS] += 1
         self.log(message, Fmi2Status.error)
 
     # --- FMI callbacks --------------------------------------------------------------

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import expm
 
+from ..core.ground import PAPER_STEPS
+from ..core.model import AvisModel
 from .closedloop import ClosedLoop, closed_loop, freqresp, open_loop
-from .ground import PAPER_STEPS
-from .model import AvisModel
 
 __all__ = ["transmissibility", "positioning", "ground_step_response", "loops"]
 

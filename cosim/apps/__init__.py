@@ -1,0 +1,1 @@
+"""The jobs: sweeps, the controller bench and its reports, the demo, figures."""

@@ -1,0 +1,2 @@
+"""The numpy core, bundled into the FMUs: parameters, model, plant steps, control law,
+ground signals."""

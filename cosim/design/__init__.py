@@ -1,0 +1,1 @@
+"""The offline design: LMIs, the noninteracting and ITS gain sets, certification, analysis."""

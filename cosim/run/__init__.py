@@ -1,0 +1,1 @@
+"""Running systems of FMUs: system definitions, the master, scenarios, SSP, metrics."""

@@ -1,0 +1,72 @@
+"""The package's layers: every import runs downward (core < design < fmu < run < apps < cli)."""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[1] / "cosim"
+RANK = {"core": 0, "design": 1, "fmu": 2, "run": 3, "apps": 4, "cli": 5, "__main__": 5}
+
+
+def _layer(parts: tuple[str, ...]) -> str | None:
+    """The layer of a module path inside cosim, e.g. ('run', 'master') -> 'run'."""
+    return parts[0] if parts and parts[0] in RANK else None
+
+
+def _imports(path: Path):
+    """``(line, target parts)`` of every cosim import in a file, function bodies too."""
+    rel = path.relative_to(PACKAGE).with_suffix("").parts
+    here = rel[:-1]
+    tree = ast.parse(path.read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = here[:len(here) - node.level + 1] if node.level > 1 else here
+                mod = tuple(node.module.split(".")) if node.module else ()
+                targets = [base + mod] if node.module else [base + (a.name,) for a in
+                                                           node.names]
+            elif node.module and node.module.split(".")[0] == "cosim":
+                targets = [tuple(node.module.split(".")[1:])]
+            else:
+                continue
+            for t in targets:
+                yield node.lineno, t
+        elif isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name.split(".")[0] == "cosim":
+                    yield node.lineno, tuple(a.name.split(".")[1:])
+
+
+def _modules():
+    for path in sorted(PACKAGE.rglob("*.py")):
+        rel = path.relative_to(PACKAGE).with_suffix("").parts
+        if rel[0] in ("_fmu_src",) or rel == ("__init__",):
+            continue       # the package's lazy top-level names may point anywhere
+        yield path, rel
+
+
+def test_every_module_is_in_a_layer():
+    loose = [str(rel) for _, rel in _modules() if _layer(rel) is None]
+    assert loose == [], f"modules outside the layers: {loose}"
+
+
+@pytest.mark.parametrize("path, rel", list(_modules()), ids=lambda x: "/".join(x)
+                         if isinstance(x, tuple) else "")
+def test_imports_run_downward(path, rel):
+    own = RANK[_layer(rel)]
+    upward = [(line, ".".join(t)) for line, t in _imports(path)
+              if _layer(t) is not None and RANK[_layer(t)] > own]
+    assert upward == [], f"{path.relative_to(PACKAGE.parent)} imports upward: {upward}"
+
+
+def test_the_check_sees_an_upward_import(tmp_path):
+    """The test itself: a core module that imports the master is caught."""
+    bad = PACKAGE / "core" / "_upward_probe.py"
+    bad.write_text("def f():\n    from ..run.master import Master\n    return Master\n")
+    try:
+        rel = bad.relative_to(PACKAGE).with_suffix("").parts
+        found = [t for _, t in _imports(bad)]
+        assert ("run", "master") in found and RANK[_layer(rel)] < RANK["run"]
+    finally:
+        bad.unlink()
