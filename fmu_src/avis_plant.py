@@ -2,7 +2,6 @@
 
 import importlib
 
-import numpy as np
 from pythonfmu import Fmi2Causality, Fmi2Variability
 
 # In the FMU this file is <module>_core/shell.py, beside its own copy of the numerical
@@ -10,10 +9,9 @@ from pythonfmu import Fmi2Causality, Fmi2Variability
 _BASE = __package__ if (__package__ or "").endswith("_core") else "cosim"
 _slave = importlib.import_module(_BASE + ".fmu.slave")
 _par = importlib.import_module(_BASE + ".core.parameters")
-_model = importlib.import_module(_BASE + ".core.model")
-_disc = importlib.import_module(_BASE + ".core.discretize")
 _err = importlib.import_module(_BASE + ".core.errors")
 _faults = importlib.import_module(_BASE + ".core.faults")
+_plant = importlib.import_module(_BASE + ".core.plant")
 
 C, V = Fmi2Causality, Fmi2Variability
 POSE, RATE, GROUND, GROUND_RATE = _par.AXES, _par.RATES, _par.GROUND_POSE, _par.GROUND_RATE
@@ -123,11 +121,8 @@ class AvisPlant(_slave.ArraySlave):
         self.finalize()
         self.sl_f = slice(self.i_f[0], self.i_vb[-1] + 1)        # [f, q_b, v_b] contiguous
         self.sl_o = slice(self.o[0], self.o[-1] + 1)
-        self.stepper = None
-        self.noise = np.zeros(16)
-        self._zq = np.zeros(18)
+        self.plant = None
         self.t = 0.0
-        self.payload_done = False
 
     def check_other(self, name, value):
         if name == "noise_seed" and not (isinstance(value, int) and value >= 0):
@@ -146,7 +141,7 @@ class AvisPlant(_slave.ArraySlave):
         shifts = {n: r[i] for n, i in self.p_shift.items()}
         return {**geo, **_par.AvisParameters.sensor_fields(shifts, **geo)}
 
-    # parameters -> model
+    # parameters -> the plant core
     def apply_parameters(self):
         r = self.real
         try:
@@ -155,89 +150,31 @@ class AvisPlant(_slave.ArraySlave):
                 spring_stiffness=r[self.p_k].reshape(4, 3),
                 spring_damping=r[self.p_c].reshape(4, 3), com_offset=r[self.p_com],
                 **self._geometry())
-            model = _model.AvisModel(params)
-            dm = float(r[self.p_pmass])
-            self.model_after = (_model.AvisModel(params.replace(m=params.m + dm))
-                                if dm != 0.0 else None)
+            plant = _plant.Plant(
+                params, force_limit=float(r[self.p_flim]), actuator_gain=r[self.p_again],
+                sensor_noise=(r[self.p_noise_d], r[self.p_noise_s]),
+                noise_seed=int(self.noise_seed),
+                sensor_faults=[getattr(self, f"sensor_fault_{i + 1}") for i in range(16)],
+                fault_values=r[self.p_fval], fault_time=float(r[self.p_ftime]),
+                payload_mass=float(r[self.p_pmass]), payload_time=float(r[self.p_ptime]))
         except _err.ParameterError as exc:
             return f"parameters rejected: {exc}"
-        old = self.stepper
-        self.stepper = _disc.PlantStepper(model)
-        if old is not None:
-            self.stepper.z, self.stepper.qb_end = old.z, old.qb_end
-        R, Lw = np.array(model.R), np.array(self.stepper.Lw)
-        Z, I = np.zeros((6, 6)), np.eye(6)
-        Z8 = np.zeros((8, 6))
-        # outputs = Cout [z; q_b]: pose, rate = w + Lw q_b, sensors R q and R dq
-        self.Cout = np.block([[I, Z, Z], [Z, I, Lw], [R, Z8, Z8], [Z8, R, R @ Lw]])
-        self.flim = float(r[self.p_flim])
-        self.sig = np.concatenate([np.full(8, r[self.p_noise_d]), np.full(8, r[self.p_noise_s])])
-        self.noise_on = bool(self.sig.any())
-        self.rng = np.random.default_rng(int(self.noise_seed))
-        self.noise = self.sig * self.rng.standard_normal(16) if self.sig.any() else np.zeros(16)
-        self.again = r[self.p_again].copy()
-        self.again_on = bool(np.any(self.again != 1.0))
-        self.faults = _faults.SensorFaults(
-            [getattr(self, f"sensor_fault_{i + 1}") for i in range(16)], r[self.p_fval],
-            r[self.p_ftime], int(self.noise_seed))
-        self.ptime = float(r[self.p_ptime])
-        self.payload_done = False        # the model above is the one before the change
+        if self.plant is not None:
+            plant.take_state(self.plant)
+        self.plant = plant
         return None
 
-    def _switch_payload(self):
-        """Payload change: the pose and rate stay continuous, the model changes."""
-        q, dq = self.stepper.outputs()
-        qb_end = self.stepper.qb_end
-        self.stepper = _disc.PlantStepper(self.model_after)
-        self.stepper.reset(q0=q, dq0=dq, qb0=qb_end)
-        R, Lw = np.array(self.model_after.R), np.array(self.stepper.Lw)
-        Z, I, Z8 = np.zeros((6, 6)), np.eye(6), np.zeros((8, 6))
-        self.Cout = np.block([[I, Z, Z], [Z, I, Lw], [R, Z8, Z8], [Z8, R, R @ Lw]])
-        self.payload_done = True
-
     def update_outputs(self):
-        r = self.real
-        zq = self._zq
-        zq[:12] = self.stepper.z
-        zq[12:] = self.stepper.qb_end
-        out = self.Cout @ zq
-        if self.noise_on:
-            out[12:] += self.noise
-        if self.faults.active:
-            self.faults.apply(self.t, out[12:])
-        r[self.sl_o] = out
+        self.real[self.sl_o] = self.plant.outputs(self.t)
 
     def step(self, t, h):
-        u = self.real[self.sl_f]                     # [f; q_b; v_b], contiguous
-        if self.model_after is not None and not self.payload_done \
-                and t >= self.ptime - 1e-9:
-            self._switch_payload()
-        if self.flim > 0.0 or self.again_on:
-            u = u.copy()
-            if self.again_on:
-                u[:8] *= self.again
-            if self.flim > 0.0:
-                np.clip(u[:8], -self.flim, self.flim, out=u[:8])
-        self.stepper.step_stacked(h, u)
-        if self.noise_on:
-            self.noise = self.sig * self.rng.standard_normal(16)
-        self.faults.advance()
+        self.plant.step(t, h, self.real[self.sl_f])       # [f; q_b; v_b], contiguous
         self.t = t + h
         return None
 
     def internal_state(self):
-        return {"z": self.stepper.z.copy(), "qb_end": self.stepper.qb_end.copy(),
-                "noise": self.noise.copy(),
-                "rng": self.rng.bit_generator.state, "t": self.t,
-                "payload_done": self.payload_done, "faults": self.faults.state()}
+        return {**self.plant.state(), "t": self.t}
 
     def set_internal_state(self, state):
-        if state["payload_done"] and not self.payload_done:
-            self._switch_payload()
-        self.stepper.z = state["z"]
-        self.stepper.qb_end = state["qb_end"]
-        self.noise = state["noise"]
-        self.rng.bit_generator.state = state["rng"]
+        self.plant.set_state(state)
         self.t = state["t"]
-        self.payload_done = state["payload_done"]
-        self.faults.set_state(state["faults"])

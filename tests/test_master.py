@@ -39,6 +39,52 @@ def test_paper_steps_equal_monolithic(fmu_dir, designed, model, controller):
     np.testing.assert_allclose(P, pose, rtol=0, atol=1e-12 * np.abs(pose).max())
 
 
+FAULT_CASES = {
+    "actuator x1 failed": {"actuator_gain[1]": 0.0},
+    "saturation 200 N": {"force_limit": 200.0},
+    "sensor x1 biased, z1 stuck, y1 dropped": {"sensor_fault[1]": 2,
+                                               "sensor_fault_value[1]": 1e-5,
+                                               "sensor_fault[5]": 1, "sensor_fault[3]": 3,
+                                               "sensor_fault_time": 0.5},
+    "sensor noise, seeded": {"sensor_noise_d": 1e-7, "sensor_noise_s": 1e-6,
+                             "noise_seed": 3, "sensor_fault[14]": 4,
+                             "sensor_fault_value[14]": 1e-6},
+    "payload +30 % at 1.5 s": {"payload_mass": 86.4, "payload_time": 1.5},
+}
+
+
+@pytest.mark.parametrize("case", list(FAULT_CASES))
+def test_faults_equal_the_plant_core_in_the_reference_loop(fmu_dir, designed, model, case):
+    """The plant FMU is a shell over cosim.core.plant.Plant: with faults, noise,
+    saturation or a payload change, the co-simulation equals the numpy reference loop
+    running the same Plant, to round-off (1e-12 of the peak) over 2.5 s."""
+    from cosim.core.plant import Plant
+    start = FAULT_CASES[case]
+    spec = scenario("paper-steps", fmu_dir, "noninteracting", stop=2.5, rise_time=0.02,
+                    plant_start=start)
+    res = simulate(spec)
+    n = round(2.5 / H)
+    modes = [0] * 16
+    values = [0.0] * 16
+    for i in range(16):
+        modes[i] = start.get(f"sensor_fault[{i + 1}]", 0)
+        values[i] = start.get(f"sensor_fault_value[{i + 1}]", 0.0)
+    gain = [start.get(f"actuator_gain[{i + 1}]", 1.0) for i in range(8)]
+    plant = Plant(model.params, force_limit=start.get("force_limit", 0.0), actuator_gain=gain,
+                  sensor_noise=(start.get("sensor_noise_d", 0.0),
+                                start.get("sensor_noise_s", 0.0)),
+                  noise_seed=start.get("noise_seed", 0), sensor_faults=modes,
+                  fault_values=values, fault_time=start.get("sensor_fault_time", 0.0),
+                  payload_mass=start.get("payload_mass", 0.0),
+                  payload_time=start.get("payload_time", 1.0))
+    _, pose, _, _ = sampled_loop(model, designed["noninteracting"], Steps(rise_time=0.02), H, n,
+                                 plant=plant)
+    P = _pose(res)
+    np.testing.assert_allclose(P, pose, rtol=0, atol=1e-12 * np.abs(pose).max())
+    clean = sampled_loop(model, designed["noninteracting"], Steps(rise_time=0.02), H, n)[1]
+    assert np.abs(pose - clean).max() > 1e-3 * np.abs(clean).max()      # the fault acts
+
+
 @pytest.fixture(scope="module")
 def fig4_gauss_seidel(fmu_dir):
     return simulate(scenario("paper-steps", fmu_dir, "noninteracting", stop=7.0))

@@ -5,17 +5,17 @@ from __future__ import annotations
 import numpy as np
 
 from .control_law import SampledController
-from .discretize import PlantStepper
 from .gains import GainSet
 from .ground import GroundSignal
 from .model import AvisModel
+from .plant import Plant
 
 __all__ = ["sampled_loop"]
 
 
 def sampled_loop(model: AvisModel, gains: GainSet | None, ground: GroundSignal, step: float,
                  n_steps: int, feedforward: bool | None = None, references=(),
-                 start: float = 0.0, delay: int = 0):
+                 start: float = 0.0, delay: int = 0, plant: Plant | None = None):
     """Run the plant, the ground signal and the sampled controller with the master's timing.
 
     At ``t_k = start + k*step``: ground ``(q_b, v_b)``; plant outputs, from its
@@ -25,15 +25,15 @@ def sampled_loop(model: AvisModel, gains: GainSet | None, ground: GroundSignal, 
     ``t_k``. ``delay`` makes the controller's inputs arrive that many steps
     late (zeros before), as the master's communication delay does.
     ``references`` holds ``(time, axis, value)`` set-points. ``gains=None``
-    leaves the forces at zero (the passive table). Returns
-    ``(t, pose, rate, forces)``.
+    leaves the forces at zero (the passive table). ``plant`` is the plant core the
+    plant FMU runs, with its faults, noise, saturation or payload (default: the
+    plain table of ``model``'s parameters). Returns ``(t, pose, rate, forces)``.
     """
-    plant = PlantStepper(model)
+    plant = Plant(model.params) if plant is None else plant
     law = None
     if gains is not None:
         ff = gains.feedforward if feedforward is None else feedforward
         law = SampledController(model, gains.F, gains.G, gains.Kff, ground_feedforward=ff)
-    R = np.array(model.R)
     r = np.zeros(6)
     events = sorted(references)
     ev = 0
@@ -47,15 +47,15 @@ def sampled_loop(model: AvisModel, gains: GainSet | None, ground: GroundSignal, 
             r[events[ev][1]] = events[ev][2]
             ev += 1
         qb, vb = ground(tk)
-        q, dq = plant.outputs()
-        pose[k], rate[k] = q, dq
+        y = plant.outputs(tk)                    # [q; dq; d; s]
+        pose[k], rate[k] = y[:6], y[6:12]
         if law is not None:
             forces[k] = law.f
             x = ring[k % (delay + 1)]
-            x[:8], x[8:16], x[16:22], x[22:28], x[28:] = R @ q, R @ dq, qb, vb, r
+            x[:16], x[16:22], x[22:28], x[28:] = y[12:], qb, vb, r
         if k == n_steps:
             break
-        plant.step(step, forces[k], qb, vb)
+        plant.step(tk, step, np.concatenate([forces[k], qb, vb]))
         if law is not None:
             x = ring[(k - delay) % (delay + 1)] if k >= delay else np.zeros(34)
             law.step(step, x[:28], x[28:])

@@ -1,0 +1,144 @@
+"""The plant as the plant FMU runs it: exact steps, outputs, actuation, sensor noise, faults."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .discretize import PlantStepper
+from .errors import ParameterError
+from .faults import FAULT_MODES, SensorFaults
+from .model import AvisModel
+from .parameters import ACTUATORS, AXES, RATES, SENSORS_D, SENSORS_S, AvisParameters
+
+__all__ = ["Plant", "N_INPUTS", "N_OUTPUTS"]
+
+_NA, _NQ, _NS = len(ACTUATORS), len(AXES), len(SENSORS_D)
+#: ``u = [f; q_b; v_b]``: actuator forces, ground pose, ground rate.
+N_INPUTS = _NA + 2 * _NQ
+#: ``y = [q; dq; d; s]``: pose, rate, displacement and velocity sensors.
+N_OUTPUTS = len(AXES) + len(RATES) + len(SENSORS_D) + len(SENSORS_S)
+
+
+class Plant:
+    """The isolation table with everything the plant FMU adds to the rigid-body model.
+
+    The step is exact for forces held and the ground ramped over ``[t, t + h]``
+    (:class:`~cosim.core.discretize.PlantStepper`); the outputs come from the state
+    alone. On top: actuator effectiveness ``actuator_gain`` (8, 1 = healthy) and
+    saturation ``|f_i| <= force_limit`` (0 = off), applied to the forces in that
+    order; white sensor noise of standard deviation ``sensor_noise = (d, s)``
+    (seeded by ``noise_seed``); sensor faults (``sensor_faults``: 16 modes of
+    :data:`~cosim.core.faults.FAULT_MODES`, ``fault_values``, from ``fault_time``);
+    and a payload of ``payload_mass`` added at ``payload_time`` (pose and rate
+    continuous, the model changes).
+    """
+
+    def __init__(self, params: AvisParameters | None = None, force_limit: float = 0.0,
+                 actuator_gain=None, sensor_noise=(0.0, 0.0), noise_seed: int = 0,
+                 sensor_faults=None, fault_values=None, fault_time: float = 0.0,
+                 payload_mass: float = 0.0, payload_time: float = 1.0):
+        params = AvisParameters() if params is None else params
+        gain = np.ones(_NA) if actuator_gain is None else np.array(actuator_gain, float)
+        modes = np.zeros(2 * _NS, int) if sensor_faults is None else np.array(sensor_faults)
+        values = np.zeros(2 * _NS) if fault_values is None else np.array(fault_values, float)
+        noise = np.array(sensor_noise, float).reshape(-1)
+        for name, value, shape in (("actuator_gain", gain, (_NA,)),
+                                   ("sensor_faults", modes, (2 * _NS,)),
+                                   ("fault_values", values, (2 * _NS,)),
+                                   ("sensor_noise", noise, (2,))):
+            if value.shape != shape:
+                raise ParameterError(f"{name} must have shape {shape}, got shape {value.shape}")
+        checks = [("force_limit", force_limit, force_limit >= 0),
+                  ("payload_time", payload_time, payload_time >= 0),
+                  ("payload_mass", payload_mass, params.m + payload_mass > 0)]
+        for name, value, ok in checks:
+            if not (np.isfinite(value) and ok):
+                raise ParameterError(f"{name} = {value!r} is out of range")
+        if np.any(gain < 0) or not np.all(np.isfinite(gain)):
+            raise ParameterError(f"actuator_gain must be finite and >= 0, got {gain.tolist()}")
+        if np.any(noise < 0) or not np.all(np.isfinite(noise)):
+            raise ParameterError(f"sensor_noise must be finite and >= 0, got {noise.tolist()}")
+        bad = [int(m) for m in modes if int(m) not in FAULT_MODES]
+        if bad:
+            raise ParameterError(f"sensor_faults {bad} unknown; expected {sorted(FAULT_MODES)}")
+        self.params = params
+        self.model = AvisModel(params)
+        self.model_after = (AvisModel(params.replace(m=params.m + payload_mass))
+                            if payload_mass != 0.0 else None)
+        self.payload_time = float(payload_time)
+        self.payload_done = False
+        self.force_limit = float(force_limit)
+        self.gain = gain
+        self.gain_on = bool(np.any(gain != 1.0))
+        self.sig = np.concatenate([np.full(_NS, noise[0]), np.full(_NS, noise[1])])
+        self.noise_on = bool(self.sig.any())
+        self.rng = np.random.default_rng(int(noise_seed))
+        self.noise = self.sig * self.rng.standard_normal(2 * _NS) if self.noise_on \
+            else np.zeros(2 * _NS)
+        self.faults = SensorFaults(modes, values, fault_time, int(noise_seed))
+        self.stepper = PlantStepper(self.model)
+        self._output_map(self.model)
+        self._zq = np.zeros(2 * _NQ + _NQ)
+
+    def _output_map(self, model: AvisModel) -> None:
+        # y = C [z; q_b]: pose, rate = w + Lw q_b, sensors R q and R dq
+        R, Lw = np.array(model.R), np.array(self.stepper.Lw)
+        Z, eye, Zs = np.zeros((_NQ, _NQ)), np.eye(_NQ), np.zeros((_NS, _NQ))
+        self.C = np.block([[eye, Z, Z], [Z, eye, Lw], [R, Zs, Zs], [Zs, R, R @ Lw]])
+
+    def take_state(self, other: Plant) -> None:
+        """Continue from another plant's state (parameters changed before a run)."""
+        self.stepper.z, self.stepper.qb_end = other.stepper.z, other.stepper.qb_end
+
+    def outputs(self, t: float) -> np.ndarray:
+        """``[q; dq; d; s]`` at ``t`` from the state, with noise and faults (28)."""
+        zq = self._zq
+        zq[:2 * _NQ] = self.stepper.z
+        zq[2 * _NQ:] = self.stepper.qb_end
+        out = self.C @ zq
+        if self.noise_on:
+            out[2 * _NQ:] += self.noise
+        if self.faults.active:
+            self.faults.apply(t, out[2 * _NQ:])
+        return out
+
+    def step(self, t: float, h: float, u) -> None:
+        """Advance from ``t`` to ``t + h`` with ``u = [f; q_b; v_b]`` (20) held/ramped."""
+        if self.model_after is not None and not self.payload_done \
+                and t >= self.payload_time - 1e-9:
+            self._switch_payload()
+        if self.force_limit > 0.0 or self.gain_on:
+            u = np.array(u, float)
+            if self.gain_on:
+                u[:_NA] *= self.gain
+            if self.force_limit > 0.0:
+                np.clip(u[:_NA], -self.force_limit, self.force_limit, out=u[:_NA])
+        self.stepper.step_stacked(h, u)
+        if self.noise_on:
+            self.noise = self.sig * self.rng.standard_normal(2 * _NS)
+        self.faults.advance()
+
+    def _switch_payload(self) -> None:
+        q, dq = self.stepper.outputs()
+        qb_end = self.stepper.qb_end
+        self.stepper = PlantStepper(self.model_after)
+        self.stepper.reset(q0=q, dq0=dq, qb0=qb_end)
+        self._output_map(self.model_after)
+        self.payload_done = True
+
+    def state(self) -> dict:
+        return {"z": self.stepper.z.copy(), "qb_end": self.stepper.qb_end.copy(),
+                "noise": self.noise.copy(), "rng": self.rng.bit_generator.state,
+                "payload_done": self.payload_done, "faults": self.faults.state()}
+
+    def set_state(self, state: dict) -> None:
+        if state["payload_done"] != self.payload_done:    # the model of that state
+            model = self.model_after if state["payload_done"] else self.model
+            self.stepper = PlantStepper(model)
+            self._output_map(model)
+        self.stepper.z = state["z"]
+        self.stepper.qb_end = state["qb_end"]
+        self.noise = state["noise"]
+        self.rng.bit_generator.state = state["rng"]
+        self.payload_done = state["payload_done"]
+        self.faults.set_state(state["faults"])
