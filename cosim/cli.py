@@ -10,7 +10,15 @@ from pathlib import Path
 
 from .core.errors import CosimError
 from .core.ground import VC_CLASSES
-from .design.defaults import CONTROLLER_STEP, EFFORT_CORNER_HZ, EFFORT_WEIGHT
+from .design.defaults import (
+    ALPHA,
+    CONTROLLER_STEP,
+    EFFORT_CORNER_HZ,
+    EFFORT_WEIGHT,
+    OMEGA_MAX,
+    ZETA_MIN,
+)
+from .run.scenarios import CONTROLLERS, SCENARIOS
 
 VC_CHOICES = tuple(VC_CLASSES)
 
@@ -19,12 +27,15 @@ __all__ = ["main", "build_parser"]
 
 def _add_design_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("LMI design")
-    g.add_argument("--alpha", type=float, default=15.0,
-                   help="pole region: minimum decay rate, Re s <= -alpha [rad/s] (default 15)")
-    g.add_argument("--omega-max", type=float, default=800.0,
-                   help="pole region: disc radius, |s| <= omega_max [rad/s] (default 800)")
-    g.add_argument("--zeta-min", type=float, default=0.7,
-                   help="pole region: minimum damping ratio of every pole (default 0.7)")
+    g.add_argument("--alpha", type=float, default=ALPHA,
+                   help=f"pole region: minimum decay rate, Re s <= -alpha [rad/s] (default "
+                        f"{ALPHA:g})")
+    g.add_argument("--omega-max", type=float, default=OMEGA_MAX,
+                   help=f"pole region: disc radius, |s| <= omega_max [rad/s] (default "
+                        f"{OMEGA_MAX:g})")
+    g.add_argument("--zeta-min", type=float, default=ZETA_MIN,
+                   help=f"pole region: minimum damping ratio of every pole (default "
+                        f"{ZETA_MIN:g})")
     g.add_argument("--effort-weight", type=float, default=EFFORT_WEIGHT,
                    help="rho, weight on the transient actuator effort W(s) diag(K)^-1 U in "
                         f"the L2-gain objective (default {EFFORT_WEIGHT:g})")
@@ -215,16 +226,12 @@ def build_parser() -> argparse.ArgumentParser:
                                    "Gauss-Seidel in the order of their declared "
                                    "dependencies. Writes a CSV with 'time' and "
                                    "'instance.variable' columns.")
-    s.add_argument("scenario", choices=("paper-steps", "positioning", "sine", "vc", "table"),
-                   help="paper-steps: Fig. 4 ground steps; positioning: reference steps of "
-                        "0.01 m / 0.01 rad at t = 1..6 s; sine: ground sine (--freq, --axis, "
-                        "--amplitude); vc: floor vibration (--vc-class); table: recorded "
-                        "motion (--file)")
-    s.add_argument("--controller", default="noninteracting",
-                   choices=("noninteracting", "its", "paper-noninteracting", "paper-its",
-                            "none"),
-                   help="controller FMU and gain set; 'none' runs plant and source only "
-                        "(default noninteracting)")
+    s.add_argument("scenario", choices=tuple(SCENARIOS),
+                   help="; ".join(f"{k}: {v}" for k, v in SCENARIOS.items()))
+    s.add_argument("--controller", default="noninteracting", choices=tuple(CONTROLLERS),
+                   help="controller FMU and gain set: " + "; ".join(
+                       f"{k}: {v[2]}" for k, v in CONTROLLERS.items())
+                   + " (default noninteracting)")
     _add_scenario_options(s, seed_alias=True)
     s.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), default="gauss-seidel",
                    help="master algorithm; no FMU output depends on an input, so both give "
@@ -260,8 +267,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "The exit code is 0 when every run succeeded, 1 when "
                                    "any failed (they are in the table), 2 for a usage "
                                    "error.")
-    w.add_argument("--scenario", default="paper-steps",
-                   choices=("paper-steps", "positioning", "sine", "vc", "table"),
+    w.add_argument("--scenario", default="paper-steps", choices=tuple(SCENARIOS),
                    help="scenario of every run (default paper-steps)")
     w.add_argument("--controller", default="noninteracting",
                    help="comma-separated controllers, each combined with every parameter "
@@ -462,9 +468,8 @@ def _n_outputs(spec) -> int:
 
 
 def _ensure_fmus(fmus: Path) -> None:
-    from .fmu.build import build_all
-    needed = ["AvisPlant.fmu", "GroundVibration.fmu", "NoninteractingController.fmu",
-              "ItsController.fmu"]
+    from .fmu.build import FMU_NAMES, build_all
+    needed = [f"{identifier}.fmu" for identifier in FMU_NAMES]
     if not all((fmus / n).exists() for n in needed):
         print(f"building the FMUs into {fmus} (design included) ...", file=sys.stderr)
         build_all(fmus, only_missing=True)     # another process may be building them

@@ -23,6 +23,8 @@ _err = importlib.import_module(_BASE + ".core.errors")
 C, V = Fmi2Causality, Fmi2Variability
 GROUND, GROUND_RATE, REFS = _par.GROUND_POSE, _par.GROUND_RATE, _par.REFERENCES
 LIN, VEL = _par.POSE_UNITS, _par.RATE_UNITS
+NQ = _par.N_DOF
+SHAPES = {"F": (NQ, 2 * NQ), "G": (NQ, NQ), "Kff": (NQ, 2 * NQ)}
 U_UNIT = ("N", "N", "N", "N.m", "N.m", "N.m")
 X_UNIT = LIN + VEL
 V_UNIT = ("m.s", "m.s", "m.s", "rad.s", "rad.s", "rad.s")
@@ -50,7 +52,7 @@ class AvisController(_slave.ArraySlave):
         baked = self.load_baked()
         p = _par.AvisParameters.from_dict(baked.get("params", {})).to_dict()
         gains = {}
-        for key, shape in (("F", (6, 12)), ("G", (6, 6)), ("Kff", (6, 12))):
+        for key, shape in SHAPES.items():
             try:
                 gains[key] = _law.check_shape(key, baked.get(key, np.zeros(shape)), shape)
             except _err.ParameterError as exc:
@@ -74,13 +76,13 @@ class AvisController(_slave.ArraySlave):
         ur = _slave.unit_ratio
         self.p_F = [A(f"F[{i + 1},{j + 1}]", gains["F"][i, j], C.parameter,
                       ur(U_UNIT[i], X_UNIT[j]), "state feedback gain, U = -F X + ...",
-                      variability=tun) for i in range(6) for j in range(12)]
+                      variability=tun) for i in range(NQ) for j in range(2 * NQ)]
         self.p_G = [A(f"G[{i + 1},{j + 1}]", gains["G"][i, j], C.parameter,
                       ur(U_UNIT[i], V_UNIT[j]), "integral gain on v = int (r - Y) dt",
-                      variability=tun) for i in range(6) for j in range(6)]
+                      variability=tun) for i in range(NQ) for j in range(NQ)]
         self.p_K = [A(f"Kff[{i + 1},{j + 1}]", gains["Kff"][i, j], C.parameter,
                       ur(U_UNIT[i], X_UNIT[j]), "ground feedforward gain on [q_b; v_b]",
-                      variability=tun) for i in range(6) for j in range(12)]
+                      variability=tun) for i in range(NQ) for j in range(2 * NQ)]
         self.p_flim = A("force_limit", baked.get("force_limit", 0.0), C.parameter, "N",
                         "saturate each force command at this magnitude, with anti-windup "
                         "(0 = off)", variability=tun, lower=0)
@@ -114,9 +116,9 @@ class AvisController(_slave.ArraySlave):
             shifts = {n: r[i] for n, i in self.p_shift.items()}
             model = _model.AvisModel(_par.AvisParameters(
                 **geo, **_par.AvisParameters.sensor_fields(shifts, **geo)))
-            F = r[self.p_F].reshape(6, 12)
-            G = r[self.p_G].reshape(6, 6)
-            K = r[self.p_K].reshape(6, 12)
+            F = r[self.p_F].reshape(SHAPES["F"])
+            G = r[self.p_G].reshape(SHAPES["G"])
+            K = r[self.p_K].reshape(SHAPES["Kff"])
             if self.law is None or not self.initialised:
                 old = self.law
                 self.law = _law.SampledController(model, F, G, K)

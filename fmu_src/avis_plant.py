@@ -109,7 +109,7 @@ class AvisPlant(_slave.ArraySlave):
                            C.parameter, f"fault of sensor channel {n}: 0 none, 1 stuck, "
                                         "2 bias, 3 dropout, 4 noise")
         self.p_fval = [A(f"sensor_fault_value[{i + 1}]", 0.0, C.parameter,
-                         "m" if i < 8 else "m/s",
+                         "m" if i < _par.N_SENS else "m/s",
                          f"bias (mode 2) or noise standard deviation (mode 4) of {n}")
                        for i, n in enumerate(channels)]
         self.p_ftime = A("sensor_fault_time", 0.0, C.parameter, "s",
@@ -154,7 +154,8 @@ class AvisPlant(_slave.ArraySlave):
                 params, force_limit=float(r[self.p_flim]), actuator_gain=r[self.p_again],
                 sensor_noise=(r[self.p_noise_d], r[self.p_noise_s]),
                 noise_seed=int(self.noise_seed),
-                sensor_faults=[getattr(self, f"sensor_fault_{i + 1}") for i in range(16)],
+                sensor_faults=[getattr(self, f"sensor_fault_{i + 1}")
+                               for i in range(_par.N_CHANNELS)],
                 fault_values=r[self.p_fval], fault_time=float(r[self.p_ftime]),
                 payload_mass=float(r[self.p_pmass]), payload_time=float(r[self.p_ptime]))
         except _err.ParameterError as exc:

@@ -532,16 +532,24 @@ def test_a_layout_of_another_version_turns_the_fast_path_off(fmu_dir, tmp_path):
     dst = rewrite_fmu(fmu_dir / "AvisPlant.fmu", tmp_path / "AvisPlant.fmu", member,
                       lambda b: b.replace(b"GATEWAY_LAYOUT_VERSION = 1",
                                           b"GATEWAY_LAYOUT_VERSION = 2"))
-    inst = FmuInstance(dst, "v2", {})
-    try:
-        assert any("is not version 1 with 8-byte values and indices; the fast path is off"
-                   in m for m in inst.messages(1))
-        inst.initialize()
-        inst.fmu.setReal(inst.vr(["f_x1"]), [12.5])
-        assert inst.get(["f_x1"]) == [12.5]
-        inst.fmu.doStep(0.0, CONTROLLER_STEP)
-    finally:
-        inst.close()
+    # a process of its own: in this one, the FMU's modules are loaded already
+    code = f"""
+from cosim.run.fmi import FmuInstance
+inst = FmuInstance({str(dst)!r}, "v2", {{}})
+assert any("is not version 1 with 8-byte values and indices; the fast path is off" in m
+           for m in inst.messages(1)), inst.messages(0)
+inst.initialize()
+inst.fmu.setReal(inst.vr(["f_x1"]), [12.5])
+assert inst.get(["f_x1"]) == [12.5]
+inst.fmu.doStep(0.0, 2.5e-4)
+inst.close()
+print("ok")
+"""
+    import subprocess
+    import sys
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr[-2000:]
 
 
 def test_percent_in_a_message_is_text(fmu_dir):

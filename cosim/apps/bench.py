@@ -11,7 +11,7 @@ import numpy as np
 
 from ..core.errors import CosimError
 from ..core.ground import VC_CLASSES
-from ..core.parameters import ACTUATORS, AXES, CONTROLLER_STEP
+from ..core.parameters import ACTUATORS, AXES, CONTROLLER_STEP, AvisParameters
 from ..run.master import Master
 from ..run.metrics import run_metrics
 from ..run.scenarios import STEP_SIZE, scenario
@@ -24,6 +24,8 @@ __all__ = ["check_interface", "resolve_interface", "DEFAULT_REQUIREMENTS", "load
            "run_bench", "BenchError", "SCENARIOS", "Check", "BenchReport"]
 
 SCENARIOS = ("paper-steps", "positioning", "sine", "vc")
+#: Where the x step is judged [s]: the step at 1 s, until the y step at 2 s.
+WINDOW = (1.0, 2.0)
 
 #: Defaults, after vendor figures for isolation tables: active tables isolate from
 #: about 0.7 Hz up with no resonance amplification, settle fast, and the passive table
@@ -147,7 +149,7 @@ FAULTS = {
     "actuators saturated at 200 N": {"force_limit": 200.0},
     "communication delay of 2 steps": {"delay": 2},
     "communication delay of 8 steps": {"delay": 8},
-    "payload +30 % at 3.5 s": {"payload_mass": 86.4, "payload_time": 3.5},
+    "payload +30 % at 3.5 s": {"payload_mass": 0.3 * AvisParameters().m, "payload_time": 3.5},
 }
 
 
@@ -184,7 +186,6 @@ class _Harness:
 
     def __init__(self, controller_fmu, fmu_dir, iface: Interface, start: dict, step: float):
         from ..core.model import AvisModel
-        from ..core.parameters import AvisParameters
         self.fmu, self.fmu_dir, self.iface, self.start, self.step = (
             str(controller_fmu), fmu_dir, iface, start, step)
         # R⁺ and Ba⁺ of the modal variant: the plant's geometry, start values included
@@ -304,7 +305,7 @@ def run_bench(controller_fmu, fmu_dir, out_dir, scenarios=SCENARIOS, requirement
                                     f"{end / peak:.3g} of the peak", f"<= {frac:g}",
                                     bool(end <= frac * peak)))
             t = res.time
-            sel = (t >= 1.0) & (t < 2.0)
+            sel = (t >= WINDOW[0]) & (t < WINDOW[1])
             cross = float(np.abs(P[sel, 1:]).max())
             rep.checks.append(Check("peak cross-axis motion (x ground step, 1-2 s)",
                                     "paper-steps", f"{cross:.3g} m or rad",
@@ -334,7 +335,7 @@ def run_bench(controller_fmu, fmu_dir, out_dir, scenarios=SCENARIOS, requirement
             if record(res, "positioning"):
                 t, x = res.time, res["plant.x"]
                 band = req["settling"]["band"] * STEP_SIZE
-                sel = (t >= 1.0) & (t < 2.0)
+                sel = (t >= WINDOW[0]) & (t < WINDOW[1])
                 outside = np.flatnonzero(np.abs(x[sel] - STEP_SIZE) > band)
                 ts = float(t[sel][outside[-1]] - 1.0 + step) if outside.size else 0.0
                 if outside.size and outside[-1] == sel.sum() - 1:
@@ -409,7 +410,7 @@ def run_bench(controller_fmu, fmu_dir, out_dir, scenarios=SCENARIOS, requirement
                 peak = float(np.abs(P).max())
                 bounded = bool(np.isfinite(peak) and peak <= req["stability"]["max_pose"])
                 t = res.time
-                sel = (t >= 1.0) & (t < 2.0)
+                sel = (t >= WINDOW[0]) & (t < WINDOW[1])
                 rep.faults.append((label, bounded, peak, float(np.abs(P[-1]).max()),
                                    float(np.abs(P[sel, 1:]).max()), ""))
             except CosimError as exc:

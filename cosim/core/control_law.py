@@ -6,6 +6,10 @@ import numpy as np
 
 from .gains import check_shape
 from .model import AvisModel
+from .parameters import N_ACT, N_CHANNELS, N_DOF, N_SENS
+
+#: [d; s; q_b; v_b]: the sensors and the ground pose and rate the law samples.
+N_X = N_CHANNELS + 2 * N_DOF
 
 __all__ = ["SampledController"]
 
@@ -33,29 +37,29 @@ class SampledController:
         self.set_gains(F, G, Kff)
         self.ground_feedforward = bool(ground_feedforward)
         self.force_limit = float(force_limit)
-        self.v = np.zeros(6)
-        self.f = np.zeros(8)
+        self.v = np.zeros(N_DOF)
+        self.f = np.zeros(N_ACT)
         self.saturated = False
 
     def set_gains(self, F, G, Kff):
-        self.F = check_shape("F", F, (6, 12))
-        self.G = check_shape("G", G, (6, 6))
-        self.Kff = check_shape("Kff", Kff, (6, 12))
+        self.F = check_shape("F", F, (N_DOF, 2 * N_DOF))
+        self.G = check_shape("G", G, (N_DOF, N_DOF))
+        self.Kff = check_shape("Kff", Kff, (N_DOF, 2 * N_DOF))
         # fold allocation and reconstruction into the gains once, not per step
-        Kd = -self.Ba_pinv @ self.F[:, :6] @ self.R_pinv
-        Ks = -self.Ba_pinv @ self.F[:, 6:] @ self.R_pinv
+        Kd = -self.Ba_pinv @ self.F[:, :N_DOF] @ self.R_pinv
+        Ks = -self.Ba_pinv @ self.F[:, N_DOF:] @ self.R_pinv
         Kv = self.Ba_pinv @ self.G
-        Kq = self.Ba_pinv @ self.Kff[:, :6]
-        Kvb = self.Ba_pinv @ self.Kff[:, 6:]
+        Kq = self.Ba_pinv @ self.Kff[:, :N_DOF]
+        Kvb = self.Ba_pinv @ self.Kff[:, N_DOF:]
         # stacked gains on [d; s; q_b; v_b; v] (34), with and without the feedforward
         self._Kin = np.hstack([Kd, Ks, Kq, Kvb, Kv])
-        self._Kin_noff = np.hstack([Kd, Ks, np.zeros((8, 12)), Kv])
-        self._xv = np.zeros(34)
+        self._Kin_noff = np.hstack([Kd, Ks, np.zeros((N_ACT, 2 * N_DOF)), Kv])
+        self._xv = np.zeros(N_X + N_DOF)
 
     def reset(self):
         """Integrator and held output to zero (the state before the first step)."""
-        self.v = np.zeros(6)
-        self.f = np.zeros(8)
+        self.v = np.zeros(N_DOF)
+        self.f = np.zeros(N_ACT)
         self.saturated = False
 
     def command(self, x) -> np.ndarray:
@@ -65,8 +69,8 @@ class SampledController:
         """
         K = self._Kin if self.ground_feedforward else self._Kin_noff
         xv = self._xv
-        xv[:28] = x
-        xv[28:] = self.v
+        xv[:N_X] = x
+        xv[N_X:] = self.v
         f = K @ xv
         if self.force_limit > 0.0:
             lim = self.force_limit
@@ -82,6 +86,6 @@ class SampledController:
         """
         f = self.command(x)
         if not (self.force_limit > 0.0 and self.saturated):
-            self.v = self.v + h * (np.asarray(r) - self.R_pinv @ x[:8])
+            self.v = self.v + h * (np.asarray(r) - self.R_pinv @ x[:N_SENS])
         self.f = f
         return f

@@ -10,6 +10,7 @@ from scipy.linalg import expm
 
 from .errors import ParameterError
 from .model import AvisModel
+from .parameters import N_ACT, N_DOF
 
 __all__ = ["DiscretePlant", "PlantDiscretizer", "PlantStepper", "ground_state_matrices"]
 
@@ -85,14 +86,15 @@ class PlantDiscretizer:
 
     def _compute(self, h: float) -> DiscretePlant:
         n, nf = self.A.shape[0], self.Bf.shape[1]
-        N = n + nf + 12
+        nq = N_DOF
+        N = n + nf + 2 * nq
         S = np.zeros((N, N))
         S[:n, :n] = self.A
         S[:n, n:n + nf] = self.Bf
-        S[:n, n + nf:n + nf + 6] = self.E
-        S[n + nf:n + nf + 6, n + nf + 6:] = np.eye(6)
+        S[:n, n + nf:n + nf + nq] = self.E
+        S[n + nf:n + nf + nq, n + nf + nq:] = np.eye(nq)
         T = expm(S * h)
-        blocks = [T[:n, :n], T[:n, n:n + nf], T[:n, n + nf:n + nf + 6], T[:n, n + nf + 6:],
+        blocks = [T[:n, :n], T[:n, n:n + nf], T[:n, n + nf:n + nf + nq], T[:n, n + nf + nq:],
                   np.ascontiguousarray(T[:n, n:]), np.ascontiguousarray(T[:n, :])]
         for b in blocks:
             b.setflags(write=False)
@@ -121,21 +123,21 @@ class PlantStepper:
         self.disc = PlantDiscretizer(model) if discretizer is None else discretizer
         self.Lw = self.disc.Lw
         self.R = np.array(model.R)
-        self.z = np.zeros(12)
-        self.qb_end = np.zeros(6)
-        self._zu = np.zeros(32)
+        self.z = np.zeros(2 * N_DOF)
+        self.qb_end = np.zeros(N_DOF)
+        self._zu = np.zeros(2 * N_DOF + N_ACT + 2 * N_DOF)   # [z; f; q_b; v_b]
 
     def reset(self, q0=None, dq0=None, qb0=None):
         """Set the initial pose, rate and ground pose (all default to zero)."""
-        q0 = np.zeros(6) if q0 is None else np.asarray(q0, float)
-        dq0 = np.zeros(6) if dq0 is None else np.asarray(dq0, float)
-        qb0 = np.zeros(6) if qb0 is None else np.asarray(qb0, float)
+        q0 = np.zeros(N_DOF) if q0 is None else np.asarray(q0, float)
+        dq0 = np.zeros(N_DOF) if dq0 is None else np.asarray(dq0, float)
+        qb0 = np.zeros(N_DOF) if qb0 is None else np.asarray(qb0, float)
         self.z = np.concatenate([q0, dq0 - self.Lw @ qb0])
         self.qb_end = qb0.copy()
 
     def outputs(self):
         """Return ``(q, dq)`` at the current point, from the state."""
-        return self.z[:6].copy(), self.z[6:] + self.Lw @ self.qb_end
+        return self.z[:N_DOF].copy(), self.z[N_DOF:] + self.Lw @ self.qb_end
 
     def step(self, h, f, qb, vb):
         """Advance by ``h`` with forces ``f`` held and ground ramp ``qb + vb t``."""
@@ -145,15 +147,15 @@ class PlantStepper:
         return self.z
 
     def step_stacked(self, h, u):
-        """:meth:`step` with ``u = [f; q_b; v_b]`` (20) stacked, as the plant FMU holds it.
+        """:meth:`step` with ``u = [f; q_b; v_b]`` stacked, as the plant FMU holds it.
 
         One product with ``[Phi Gu]`` on ``[z; u]``: for matrices this small the
         per-call overhead of numpy, not the flops, is the cost.
         """
         d = self.disc(h)
         zu = self._zu
-        zu[:12] = self.z
-        zu[12:] = u
+        zu[:2 * N_DOF] = self.z
+        zu[2 * N_DOF:] = u
         self.z = d.PhiGu @ zu
-        self.qb_end = u[8:14] + h * u[14:20]
+        self.qb_end = u[N_ACT:N_ACT + N_DOF] + h * u[N_ACT + N_DOF:]
         return self.z

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .parameters import N_CHANNELS
+
 __all__ = ["SensorFaults", "FAULT_MODES"]
 
 #: Sensor fault modes, as the plant FMU's ``sensor_fault[i]`` Integer parameters.
@@ -23,12 +25,12 @@ class SensorFaults:
         self.values = np.asarray(values, dtype=float)
         self.t_fault = float(t_fault)
         self.active = bool(np.any(self.modes))
-        self.held = np.full(16, np.nan)
+        self.held = np.full(N_CHANNELS, np.nan)
         self.rng = np.random.default_rng(seed + 7919)
-        self.noise = np.zeros(16)
+        self.noise = np.zeros(N_CHANNELS)
 
     def apply(self, t: float, y) -> None:
-        """Fault the sensor vector ``y`` (16) in place at time ``t``."""
+        """Fault the sensor vector ``y`` (:data:`N_CHANNELS`) in place at time ``t``."""
         if not self.active or t < self.t_fault - 1e-9:
             return
         m = self.modes
@@ -43,7 +45,7 @@ class SensorFaults:
     def advance(self) -> None:
         """Draw the noise of the next point."""
         if self.active and np.any(self.modes == 4):
-            self.noise = self.values * self.rng.standard_normal(16)
+            self.noise = self.values * self.rng.standard_normal(N_CHANNELS)
 
     def state(self) -> dict:
         return {"held": self.held.copy(), "noise": self.noise.copy(),

@@ -105,7 +105,7 @@ class AvisModel:
         """Sensor matrix (8x6): sensor ``i`` reads ``e_i' J(p_i) q`` (Eq. A4)."""
         p = self.params
         rows = [e @ point_jacobian(r)
-                for r, e in zip(p.sensor_positions, p.actuator_directions, strict=True)]
+                for r, e in zip(p.sensor_positions, p.sensor_directions, strict=True)]
         return np.vstack(rows)
 
     @cached_property

@@ -12,7 +12,8 @@ from .errors import ParameterError
 
 __all__ = ["AvisParameters", "AXES", "RATES", "ACTUATORS", "SENSORS_D", "SENSORS_S",
            "GROUND_POSE", "GROUND_RATE", "REFERENCES", "POSE_UNITS", "RATE_UNITS",
-           "AXIS_WORDS", "CONTROLLER_STEP"]
+           "AXIS_WORDS", "CONTROLLER_STEP", "N_DOF", "N_ACT", "N_SENS", "N_CHANNELS",
+           "ACTUATOR_AXES", "SENSOR_AXES"]
 
 #: Default communication step [s]: the controller's sample time (4 kHz). The LMI
 #: designs are certified at this step with the controller's one step of delay.
@@ -39,9 +40,24 @@ SENSORS_D = ("d_x1", "d_x2", "d_y1", "d_y2", "d_z1", "d_z2", "d_z3", "d_z4")
 #: Velocity sensor names (README "The FMUs").
 SENSORS_S = ("s_x1", "s_x2", "s_y1", "s_y2", "s_z1", "s_z2", "s_z3", "s_z4")
 
+#: Sizes of the interface, from the names above: pose DoF, actuators, sensors of each
+#: kind (displacement, velocity), sensor channels.
+N_DOF = len(AXES)
+N_ACT = len(ACTUATORS)
+N_SENS = len(SENSORS_D)
+N_CHANNELS = len(SENSORS_D) + len(SENSORS_S)
+#: Axis of each actuator's line of action, and of each sensor (the same by default:
+#: every sensor measures along its actuator's axis), in the order of the names.
+ACTUATOR_AXES = "xxyyzzzz"
+SENSOR_AXES = ACTUATOR_AXES
+
 _SCALARS_POSITIVE = ("m", "Jxx", "Jyy", "Jzz")
 _SCALARS_GEOMETRY = ("a", "b", "c", "l_xy", "l_xz", "l_yx", "l_yz", "l_zx", "l_zy")
 _SENSOR_FIELDS = ("L_xy", "L_xz", "L_yx", "L_yz", "L_zx", "L_zy")
+
+
+def _unit_axes(axes: str) -> np.ndarray:
+    return np.array([np.eye(3)["xyz".index(a)] for a in axes])
 
 
 def _spring_default(value: float) -> np.ndarray:
@@ -177,7 +193,12 @@ class AvisParameters:
     @property
     def actuator_directions(self) -> np.ndarray:
         """Unit line of action of each actuator, shape (8, 3)."""
-        return np.repeat(np.eye(3), [2, 2, 4], axis=0)
+        return _unit_axes(ACTUATOR_AXES)
+
+    @property
+    def sensor_directions(self) -> np.ndarray:
+        """Unit measuring axis of each sensor, shape (8, 3) (Eq. A4)."""
+        return _unit_axes(SENSOR_AXES)
 
     @property
     def actuator_positions(self) -> np.ndarray:

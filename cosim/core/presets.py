@@ -6,7 +6,7 @@ import numpy as np
 
 from .gains import GainSet
 
-__all__ = ["paper_noninteracting", "paper_its", "PAPER_C_SUM_CX"]
+__all__ = ["paper_noninteracting", "paper_its", "PAPER_C_SUM_CX", "PRESETS"]
 
 #: The unreadable velocity entry F[5,1] of Eq. (32) is c * sum(c_x) in the authors'
 #: convention, where the printed couplings (k*c = 2836) show that their "sum" of
@@ -53,3 +53,7 @@ def paper_its() -> GainSet:
     G[5, 5] = 5336827.751
     return GainSet("paper-its", np.hstack([Fq, Fv]), G, np.zeros((6, 12)),
                    "Paper Eq. (35), printed ITS gains; no feedforward")
+
+
+#: The printed gain sets by name.
+PRESETS = {"paper-noninteracting": paper_noninteracting, "paper-its": paper_its}

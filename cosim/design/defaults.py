@@ -3,7 +3,13 @@
 from ..core.parameters import CONTROLLER_STEP
 
 __all__ = ["CONTROLLER_STEP", "EFFORT_WEIGHT", "EFFORT_CORNER_HZ", "DELAY_MARGIN_TARGET",
-           "GAIN_MARGIN_TARGET"]
+           "GAIN_MARGIN_TARGET", "ALPHA", "OMEGA_MAX", "ZETA_MIN"]
+
+#: Default pole region: decay rate ``Re s <= -ALPHA`` [rad/s], disc ``|s| <= OMEGA_MAX``
+#: [rad/s] and damping ratio ``>= ZETA_MIN`` of every closed-loop pole.
+ALPHA = 15.0
+OMEGA_MAX = 800.0
+ZETA_MIN = 0.7
 
 #: Default effort weight ``rho`` of the performance channel.
 EFFORT_WEIGHT = 0.002

@@ -9,6 +9,7 @@ import cvxpy as cp
 import numpy as np
 
 from ..core.errors import DesignError, ParameterError
+from .defaults import ALPHA, OMEGA_MAX, ZETA_MIN
 
 __all__ = ["PoleRegion", "SolverOptions", "SynthesisResult", "hinf_state_feedback",
            "hinf_analysis", "pole_region_lmis", "solve"]
@@ -22,9 +23,9 @@ class PoleRegion:
     ``>= zeta_min`` (a sector about the negative real axis). Units rad/s.
     """
 
-    alpha: float = 15.0
-    omega_max: float = 800.0
-    zeta_min: float = 0.7
+    alpha: float = ALPHA
+    omega_max: float = OMEGA_MAX
+    zeta_min: float = ZETA_MIN
 
     def __post_init__(self):
         for name in ("alpha", "omega_max"):

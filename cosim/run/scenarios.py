@@ -12,8 +12,26 @@ from .system import InputEvent, InstanceSpec, SystemSpec
 
 __all__ = ["SCENARIOS", "CONTROLLERS", "scenario", "controller_fmu", "gain_start_values"]
 
-SCENARIOS = ("paper-steps", "positioning", "sine", "vc", "table")
-CONTROLLERS = ("noninteracting", "its", "paper-noninteracting", "paper-its", "none")
+#: The scenarios, name -> what it runs (the command line's choices and help).
+SCENARIOS = {
+    "paper-steps": "Fig. 4: ground steps of 0.01 m / 0.01 rad at t = 1..6 s (--rise-time)",
+    "positioning": "reference steps of 0.01 m / 0.01 rad at t = 1..6 s, still ground",
+    "sine": "ground sine (--freq, --axis, --amplitude)",
+    "vc": "floor vibration of a VC class (--vc-class, --vc-seed)",
+    "table": "recorded ground motion from a CSV (--file)",
+}
+#: The controllers, name -> (controller FMU, gain set loaded as start values or None for
+#: the FMU's baked gains, description). ``None`` as the FMU: no controller.
+CONTROLLERS = {
+    "noninteracting": ("NoninteractingController", None,
+                       "the LMI noninteracting gains, ground feedforward on"),
+    "its": ("ItsController", None, "the LMI ITS gains, feedforward off"),
+    "paper-noninteracting": ("ItsController", "paper-noninteracting",
+                             "the printed gains (32), through start values, feedforward off"),
+    "paper-its": ("ItsController", "paper-its",
+                  "the printed ITS gains (35), through start values, feedforward off"),
+    "none": (None, None, "no controller: the plant and the source only"),
+}
 REF_NAMES = REFERENCES
 #: Size of the paper's ground steps and of the positioning steps [m or rad].
 STEP_SIZE = 0.01
@@ -46,21 +64,20 @@ def controller_fmu(controller: str, fmu_dir, presets: dict | None = None):
     if controller not in CONTROLLERS:
         raise ParameterError(f"controller must be one of {list(CONTROLLERS)}, "
                              f"got {controller!r}")
-    if controller == "none":
+    identifier, gain_set, _ = CONTROLLERS[controller]
+    if identifier is None:
         return None
-    if controller == "noninteracting":
-        return fmu_dir / "NoninteractingController.fmu", {}
-    if controller == "its":
-        return fmu_dir / "ItsController.fmu", {}
-    g = (presets or {}).get(controller)
+    if gain_set is None:
+        return fmu_dir / f"{identifier}.fmu", {}
+    g = (presets or {}).get(gain_set)
     if g is None and (fmu_dir / "gains.json").exists():
         # the FMU folder carries the gains it was built from, certificates included
         from ..core.gains import load_gains
-        g = load_gains(fmu_dir / "gains.json").get(controller)
+        g = load_gains(fmu_dir / "gains.json").get(gain_set)
     if g is None:
-        from ..core.presets import paper_its, paper_noninteracting
-        g = paper_noninteracting() if controller == "paper-noninteracting" else paper_its()
-    return fmu_dir / "ItsController.fmu", gain_start_values(g, feedforward=False)
+        from ..core.presets import PRESETS
+        g = PRESETS[gain_set]()
+    return fmu_dir / f"{identifier}.fmu", gain_start_values(g, feedforward=False)
 
 
 def scenario(name: str, fmu_dir, controller: str = "noninteracting",
