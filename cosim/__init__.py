@@ -28,7 +28,13 @@ __all__ = sorted(_LAZY)
 __version__ = "0.1.0"
 
 
+#: The layers, as subpackages (also reached as attributes: ``cosim.core.plant``).
+SUBPACKAGES = ("core", "design", "fmu", "run", "apps")
+
+
 def __getattr__(name):
+    if name in SUBPACKAGES:
+        return import_module(f".{name}", __name__)
     module = _LAZY.get(name)
     if module is None:
         raise AttributeError(f"module 'cosim' has no attribute {name!r}")
@@ -38,4 +44,4 @@ def __getattr__(name):
 
 
 def __dir__():
-    return sorted(set(globals()) | set(_LAZY))
+    return sorted(set(globals()) | set(_LAZY) | set(SUBPACKAGES))

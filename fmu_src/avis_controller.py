@@ -11,14 +11,13 @@ import importlib
 import numpy as np
 from pythonfmu import Fmi2Causality, Fmi2Variability
 
-# In the FMU this file is <module>_core/shell.py, beside its own copy of the numerical
-# core; imported from a checkout, it runs over the cosim package.
-_BASE = __package__ if (__package__ or "").endswith("_core") else "cosim"
-_slave = importlib.import_module(_BASE + ".fmu.slave")
-_par = importlib.import_module(_BASE + ".core.parameters")
-_model = importlib.import_module(_BASE + ".core.model")
-_law = importlib.import_module(_BASE + ".core.control_law")
-_err = importlib.import_module(_BASE + ".core.errors")
+# the FMU's own copy of the core (this file is <module>_core/shell.py there), or cosim
+_pkg = importlib.import_module(__package__ if (__package__ or "").endswith("_core") else "cosim")
+_slave = _pkg.fmu.slave
+_par = _pkg.core.parameters
+_model = _pkg.core.model
+_law = _pkg.core.control_law
+_err = _pkg.core.errors
 
 C, V = Fmi2Causality, Fmi2Variability
 GROUND, GROUND_RATE, REFS = _par.GROUND_POSE, _par.GROUND_RATE, _par.REFERENCES

@@ -4,14 +4,13 @@ import importlib
 
 from pythonfmu import Fmi2Causality, Fmi2Variability
 
-# In the FMU this file is <module>_core/shell.py, beside its own copy of the numerical
-# core; imported from a checkout, it runs over the cosim package.
-_BASE = __package__ if (__package__ or "").endswith("_core") else "cosim"
-_slave = importlib.import_module(_BASE + ".fmu.slave")
-_par = importlib.import_module(_BASE + ".core.parameters")
-_err = importlib.import_module(_BASE + ".core.errors")
-_faults = importlib.import_module(_BASE + ".core.faults")
-_plant = importlib.import_module(_BASE + ".core.plant")
+# the FMU's own copy of the core (this file is <module>_core/shell.py there), or cosim
+_pkg = importlib.import_module(__package__ if (__package__ or "").endswith("_core") else "cosim")
+_slave = _pkg.fmu.slave
+_par = _pkg.core.parameters
+_err = _pkg.core.errors
+_faults = _pkg.core.faults
+_plant = _pkg.core.plant
 
 C, V = Fmi2Causality, Fmi2Variability
 POSE, RATE, GROUND, GROUND_RATE = _par.AXES, _par.RATES, _par.GROUND_POSE, _par.GROUND_RATE

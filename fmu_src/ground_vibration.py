@@ -4,13 +4,12 @@ import importlib
 
 from pythonfmu import Fmi2Causality, Fmi2Variability
 
-# In the FMU this file is <module>_core/shell.py, beside its own copy of the numerical
-# core; imported from a checkout, it runs over the cosim package.
-_BASE = __package__ if (__package__ or "").endswith("_core") else "cosim"
-_slave = importlib.import_module(_BASE + ".fmu.slave")
-_ground = importlib.import_module(_BASE + ".core.ground")
-_err = importlib.import_module(_BASE + ".core.errors")
-_par = importlib.import_module(_BASE + ".core.parameters")
+# the FMU's own copy of the core (this file is <module>_core/shell.py there), or cosim
+_pkg = importlib.import_module(__package__ if (__package__ or "").endswith("_core") else "cosim")
+_slave = _pkg.fmu.slave
+_ground = _pkg.core.ground
+_err = _pkg.core.errors
+_par = _pkg.core.parameters
 
 C, V = Fmi2Causality, Fmi2Variability
 LIN, VEL, AXES = _par.POSE_UNITS, _par.RATE_UNITS, _par.AXES

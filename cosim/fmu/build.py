@@ -57,6 +57,15 @@ class FmuBuildError(CosimError, RuntimeError):
 SHELL_CLASSES = {"avis_plant.py": "AvisPlant", "ground_vibration.py": "GroundVibration",
                  "avis_controller.py": "AvisController"}
 
+#: The bundle's __init__: ``core`` and ``fmu`` load as attributes, like cosim's.
+_LAZY_INIT = '''
+import importlib
+
+
+def __getattr__(name):
+    return importlib.import_module(f"{__name__}.{name}")
+'''
+
 _ENTRY = '''"""{identifier}: pythonfmu's entry point; the slave is {module}_core.shell."""
 
 import {module}_core.shell as _shell
@@ -78,18 +87,20 @@ except KeyError:
 
 def _stage(identifier: str, baked: dict, stage: Path) -> tuple[Path, Path, Path]:
     """The FMU's files: a short entry script and ``<module>_core/`` with the numerical core
-    and the shell. pythonfmu executes the entry script again at every instantiation, so
-    it only imports: the shell's class body runs once per process."""
+    and the shell. The entry script subclasses the shell's class under the model
+    identifier (no text is replaced); the shell is imported here to check that class.
+    pythonfmu's own binary executes the entry script again at every instantiation, so it
+    only imports: the shell's class body runs once per process."""
     template, module = FMU_NAMES[identifier]
     shell = SHELL_CLASSES[template]
     text = (FMU_SRC / template).read_text()
-    if f"class {shell}(" not in text:
-        raise FmuBuildError(f"fmu_src/{template} does not define the class {shell}")
     script = stage / f"{module}.py"
     script.write_text(_ENTRY.format(identifier=identifier, module=module, shell=shell))
     core = stage / f"{module}_core"
     core.mkdir()
-    (core / "__init__.py").write_text(f'"""Numerical core of {identifier} (from cosim)."""\n')
+    (core / "__init__.py").write_text(
+        f'"""Numerical core of {identifier} (from cosim): core/ and fmu/ as in cosim."""\n'
+        + _LAZY_INIT)
     package = Path(__file__).resolve().parent.parent
     for sub, names in CORE_MODULES.items():      # the same layout as in cosim
         (core / sub).mkdir()
@@ -97,11 +108,26 @@ def _stage(identifier: str, baked: dict, stage: Path) -> tuple[Path, Path, Path]
         for name in names:
             shutil.copy2(package / sub / f"{name}.py", core / sub / f"{name}.py")
     (core / "shell.py").write_text(text)
+    _check_shell(stage, module, shell, template)
     baked_path = stage / BAKED_FILE
     baked_path.write_text(json.dumps(baked, indent=1))
     # the Python the FMU was built with, for C hosts without one (the gateway starts it)
     (stage / PYTHON_FILE).write_text(sys.executable + "\n")
     return script, core, baked_path
+
+
+def _check_shell(stage: Path, module: str, shell: str, template: str) -> None:
+    """The staged shell, imported, defines the slave class the entry script subclasses."""
+    from pythonfmu import Fmi2Slave
+    sys.path.insert(0, str(stage))
+    try:
+        cls = getattr(importlib.import_module(f"{module}_core.shell"), shell, None)
+    finally:
+        sys.path.remove(str(stage))
+        _forget(module)
+    if not (isinstance(cls, type) and issubclass(cls, Fmi2Slave)):
+        raise FmuBuildError(f"fmu_src/{template} defines no Fmi2Slave subclass {shell!r}, "
+                            "which the FMU's entry script subclasses")
 
 
 def _forget(module: str) -> None:
