@@ -33,8 +33,9 @@ from cosim.core.ground import Steps  # noqa: E402
 from cosim.core.monolithic import sampled_loop  # noqa: E402
 from cosim.core.parameters import CONTROLLER_STEP  # noqa: E402
 from cosim.run.fmi import FmuInstance  # noqa: E402
-from cosim.run.master import Master, connections, step_order  # noqa: E402
+from cosim.run.master import Master  # noqa: E402
 from cosim.run.scenarios import scenario  # noqa: E402
+from cosim.run.system import connections, step_order  # noqa: E402
 
 H = CONTROLLER_STEP
 

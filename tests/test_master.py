@@ -352,15 +352,15 @@ def test_linear_connections(fmu_dir, tmp_path):
 
 
 def test_linear_connection_combines_sources():
-    from cosim.run.master import _Linear
-    lin = _Linear([[(0, 1.0), (2, 0.5)], [(1, -1.0)], [(2, 1.0), (2, 1.0)]])
+    from cosim.run.exchange import Combined
+    lin = Combined([[(0, 1.0), (2, 0.5)], [(1, -1.0)], [(2, 1.0), (2, 1.0)]])
     out = np.zeros(3)
     lin.bind(out, 0)
     vals = np.array([1.0, 2.0, 4.0])
     lin.push(vals, 0)
     np.testing.assert_array_equal(out, [3.0, -2.0, 8.0])
     late = np.zeros(3)
-    lin2 = _Linear([[(0, 1.0)], [(1, 1.0)], [(2, 1.0)]]).bind(late, 2)
+    lin2 = Combined([[(0, 1.0)], [(1, 1.0)], [(2, 1.0)]]).bind(late, 2)
     seen = []
     for k in range(4):
         lin2.push(vals * (k + 1), k)

@@ -2,35 +2,20 @@
 
 from __future__ import annotations
 
-import ctypes
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from ..core.errors import CosimError
+from .exchange import build_plan, input_groups
 from .fmi import STATUS_NAMES, FmuInstance, extracted, fmi2Warning
+from .pacing import Pacer, Recorder
 from .start_values import resolve_start_values
-from .system import SystemSpec
+from .system import MasterError, SystemSpec, _inputs, _outputs, connections, step_order
 
 __all__ = ["Master", "MasterError", "Result", "Session", "simulate", "connections",
            "step_order"]
-
-
-class MasterError(CosimError, RuntimeError):
-    """A co-simulation failed; names where and when, and carries the results so far.
-
-    Attributes ``instance``, ``function``, ``time``, ``step`` and ``status``
-    locate the failing call (``None`` where not applicable); ``result`` holds
-    the recorded rows up to the failure.
-    """
-
-    def __init__(self, message, instance=None, function=None, time=None, step=None,
-                 status=None, result=None):
-        super().__init__(message)
-        self.instance, self.function, self.time = instance, function, time
-        self.step, self.status, self.result = step, status, result
 
 
 @dataclass
@@ -64,113 +49,6 @@ class Result:
             np.zeros((0, len(cols)))
         np.savetxt(path, arr, delimiter=",", header=",".join(cols), comments="", fmt="%.17g")
         return path
-
-
-def _outputs(md):
-    return [v for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
-
-
-def _inputs(md):
-    return [v for v in md.modelVariables if v.causality == "input" and v.type == "Real"]
-
-
-def connections(spec: SystemSpec, mds: dict) -> list[tuple]:
-    """``(src, src_var, dst, dst_var, gain)`` for every connected input.
-
-    An input connects to the output of the same name in another instance;
-    ``spec.connections`` overrides: ``"dst.var": "src.var"``, ``None`` (left
-    unconnected), or ``{"src.var": gain, ...}``, a linear combination of outputs
-    (a unit or sign conversion, a coordinate transformation). ``gain`` is ``None``
-    for a plain copy. Two candidate sources for one input is an error: say which
-    one to use.
-    """
-    outs = {}
-    for inst in spec.instances:
-        for v in _outputs(mds[inst.name]):
-            outs.setdefault(v.name, []).append(inst.name)
-    result = []
-    for key in spec.connections:
-        dst, _, var = key.partition(".")
-        if dst not in mds or var not in {v.name for v in _inputs(mds[dst])}:
-            raise MasterError(f"connection override {key!r}: no Real input {var!r} in "
-                              f"instance {dst!r}")
-
-    def source(key, src):
-        s_inst, _, s_var = src.partition(".")
-        if s_inst not in mds or s_var not in {o.name for o in _outputs(mds[s_inst])}:
-            raise MasterError(f"connection {key!r} <- {src!r}: no Real output "
-                              f"{s_var!r} in instance {s_inst!r}")
-        return s_inst, s_var
-
-    for inst in spec.instances:
-        for v in _inputs(mds[inst.name]):
-            key = f"{inst.name}.{v.name}"
-            if key in spec.connections:
-                src = spec.connections[key]
-                if src is None:
-                    continue
-                if isinstance(src, dict):
-                    if not src:
-                        raise MasterError(f"connection {key!r}: an empty combination")
-                    for name, gain in src.items():
-                        gain = float(gain)
-                        if not np.isfinite(gain):
-                            raise MasterError(f"connection {key!r} <- {name!r}: gain "
-                                              f"{gain!r} is not finite")
-                        result.append((*source(key, name), inst.name, v.name, gain))
-                    continue
-                result.append((*source(key, src), inst.name, v.name, None))
-                continue
-            cands = [s for s in outs.get(v.name, []) if s != inst.name]
-            if len(cands) > 1:
-                raise MasterError(f"input {key!r} matches outputs of {cands}; add "
-                                  f"connections={{{key!r}: '<instance>.{v.name}'}} to choose")
-            if cands:
-                result.append((cands[0], v.name, inst.name, v.name, None))
-    return result
-
-
-def _feedthrough(md) -> set[str]:
-    """Inputs on which some output depends (no ``dependencies`` attribute: all inputs)."""
-    ins = {v.name for v in _inputs(md)}
-    dep = set()
-    for u in md.outputs:
-        if u.dependencies is None:
-            return ins
-        dep |= {d.name for d in u.dependencies if d.name in ins}
-    return dep
-
-
-def step_order(spec: SystemSpec, mds: dict, conns) -> list[str]:
-    """Instances in an order where each one's outputs are read after its feedthrough inputs.
-
-    Raises :class:`MasterError` for an algebraic loop.
-    """
-    names = [i.name for i in spec.instances]
-    ft = {n: _feedthrough(mds[n]) for n in names}
-    edges = {n: set() for n in names}
-    for src, _, dst, dvar, _ in conns:
-        if dvar in ft[dst] and src != dst:
-            edges[src].add(dst)
-    indeg = {n: 0 for n in names}
-    for s in names:
-        for d in edges[s]:
-            indeg[d] += 1
-    order, ready = [], [n for n in names if indeg[n] == 0]
-    while ready:
-        n = ready.pop(0)
-        order.append(n)
-        for d in sorted(edges[n], key=names.index):
-            indeg[d] -= 1
-            if indeg[d] == 0:
-                ready.append(d)
-        ready.sort(key=names.index)
-    if len(order) != len(names):
-        loop = [n for n in names if n not in order]
-        raise MasterError(f"algebraic loop through instances {loop}: their outputs depend on "
-                          "each other's inputs at the same time; break it with a "
-                          "connection override or use algorithm='jacobi'")
-    return order
 
 
 class Session:
@@ -279,30 +157,17 @@ class Master:
             offset[n] = total
             total += len(out_names[n])
         index = {f"{n}.{v}": offset[n] + j for n in names for j, v in enumerate(out_names[n])}
-        record = list(index) if spec.record is None else list(spec.record)
-        missing = [r for r in record if r not in index]
-        if missing:
-            raise MasterError(f"cannot record {missing}: not Real outputs of the instances")
-        rec_idx = np.array([index[r] for r in record], dtype=np.intp)
-        n_rows = n_steps // every + 1
-        buf = np.zeros((n_rows, 1 + len(record)))
+        try:
+            rec = Recorder(list(index) if spec.record is None else list(spec.record), index,
+                           n_steps, every)
+        except KeyError as exc:
+            raise MasterError(f"cannot record {exc.args[0]}: not Real outputs of the "
+                              "instances") from None
         vals = np.zeros(max(total, 1))
-        position = {n: k for k, n in enumerate(self.order)}
-        in_vr = {n: self.mds[n] for n in names}
-        vr_of_input = {n: {v.name: v.valueReference for v in _inputs(in_vr[n])} for n in names}
-        early = {n: [] for n in names}
-        late = {n: [] for n in names}
-        # per input: its terms (index in vals, gain or None); an input is set early
-        # (before its instance's outputs are read) when every source comes before it
-        terms: dict = {}
-        for s, svar, d, dvar, gain in self.connections:
-            terms.setdefault((d, dvar), []).append((index[f"{s}.{svar}"], gain, s))
-        for (d, dvar), ts in terms.items():
-            first = spec.algorithm == "gauss-seidel" and all(
-                position[s] < position[d] for _, _, s in ts)
-            plain = len(ts) == 1 and ts[0][1] is None
-            entry = (ts[0][0] if plain else [(i, g) for i, g, _ in ts], vr_of_input[d][dvar])
-            (early if first else late)[d].append(entry)
+        vr_of_input = {n: {v.name: v.valueReference for v in _inputs(self.mds[n])}
+                       for n in names}
+        early, late = input_groups(spec.algorithm, self.order, self.connections, index,
+                                   vr_of_input)
         events = sorted(spec.events, key=lambda e: e.time)
         for e in events:
             inst, _, var = e.target.partition(".")
@@ -311,10 +176,8 @@ class Master:
 
         opened: list[FmuInstance] = []
         used: dict = {}
-        j = 0
         k = 0
         t = spec.start
-        cur = None
         try:
             for ispec in spec.instances:
                 try:
@@ -333,131 +196,102 @@ class Master:
                                       getattr(exc, "status", None), 0, spec.start, exc,
                                       opened) from exc
             slots = {s.name: s for s in (_Slot(i) for i in opened)}
-
-            def plan(groups):
-                out = []
-                for n in self.order:
-                    pairs = groups[n]
-                    if not pairs:
-                        out.append(None)
-                        continue
-                    vr = (ctypes.c_uint * len(pairs))(*[p[1] for p in pairs])
-                    c_vals = (ctypes.c_double * len(pairs))()
-                    np_vals = np.ctypeslib.as_array(c_vals)
-                    if all(not isinstance(p[0], list) for p in pairs):
-                        src = np.array([p[0] for p in pairs], dtype=np.intp)
-                    else:           # some input is a combination: one matrix product
-                        src = _Linear([p[0] if isinstance(p[0], list) else [(p[0], 1.0)]
-                                       for p in pairs])
-                    out.append((src, vr, len(pairs), c_vals, np_vals))
-                return out
-
-            early_plan, late_plan = plan(early), plan(late)
-            jacobi = spec.algorithm == "jacobi"
-            # Flat operation lists: (fmi function, component, vrs, n, ctypes buffer,
-            # source indices in vals or None, numpy view of the buffer, slot, name).
-            reads, writes, steps = [], [], []
-            for pos, n in enumerate(self.order):
-                s = slots[n]
-                groups = ((early_plan[pos], writes if jacobi else reads),
-                          (late_plan[pos], writes))
-                delay = int(spec.delays.get(n, 0))
-                for p, target in groups:
-                    if p is not None:
-                        src = p[0]
-                        if src.__class__ is _Linear:
-                            src = src.bind(p[4], delay)
-                        elif delay:
-                            src = _Delay(src, delay, p[4])
-                        target.append((s.setReal, s.comp, p[1], p[2], p[3], src, p[4], s,
-                                       "fmi2SetReal"))
-                if out_vrs[n]:
-                    vr = (ctypes.c_uint * len(out_vrs[n]))(*out_vrs[n])
-                    c_out = (ctypes.c_double * len(out_vrs[n])).from_buffer(vals, offset[n] * 8)
-                    reads.append((s.getReal, s.comp, vr, len(out_vrs[n]), c_out, None, None, s,
-                                  "fmi2GetReal"))
-                steps.append((s.doStep, s.comp, s))
-            h = spec.step
-            t0 = spec.start
-            ev_i, n_ev = 0, len(events)
-            bar = None
-            if progress:
-                from .progress import progress as _progress
-                bar = _progress(n_steps, "co-simulation", "step", leave=False)
-            chunk = max(1, n_steps // 100)
-            take = np.take
-            ndarray = np.ndarray
-            worst_ok = fmi2Warning          # a status above it ends the run
-            fname = ""
-            lateness = np.zeros(n_steps + 1) if realtime else None
-            clock = getattr(self, "_clock", time.perf_counter)
-            sleep = getattr(self, "_sleep", time.sleep)
-            t_loop = clock()
-            for k in range(n_steps + 1):
-                t = t0 + k * h
-                if realtime:
-                    target = t_loop + k * h
-                    now = clock()
-                    while now < target:          # sleep most of the wait, spin the rest
-                        if target - now > 2e-3:
-                            sleep(target - now - 1e-3)
-                        now = clock()
-                    lateness[k] = now - target
-                while ev_i < n_ev and events[ev_i].time <= t + 1e-9 * h:
-                    e = events[ev_i]
-                    inst, _, var = e.target.partition(".")
-                    cur = slots[inst]
-                    cur.inst.set(var, e.value)
-                    ev_i += 1
-                for ops in (reads, writes):
-                    for fn, comp, vr, n, cbuf, src, dst, slot, fname in ops:
-                        if src is not None:
-                            if src.__class__ is ndarray:
-                                take(vals, src, out=dst)
-                            else:                 # delayed or combined inputs
-                                src.push(vals, k)
-                        st = fn(comp, vr, n, cbuf)
-                        if st > worst_ok:
-                            cur = slot
-                            raise _Fail(fname, st)
-                if k % every == 0:
-                    row = buf[j]
-                    row[0] = t
-                    take(vals, rec_idx, out=row[1:])
-                    j += 1
-                if k == n_steps:
-                    break
-                for fn, comp, slot in steps:
-                    st = fn(comp, t, h, 1)
-                    if st > worst_ok:
-                        cur, fname = slot, "fmi2DoStep"
-                        raise _Fail(fname, st)
-                if bar is not None and k % chunk == 0:
-                    bar.update(chunk if k + chunk <= n_steps else n_steps - k)
-            self.loop_seconds = clock() - t_loop
-            if realtime:
-                self.realtime_stats = {
-                    "steps": int(n_steps + 1), "deadline_misses": int(np.sum(lateness > h)),
-                    "lateness_mean_s": float(lateness.mean()),
-                    "lateness_max_s": float(lateness.max()),
-                    "lateness_p99_s": float(np.quantile(lateness, 0.99)),
-                    "wall_s": float(self.loop_seconds), "simulated_s": float(n_steps * h)}
-            if bar is not None:
-                bar.close()
-            return self._result(buf[:j], record, used)
+            plan = build_plan(self.order, slots, early, late, out_vrs, offset, vals,
+                              spec.delays, spec.algorithm == "jacobi")
+            pacer = Pacer(spec.step, n_steps + 1, getattr(self, "_clock", None),
+                          getattr(self, "_sleep", None)) if realtime else None
+            self._loop(plan, vals, rec, events, slots, pacer, progress)
+            self.loop_seconds = self._wall
+            if pacer is not None:
+                self.realtime_stats = pacer.stats(self._wall, n_steps)
+            return self._result(rec.rows_so_far(), rec.record, used)
         except _Fail as f:
-            raise self._error(cur.name, f.function, f.status, k, t, None, opened,
-                              self._result(buf[:j], record, used)) from None
+            raise self._error(None if f.slot is None else f.slot.name, f.function, f.status,
+                              f.k, f.t, f.exc, opened,
+                              self._result(rec.rows_so_far(), rec.record, used)) from f.exc
         except MasterError:
             raise
         except Exception as exc:
-            name = None if cur is None else cur.name
+            name = None
             raise self._error(name, getattr(exc, "function", None), getattr(exc, "status", None),
-                              k, t, exc, opened, self._result(buf[:j], record, used)) from exc
+                              k, t, exc, opened,
+                              self._result(rec.rows_so_far(), rec.record, used)) from exc
         finally:
             if session is None:
                 for inst in opened:
                     inst.close()
+
+    def _loop(self, plan, vals, rec, events, slots, pacer, progress):
+        """Run the steps (:meth:`_steps`, the flat hot loop) with a progress bar and the
+        wall time; any failure inside comes out located (instance, step, time)."""
+        spec = self.spec
+        n_steps, t0 = spec.n_steps, spec.start
+        bar = None
+        if progress:
+            from .progress import progress as _progress
+            bar = _progress(n_steps, "co-simulation", "step", leave=False)
+        clock = pacer.clock if pacer is not None else time.perf_counter
+        self._at = [None, 0, t0]
+        t_loop = pacer.start() if pacer is not None else clock()
+        try:
+            self._steps(plan, vals, rec, events, slots, pacer, bar, t_loop)
+        except _Fail:
+            raise
+        except Exception as exc:    # noqa: BLE001 - any other failure, located
+            cur, k, t = self._at
+            raise _Fail(getattr(exc, "function", None), getattr(exc, "status", None), cur,
+                        k, t, exc) from exc
+        self._wall = clock() - t_loop
+        if bar is not None:
+            bar.close()
+
+    def _steps(self, plan, vals, rec, events, slots, pacer, bar, t_loop):
+        spec = self.spec
+        n_steps, h, t0 = spec.n_steps, spec.step, spec.start
+        reads, writes, steps = plan
+        buf, rec_idx, every = rec.buf, rec.idx, rec.every
+        ev_i, n_ev = 0, len(events)
+        chunk = max(1, n_steps // 100)
+        take = np.take
+        ndarray = np.ndarray
+        worst_ok = fmi2Warning          # a status above it ends the run
+        at = self._at = [None, 0, t0]   # where the loop is, for a failure's message
+        j = 0
+        for k in range(n_steps + 1):
+            t = t0 + k * h
+            at[1], at[2] = k, t
+            if pacer is not None:
+                pacer.wait(k)
+            while ev_i < n_ev and events[ev_i].time <= t + 1e-9 * h:
+                e = events[ev_i]
+                inst, _, var = e.target.partition(".")
+                at[0] = slots[inst]
+                slots[inst].inst.set(var, e.value)
+                ev_i += 1
+            for ops in (reads, writes):
+                for fn, comp, vr, n, cbuf, src, dst, slot, fname in ops:
+                    if src is not None:
+                        if src.__class__ is ndarray:
+                            take(vals, src, out=dst)
+                        else:                 # delayed or combined inputs
+                            src.push(vals, k)
+                    st = fn(comp, vr, n, cbuf)
+                    if st > worst_ok:
+                        raise _Fail(fname, st, slot, k, t)
+            if k % every == 0:
+                row = buf[j]
+                row[0] = t
+                take(vals, rec_idx, out=row[1:])
+                j += 1
+                rec.rows = j
+            if k == n_steps:
+                break
+            for fn, comp, slot in steps:
+                st = fn(comp, t, h, 1)
+                if st > worst_ok:
+                    raise _Fail("fmi2DoStep", st, slot, k, t)
+            if bar is not None and k % chunk == 0:
+                bar.update(chunk if k + chunk <= n_steps else n_steps - k)
 
     @staticmethod
     def _result(rows, record, used=None) -> Result:
@@ -479,49 +313,13 @@ class Master:
                            result=result)
 
 
-class _Delay:
-    """Inputs that arrive ``n`` steps late: a ring of the gathered values (zeros before)."""
-
-    def __init__(self, src, n, dst):
-        self.src, self.n, self.dst = src, n, dst
-        self.ring = np.zeros((n + 1, len(src)))
-
-    def push(self, vals, k):
-        np.take(vals, self.src, out=self.ring[k % (self.n + 1)])
-        self.dst[:] = self.ring[(k - self.n) % (self.n + 1)]
-
-
-class _Linear:
-    """Inputs that are linear combinations of outputs: ``dst = M vals[src]``, then
-    optionally ``n`` steps late (a ring of the combined values, zeros before)."""
-
-    def __init__(self, rows):
-        cols = sorted({i for row in rows for i, _ in row})
-        at = {i: j for j, i in enumerate(cols)}
-        self.src = np.array(cols, dtype=np.intp)
-        self.M = np.zeros((len(rows), len(cols)))
-        for r, row in enumerate(rows):
-            for i, g in row:
-                self.M[r, at[i]] += g
-        self.buf = np.zeros(len(cols))
-
-    def bind(self, dst, n):
-        self.dst, self.n = dst, int(n)
-        self.ring = np.zeros((self.n + 1, len(dst)))
-        return self
-
-    def push(self, vals, k):
-        np.take(vals, self.src, out=self.buf)
-        if self.n == 0:
-            np.dot(self.M, self.buf, out=self.dst)
-        else:
-            np.dot(self.M, self.buf, out=self.ring[k % (self.n + 1)])
-            self.dst[:] = self.ring[(k - self.n) % (self.n + 1)]
-
-
 class _Fail(Exception):
-    def __init__(self, function, status):
-        self.function, self.status = function, status
+    """A failed call in the loop: the FMI function and status (or the exception), the
+    instance's slot, the step and the time."""
+
+    def __init__(self, function, status, slot, k, t, exc=None):
+        self.function, self.status, self.slot, self.k, self.t = function, status, slot, k, t
+        self.exc = exc
 
 
 def simulate(spec: SystemSpec, progress: bool = False, session: Session | None = None) -> Result:

@@ -8,8 +8,7 @@ from xml.etree.ElementTree import Element, SubElement, tostring
 
 from ..core.errors import ParameterError
 from .fmi import extracted
-from .master import connections
-from .system import SystemSpec
+from .system import SystemSpec, connections
 
 __all__ = ["export_ssp", "fmpy_parameter_set", "NS"]
 

@@ -5,11 +5,15 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
-from ..core.errors import ParameterError
+import numpy as np
+
+from ..core.errors import CosimError, ParameterError
 from ..core.parameters import CONTROLLER_STEP
 
-__all__ = ["InstanceSpec", "SystemSpec", "InputEvent"]
+__all__ = ["InstanceSpec", "SystemSpec", "InputEvent", "Connection", "connections",
+           "step_order", "MasterError"]
 
 
 @dataclass
@@ -107,3 +111,138 @@ class SystemSpec:
         p = Path(str(text_or_path))
         text = p.read_text() if p.exists() else str(text_or_path)
         return cls(**json.loads(text))
+
+
+# --- wiring: which output feeds which input, and in what order to step -----------
+class MasterError(CosimError, RuntimeError):
+    """A co-simulation failed; names where and when, and carries the results so far.
+
+    Attributes ``instance``, ``function``, ``time``, ``step`` and ``status``
+    locate the failing call (``None`` where not applicable); ``result`` holds
+    the recorded rows up to the failure.
+    """
+
+    def __init__(self, message, instance=None, function=None, time=None, step=None,
+                 status=None, result=None):
+        super().__init__(message)
+        self.instance, self.function, self.time = instance, function, time
+        self.step, self.status, self.result = step, status, result
+
+
+def _outputs(md):
+    return [v for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
+
+
+def _inputs(md):
+    return [v for v in md.modelVariables if v.causality == "input" and v.type == "Real"]
+
+
+class Connection(NamedTuple):
+    """One term of an input: ``dst.dst_var`` takes ``gain`` times ``src.src_var``
+    (``gain`` ``None``: a plain copy)."""
+
+    src: str
+    src_var: str
+    dst: str
+    dst_var: str
+    gain: float | None
+
+
+def connections(spec: SystemSpec, mds: dict) -> list[Connection]:
+    """A :class:`Connection` for every connected input (several for a combination).
+
+    An input connects to the output of the same name in another instance;
+    ``spec.connections`` overrides: ``"dst.var": "src.var"``, ``None`` (left
+    unconnected), or ``{"src.var": gain, ...}``, a linear combination of outputs
+    (a unit or sign conversion, a coordinate transformation). ``gain`` is ``None``
+    for a plain copy. Two candidate sources for one input is an error: say which
+    one to use.
+    """
+    outs = {}
+    for inst in spec.instances:
+        for v in _outputs(mds[inst.name]):
+            outs.setdefault(v.name, []).append(inst.name)
+    result = []
+    for key in spec.connections:
+        dst, _, var = key.partition(".")
+        if dst not in mds or var not in {v.name for v in _inputs(mds[dst])}:
+            raise MasterError(f"connection override {key!r}: no Real input {var!r} in "
+                              f"instance {dst!r}")
+
+    def source(key, src):
+        s_inst, _, s_var = src.partition(".")
+        if s_inst not in mds or s_var not in {o.name for o in _outputs(mds[s_inst])}:
+            raise MasterError(f"connection {key!r} <- {src!r}: no Real output "
+                              f"{s_var!r} in instance {s_inst!r}")
+        return s_inst, s_var
+
+    for inst in spec.instances:
+        for v in _inputs(mds[inst.name]):
+            key = f"{inst.name}.{v.name}"
+            if key in spec.connections:
+                src = spec.connections[key]
+                if src is None:
+                    continue
+                if isinstance(src, dict):
+                    if not src:
+                        raise MasterError(f"connection {key!r}: an empty combination")
+                    for name, gain in src.items():
+                        gain = float(gain)
+                        if not np.isfinite(gain):
+                            raise MasterError(f"connection {key!r} <- {name!r}: gain "
+                                              f"{gain!r} is not finite")
+                        result.append(Connection(*source(key, name), inst.name, v.name,
+                                                 gain))
+                    continue
+                result.append(Connection(*source(key, src), inst.name, v.name, None))
+                continue
+            cands = [s for s in outs.get(v.name, []) if s != inst.name]
+            if len(cands) > 1:
+                raise MasterError(f"input {key!r} matches outputs of {cands}; add "
+                                  f"connections={{{key!r}: '<instance>.{v.name}'}} to choose")
+            if cands:
+                result.append(Connection(cands[0], v.name, inst.name, v.name, None))
+    return result
+
+
+def _feedthrough(md) -> set[str]:
+    """Inputs on which some output depends (no ``dependencies`` attribute: all inputs)."""
+    ins = {v.name for v in _inputs(md)}
+    dep = set()
+    for u in md.outputs:
+        if u.dependencies is None:
+            return ins
+        dep |= {d.name for d in u.dependencies if d.name in ins}
+    return dep
+
+
+def step_order(spec: SystemSpec, mds: dict, conns) -> list[str]:
+    """Instances in an order where each one's outputs are read after its feedthrough inputs.
+
+    Raises :class:`MasterError` for an algebraic loop.
+    """
+    names = [i.name for i in spec.instances]
+    ft = {n: _feedthrough(mds[n]) for n in names}
+    edges = {n: set() for n in names}
+    for src, _, dst, dvar, _ in conns:
+        if dvar in ft[dst] and src != dst:
+            edges[src].add(dst)
+    indeg = {n: 0 for n in names}
+    for s in names:
+        for d in edges[s]:
+            indeg[d] += 1
+    order, ready = [], [n for n in names if indeg[n] == 0]
+    while ready:
+        n = ready.pop(0)
+        order.append(n)
+        for d in sorted(edges[n], key=names.index):
+            indeg[d] -= 1
+            if indeg[d] == 0:
+                ready.append(d)
+        ready.sort(key=names.index)
+    if len(order) != len(names):
+        loop = [n for n in names if n not in order]
+        raise MasterError(f"algebraic loop through instances {loop}: their outputs depend on "
+                          "each other's inputs at the same time; break it with a "
+                          "connection override or use algorithm='jacobi'")
+    return order

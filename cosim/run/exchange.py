@@ -1,0 +1,148 @@
+"""How values move between instances each step: the call plan, delayed and combined inputs."""
+
+from __future__ import annotations
+
+import ctypes
+from typing import NamedTuple
+
+import numpy as np
+
+__all__ = ["Call", "StepCall", "Plan", "Delayed", "Combined", "input_groups", "build_plan"]
+
+
+class Call(NamedTuple):
+    """One fmi2GetReal or fmi2SetReal of the step: the raw function, the component,
+    value references and their count, the ctypes buffer, where the values come from
+    (indices into the output vector, a :class:`Delayed` or :class:`Combined`, or
+    ``None`` for a read), a numpy view of the buffer, the instance's slot, and the
+    FMI function's name for messages."""
+
+    fn: object
+    comp: object
+    vrs: object
+    n: int
+    buf: object
+    src: object
+    dst: object
+    slot: object
+    name: str
+
+
+class StepCall(NamedTuple):
+    """One fmi2DoStep: the raw function, the component and the instance's slot."""
+
+    fn: object
+    comp: object
+    slot: object
+
+
+class Plan(NamedTuple):
+    """The flat call lists of one macro step, in order: ``reads`` (outputs, and the
+    inputs Gauss-Seidel sets before them), ``writes`` (the other inputs), ``steps``."""
+
+    reads: list
+    writes: list
+    steps: list
+
+
+class Delayed:
+    """Inputs that arrive ``n`` steps late: a ring of the gathered values (zeros before)."""
+
+    def __init__(self, src, n, dst):
+        self.src, self.n, self.dst = src, n, dst
+        self.ring = np.zeros((n + 1, len(src)))
+
+    def push(self, vals, k):
+        np.take(vals, self.src, out=self.ring[k % (self.n + 1)])
+        self.dst[:] = self.ring[(k - self.n) % (self.n + 1)]
+
+
+class Combined:
+    """Inputs that are linear combinations of outputs: ``dst = M vals[src]``, then
+    optionally ``n`` steps late (a ring of the combined values, zeros before)."""
+
+    def __init__(self, rows):
+        cols = sorted({i for row in rows for i, _ in row})
+        at = {i: j for j, i in enumerate(cols)}
+        self.src = np.array(cols, dtype=np.intp)
+        self.M = np.zeros((len(rows), len(cols)))
+        for r, row in enumerate(rows):
+            for i, g in row:
+                self.M[r, at[i]] += g
+        self.buf = np.zeros(len(cols))
+
+    def bind(self, dst, n):
+        self.dst, self.n = dst, int(n)
+        self.ring = np.zeros((self.n + 1, len(dst)))
+        return self
+
+    def push(self, vals, k):
+        np.take(vals, self.src, out=self.buf)
+        if self.n == 0:
+            np.dot(self.M, self.buf, out=self.dst)
+        else:
+            np.dot(self.M, self.buf, out=self.ring[k % (self.n + 1)])
+            self.dst[:] = self.ring[(k - self.n) % (self.n + 1)]
+
+
+def input_groups(algorithm: str, order, conns, index, vr_of_input):
+    """Per instance, the inputs set ``early`` (before its outputs are read) and ``late``.
+
+    The algorithm decides: Gauss-Seidel sets an input early when every source of it
+    comes earlier in ``order``; Jacobi sets every input late, after all outputs are
+    read. Each entry is ``(source index or [(index, gain), ...], value reference)``.
+    """
+    position = {n: k for k, n in enumerate(order)}
+    early = {n: [] for n in order}
+    late = {n: [] for n in order}
+    terms: dict = {}
+    for c in conns:
+        terms.setdefault((c.dst, c.dst_var), []).append((index[f"{c.src}.{c.src_var}"],
+                                                          c.gain, c.src))
+    for (d, dvar), ts in terms.items():
+        first = algorithm == "gauss-seidel" and all(position[s] < position[d]
+                                                     for _, _, s in ts)
+        plain = len(ts) == 1 and ts[0][1] is None
+        entry = (ts[0][0] if plain else [(i, g) for i, g, _ in ts], vr_of_input[d][dvar])
+        (early if first else late)[d].append(entry)
+    return early, late
+
+
+def _buffers(pairs):
+    vr = (ctypes.c_uint * len(pairs))(*[p[1] for p in pairs])
+    c_vals = (ctypes.c_double * len(pairs))()
+    np_vals = np.ctypeslib.as_array(c_vals)
+    if all(not isinstance(p[0], list) for p in pairs):
+        src = np.array([p[0] for p in pairs], dtype=np.intp)
+    else:                   # some input is a combination: one matrix product for all
+        src = Combined([p[0] if isinstance(p[0], list) else [(p[0], 1.0)] for p in pairs])
+    return src, vr, len(pairs), c_vals, np_vals
+
+
+def build_plan(order, slots, early, late, out_vrs, offset, vals, delays, jacobi) -> Plan:
+    """The flat call lists of a macro step over preallocated ctypes buffers.
+
+    ``vals`` is the output vector (every instance's Real outputs, at ``offset``);
+    ``delays`` the communication delay of each instance's inputs [steps].
+    """
+    reads, writes, steps = [], [], []
+    for n in order:
+        s = slots[n]
+        delay = int(delays.get(n, 0))
+        for pairs, target in ((early[n], writes if jacobi else reads), (late[n], writes)):
+            if not pairs:
+                continue
+            src, vr, count, c_vals, np_vals = _buffers(pairs)
+            if src.__class__ is Combined:
+                src = src.bind(np_vals, delay)
+            elif delay:
+                src = Delayed(src, delay, np_vals)
+            target.append(Call(s.setReal, s.comp, vr, count, c_vals, src, np_vals, s,
+                               "fmi2SetReal"))
+        if out_vrs[n]:
+            vr = (ctypes.c_uint * len(out_vrs[n]))(*out_vrs[n])
+            c_out = (ctypes.c_double * len(out_vrs[n])).from_buffer(vals, offset[n] * 8)
+            reads.append(Call(s.getReal, s.comp, vr, len(out_vrs[n]), c_out, None, None, s,
+                              "fmi2GetReal"))
+        steps.append(StepCall(s.doStep, s.comp, s))
+    return Plan(reads, writes, steps)
