@@ -74,7 +74,7 @@ def floor_per_step(fmu_dir, n, high_level=False):
 
         def group(early):
             g = {k: [] for k in insts}
-            for s, sv, d, dv in conns:
+            for s, sv, d, dv, _ in conns:
                 if (pos[s] < pos[d]) == early:
                     g[d].append((s, outs[s].index(insts[s].vars[sv].valueReference),
                                  insts[d].vars[dv].valueReference))
