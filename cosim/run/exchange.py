@@ -7,7 +7,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["Call", "StepCall", "Plan", "Delayed", "Combined", "input_groups", "build_plan"]
+__all__ = ["Call", "StepCall", "Plan", "Delayed", "Combined", "input_groups", "build_plan",
+           "ALGORITHMS", "GaussSeidel", "Jacobi"]
 
 
 class Call(NamedTuple):
@@ -85,12 +86,43 @@ class Combined:
             self.dst[:] = self.ring[(k - self.n) % (self.n + 1)]
 
 
-def input_groups(algorithm: str, order, conns, index, vr_of_input):
+class GaussSeidel:
+    """Instances in the order of their declared dependencies; an input whose sources
+    all come earlier is set just before its instance's outputs are read."""
+
+    name = "gauss-seidel"
+
+    def order(self, spec, mds, conns):
+        from .system import step_order
+        return step_order(spec, mds, conns)
+
+    def early(self, source_positions, position) -> bool:
+        return all(p < position for p in source_positions)
+
+
+class Jacobi:
+    """Every output is read before any input is set: each feedthrough path is one
+    step late, and the order does not matter."""
+
+    name = "jacobi"
+
+    def order(self, spec, mds, conns):
+        return [i.name for i in spec.instances]
+
+    def early(self, source_positions, position) -> bool:
+        return False
+
+
+#: The master's algorithms, by ``SystemSpec.algorithm``: they decide the order of the
+#: instances and which inputs are set before their instance's outputs are read.
+ALGORITHMS = {"gauss-seidel": GaussSeidel(), "jacobi": Jacobi()}
+
+
+def input_groups(algorithm, order, conns, index, vr_of_input):
     """Per instance, the inputs set ``early`` (before its outputs are read) and ``late``.
 
-    The algorithm decides: Gauss-Seidel sets an input early when every source of it
-    comes earlier in ``order``; Jacobi sets every input late, after all outputs are
-    read. Each entry is ``(source index or [(index, gain), ...], value reference)``.
+    ``algorithm`` (one of :data:`ALGORITHMS`) decides. Each entry is
+    ``(source index or [(index, gain), ...], value reference)``.
     """
     position = {n: k for k, n in enumerate(order)}
     early = {n: [] for n in order}
@@ -100,8 +132,7 @@ def input_groups(algorithm: str, order, conns, index, vr_of_input):
         terms.setdefault((c.dst, c.dst_var), []).append((index[f"{c.src}.{c.src_var}"],
                                                           c.gain, c.src))
     for (d, dvar), ts in terms.items():
-        first = algorithm == "gauss-seidel" and all(position[s] < position[d]
-                                                     for _, _, s in ts)
+        first = algorithm.early([position[s] for _, _, s in ts], position[d])
         plain = len(ts) == 1 and ts[0][1] is None
         entry = (ts[0][0] if plain else [(i, g) for i, g, _ in ts], vr_of_input[d][dvar])
         (early if first else late)[d].append(entry)
@@ -119,17 +150,19 @@ def _buffers(pairs):
     return src, vr, len(pairs), c_vals, np_vals
 
 
-def build_plan(order, slots, early, late, out_vrs, offset, vals, delays, jacobi) -> Plan:
+def build_plan(order, slots, early, late, out_vrs, offset, vals, delays) -> Plan:
     """The flat call lists of a macro step over preallocated ctypes buffers.
 
-    ``vals`` is the output vector (every instance's Real outputs, at ``offset``);
-    ``delays`` the communication delay of each instance's inputs [steps].
+    ``early`` inputs go into ``reads``, before their instance's outputs, ``late`` ones
+    into ``writes``, after every read. ``vals`` is the output vector (every instance's
+    Real outputs, at ``offset``); ``delays`` the communication delay of each
+    instance's inputs [steps].
     """
     reads, writes, steps = [], [], []
     for n in order:
         s = slots[n]
         delay = int(delays.get(n, 0))
-        for pairs, target in ((early[n], writes if jacobi else reads), (late[n], writes)):
+        for pairs, target in ((early[n], reads), (late[n], writes)):
             if not pairs:
                 continue
             src, vr, count, c_vals, np_vals = _buffers(pairs)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .exchange import build_plan, input_groups
+from .exchange import ALGORITHMS, build_plan, input_groups
 from .fmi import STATUS_NAMES, FmuInstance, extracted, fmi2Warning
 from .pacing import Pacer, Recorder
 from .start_values import resolve_start_values
@@ -127,8 +127,8 @@ class Master:
         self.connections = connections(spec, self.mds)
         self.loop_seconds: float | None = None   # wall time of the last run's step loop
         self.realtime_stats: dict | None = None
-        self.order = (step_order(spec, self.mds, self.connections)
-                      if spec.algorithm == "gauss-seidel" else [i.name for i in spec.instances])
+        self.algorithm = ALGORITHMS[spec.algorithm]
+        self.order = self.algorithm.order(spec, self.mds, self.connections)
 
     # --- the loop -------------------------------------------------------------------
     def run(self, progress: bool = False, session: Session | None = None,
@@ -166,7 +166,7 @@ class Master:
         vals = np.zeros(max(total, 1))
         vr_of_input = {n: {v.name: v.valueReference for v in _inputs(self.mds[n])}
                        for n in names}
-        early, late = input_groups(spec.algorithm, self.order, self.connections, index,
+        early, late = input_groups(self.algorithm, self.order, self.connections, index,
                                    vr_of_input)
         events = sorted(spec.events, key=lambda e: e.time)
         for e in events:
@@ -197,7 +197,7 @@ class Master:
                                       opened) from exc
             slots = {s.name: s for s in (_Slot(i) for i in opened)}
             plan = build_plan(self.order, slots, early, late, out_vrs, offset, vals,
-                              spec.delays, spec.algorithm == "jacobi")
+                              spec.delays)
             pacer = Pacer(spec.step, n_steps + 1, getattr(self, "_clock", None),
                           getattr(self, "_sleep", None)) if realtime else None
             self._loop(plan, vals, rec, events, slots, pacer, progress)
