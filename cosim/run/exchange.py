@@ -8,7 +8,7 @@ from typing import NamedTuple
 import numpy as np
 
 __all__ = ["Call", "StepCall", "Plan", "Delayed", "Combined", "input_groups", "build_plan",
-           "ALGORITHMS", "GaussSeidel", "Jacobi"]
+           "ALGORITHMS", "GaussSeidel", "Jacobi", "Events"]
 
 
 class Call(NamedTuple):
@@ -116,6 +116,28 @@ class Jacobi:
 #: The master's algorithms, by ``SystemSpec.algorithm``: they decide the order of the
 #: instances and which inputs are set before their instance's outputs are read.
 ALGORITHMS = {"gauss-seidel": GaussSeidel(), "jacobi": Jacobi()}
+
+
+class Events:
+    """Input events in time order: :meth:`fire` sets those due at ``t`` (within
+    ``1e-9`` of a step) through their instance's slot, noting each slot in ``at[0]``
+    first, for a failure's message."""
+
+    def __init__(self, events, slots, h: float):
+        self.events = sorted(events, key=lambda e: e.time)
+        self.targets = [(slots[e.target.partition(".")[0]], e.target.partition(".")[2], e.value)
+                        for e in self.events]
+        self.i, self.tol = 0, 1e-9 * h
+        self.next_time = self.events[0].time if self.events else float("inf")
+
+    def fire(self, t: float, at: list) -> None:
+        while self.next_time <= t + self.tol:
+            slot, var, value = self.targets[self.i]
+            at[0] = slot
+            slot.inst.set(var, value)
+            self.i += 1
+            self.next_time = (self.events[self.i].time if self.i < len(self.events)
+                              else float("inf"))
 
 
 def input_groups(algorithm, order, conns, index, vr_of_input):

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .exchange import ALGORITHMS, build_plan, input_groups
+from .exchange import ALGORITHMS, Events, build_plan, input_groups
 from .fmi import STATUS_NAMES, FmuInstance, extracted, fmi2Warning
 from .pacing import Pacer, Recorder
 from .start_values import resolve_start_values
@@ -250,7 +250,7 @@ class Master:
         n_steps, h, t0 = spec.n_steps, spec.step, spec.start
         reads, writes, steps = plan
         buf, rec_idx, every = rec.buf, rec.idx, rec.every
-        ev_i, n_ev = 0, len(events)
+        events = Events(events, slots, h)
         chunk = max(1, n_steps // 100)
         take = np.take
         ndarray = np.ndarray
@@ -262,12 +262,8 @@ class Master:
             at[1], at[2] = k, t
             if pacer is not None:
                 pacer.wait(k)
-            while ev_i < n_ev and events[ev_i].time <= t + 1e-9 * h:
-                e = events[ev_i]
-                inst, _, var = e.target.partition(".")
-                at[0] = slots[inst]
-                slots[inst].inst.set(var, e.value)
-                ev_i += 1
+            if events.next_time <= t + events.tol:
+                events.fire(t, at)
             for ops in (reads, writes):
                 for fn, comp, vr, n, cbuf, src, dst, slot, fname in ops:
                     if src is not None:
