@@ -28,6 +28,17 @@ class SampledController:
     force limit ``> 0`` the command is clipped and the integrator is held
     while any actuator saturates (conditional integration, a simple
     anti-windup).
+
+    Parameters
+    ----------
+    model : AvisModel
+        The table whose ``Ba⁺`` and ``R⁺`` map forces and sensors.
+    F, G, Kff : array_like
+        State feedback (6x12), integral gain (6x6) and ground feedforward (6x12).
+    ground_feedforward : bool
+        Whether ``Kff`` acts (default True).
+    force_limit : float
+        Saturation of each force command [N], with anti-windup (0 = off).
     """
 
     def __init__(self, model: AvisModel, F, G, Kff, ground_feedforward: bool = True,

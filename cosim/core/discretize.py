@@ -22,6 +22,11 @@ def ground_state_matrices(model: AvisModel):
     ``dq = w + Lw q_b``. In these coordinates ``dq_b`` does not appear, so a step
     of ``q_b`` leaves ``z`` continuous and makes ``dq`` jump by ``Lw Δq_b``:
     the damper impulse of README "Theory" is transmitted exactly.
+
+    Parameters
+    ----------
+    model : AvisModel
+        The table.
     """
     Lw = model.ground_velocity_gain
     E = np.vstack([Lw, model.Minv @ model.K - Lw @ Lw])
@@ -34,6 +39,15 @@ class DiscretePlant:
 
     ``Gu = [Gf Gq Gv]`` acts on the stacked input ``u = [f; q_b; v_b]`` and
     ``PhiGu = [Phi Gu]`` on ``[z; u]``.
+
+    Parameters
+    ----------
+    h : float
+        Step size [s].
+    Phi, Gf, Gq, Gv : numpy.ndarray
+        State map and the input maps of the forces, the ground pose and its rate.
+    Gu, PhiGu : numpy.ndarray
+        ``[Gf Gq Gv]`` and ``[Phi Gu]``, stacked for one product per step.
     """
 
     h: float
@@ -55,6 +69,15 @@ class PlantDiscretizer:
     Results are cached per step size. A request within ``rtol`` of a cached
     step reuses it: importers compute steps as differences of times, which
     jitter in the last digits.
+
+    Parameters
+    ----------
+    model : AvisModel
+        The table to discretise.
+    rtol : float
+        Relative tolerance within which two step sizes share a cached map.
+    maxsize : int
+        Number of step sizes kept in the cache.
     """
 
     def __init__(self, model: AvisModel, rtol: float = 1e-9, maxsize: int = 8):
@@ -116,6 +139,13 @@ class PlantStepper:
     shows in the rate one step later, and its damper impulse still acts
     over the step from ``t_k``: ``z`` is continuous and the step map carries
     the new ground pose.
+
+    Parameters
+    ----------
+    model : AvisModel
+        The table.
+    discretizer : PlantDiscretizer, optional
+        Shared cache of step maps (default: a new one).
     """
 
     def __init__(self, model: AvisModel, discretizer: PlantDiscretizer | None = None):

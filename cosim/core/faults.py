@@ -18,6 +18,17 @@ class SensorFaults:
     ``stuck`` holds the channel's value of the first point at or after
     ``t_fault``; ``bias`` adds ``value``; ``dropout`` reads 0; ``noise`` adds
     white noise of standard deviation ``value`` (seeded, per point).
+
+    Parameters
+    ----------
+    modes : array_like of int, shape (16,)
+        Fault mode per sensor channel (:data:`FAULT_MODES`).
+    values : array_like, shape (16,)
+        Bias (mode 2) or noise standard deviation (mode 4) per channel [m or m/s].
+    t_fault : float
+        Time from which the faults act [s].
+    seed : int
+        Seed of the fault noise.
     """
 
     def __init__(self, modes, values, t_fault: float, seed: int = 0):

@@ -17,7 +17,17 @@ GAIN_SET_NAMES = ("noninteracting", "its", "paper-noninteracting", "paper-its")
 
 
 def check_shape(name: str, value, shape) -> np.ndarray:
-    """Return ``value`` as a finite float array of ``shape`` or raise ParameterError."""
+    """Return ``value`` as a finite float array of ``shape`` or raise ParameterError.
+
+    Parameters
+    ----------
+    name : str
+        The matrix's name, for the message.
+    value : array_like
+        The matrix.
+    shape : tuple of int
+        The shape it must have.
+    """
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError):
@@ -39,6 +49,19 @@ class GainSet:
     Rows of ``F``, ``G`` and ``Kff`` are ``U = [f_x f_y f_z tau_x tau_y tau_z]``;
     columns of ``F`` are ``X = [q; dq]``, of ``G`` the integrator states in the
     order of ``Y``, of ``Kff`` the ground motion ``[q_b; dq_b]``.
+
+    Parameters
+    ----------
+    name : str
+        Name of the set (``noninteracting``, ``its``, ...).
+    F, G, Kff : numpy.ndarray
+        State feedback (6x12), integral gain (6x6), ground feedforward (6x12).
+    description : str
+        What the set is, in words.
+    gamma_bound : float or None
+        Certified bounded-real-lemma bound, for LMI designs.
+    certificate : dict
+        The independent checks of :func:`cosim.design.synthesis.certify`.
     """
 
     name: str
@@ -85,6 +108,15 @@ def save_gains(path, gain_sets, parameters: dict) -> Path:
 
     Every entry carries the model parameters it was designed or certified for
     under ``"model"``.
+
+    Parameters
+    ----------
+    path : str or Path
+        Where to write gains.json.
+    gain_sets : iterable of GainSet
+        The sets to write.
+    parameters : dict
+        The model parameters they were designed for (stored with each entry).
     """
     path = Path(path)
     data = {g.name: g.to_dict(parameters) for g in gain_sets}
@@ -93,7 +125,13 @@ def save_gains(path, gain_sets, parameters: dict) -> Path:
 
 
 def load_gains(path) -> dict[str, GainSet]:
-    """Read ``gains.json`` into ``{name: GainSet}``."""
+    """Read ``gains.json`` into ``{name: GainSet}``.
+
+    Parameters
+    ----------
+    path : str or Path
+        A gains.json file.
+    """
     path = Path(path)
     try:
         data = json.loads(path.read_text())

@@ -28,7 +28,13 @@ MODES = ("steps", "sine", "chirp", "vc", "table")
 
 
 def third_octave_bands(f_lo: float = 1.0, f_hi: float = 80.0):
-    """Base-10 one-third-octave bands: ``(centres, lower edges, upper edges)`` [Hz]."""
+    """Base-10 one-third-octave bands: ``(centres, lower edges, upper edges)`` [Hz].
+
+    Parameters
+    ----------
+    f_lo, f_hi : float
+        Band range [Hz].
+    """
     k = np.arange(np.round(10 * np.log10(f_lo)), np.round(10 * np.log10(f_hi)) + 1)
     return 10 ** (k / 10), 10 ** ((k - 0.5) / 10), 10 ** ((k + 0.5) / 10)
 
@@ -55,6 +61,15 @@ def step_schedule(t, steps=PAPER_STEPS, rise_time: float = 0.0):
     ``rise_time`` starting at ``t_on``; ``rise_time = 0`` is an ideal step
     (rate zero, the impulse is left to the plant, README "Theory"). The rate is the
     exact derivative of the pose. Returns two arrays of shape ``(len(t), 6)``.
+
+    Parameters
+    ----------
+    t : array_like
+        Times [s].
+    steps : sequence of (time, axis, size)
+        The steps.
+    rise_time : float
+        Raised-cosine rise time [s].
     """
     if not (np.isfinite(rise_time) and rise_time >= 0):
         raise ParameterError(f"rise_time must be >= 0, got {rise_time!r}")
@@ -77,7 +92,17 @@ class GroundSignal:
 
 
 class Steps(GroundSignal):
-    """One step per axis: ``amplitude[i]`` at ``time[i]``, raised cosine of ``rise_time``."""
+    """One step per axis: ``amplitude[i]`` at ``time[i]``, raised cosine of ``rise_time``.
+
+    Parameters
+    ----------
+    time : array_like, shape (6,)
+        Step time per axis [s].
+    amplitude : array_like, shape (6,)
+        Step size per axis [m or rad].
+    rise_time : float
+        Raised-cosine rise time [s] (0: ideal steps).
+    """
 
     def __init__(self, time=(1, 2, 3, 4, 5, 6), amplitude=(0.01,) * 6, rise_time=0.0):
         self.time = _vec6("step_time", time)
@@ -96,7 +121,15 @@ class Steps(GroundSignal):
 
 
 class Sine(GroundSignal):
-    """``q_b,i = A_i sin(2 pi f_i t + phase_i)`` per axis."""
+    """``q_b,i = A_i sin(2 pi f_i t + phase_i)`` per axis.
+
+    Parameters
+    ----------
+    amplitude, frequency : array_like, shape (6,)
+        Amplitude [m or rad] and frequency [Hz] per axis.
+    phase : array_like, shape (6,)
+        Phase per axis [rad].
+    """
 
     def __init__(self, amplitude, frequency, phase=(0.0,) * 6):
         self.A = _vec6("amplitude", amplitude)
@@ -110,7 +143,17 @@ class Sine(GroundSignal):
 
 
 class Chirp(GroundSignal):
-    """Linear chirp from ``f0`` to ``f1`` over ``duration``, then constant ``f1``."""
+    """Linear chirp from ``f0`` to ``f1`` over ``duration``, then constant ``f1``.
+
+    Parameters
+    ----------
+    amplitude : array_like, shape (6,)
+        Amplitude per axis [m or rad].
+    f0, f1 : float
+        Start and end frequency of the sweep [Hz].
+    duration : float
+        Sweep duration [s].
+    """
 
     def __init__(self, amplitude, f0=0.5, f1=100.0, duration=10.0):
         self.A = _vec6("amplitude", amplitude)
@@ -139,6 +182,19 @@ class VCFloor(GroundSignal):
     ``z_b`` gets the full level, ``x_b`` and ``y_b`` the ``horizontal_fraction``
     of it, the rotations none. A raised-cosine fade-in over ``fade_time``
     avoids a start-up transient; the rate is the exact derivative throughout.
+
+    Parameters
+    ----------
+    vc_class : str
+        Vibration criterion class of the floor (VC-A ... VC-G, ISO-OR).
+    horizontal_fraction : float
+        Horizontal level as a fraction of the vertical one.
+    seed : int
+        Seed of the random phases.
+    n_per_band : int
+        Sinusoids per one-third-octave band.
+    fade_time : float
+        Fade-in time [s].
     """
 
     def __init__(self, vc_class="VC-A", horizontal_fraction=0.3, seed=0, n_per_band=4,
@@ -181,6 +237,11 @@ class Table(GroundSignal):
     segment (the exact derivative of the interpolant, right-continuous at the
     knots). A rate column without its pose column is interpolated linearly
     and its pose is the exact integral. Outside the table the ends are held.
+
+    Parameters
+    ----------
+    path : str or Path
+        CSV file with a ``time`` column and any of the twelve ground columns.
     """
 
     def __init__(self, path):
@@ -267,7 +328,13 @@ def _vec6(name, value, nonneg=False):
 
 
 def make_ground_signal(mode: str, **p) -> GroundSignal:
-    """Build the signal of a source ``mode`` from the source FMU's parameter values."""
+    """Build the signal of a source ``mode`` from the source FMU's parameter values.
+
+    Parameters
+    ----------
+    mode : str
+        ``steps``, ``sine``, ``chirp``, ``vc`` or ``table``.
+    """
     if mode == "steps":
         return Steps(p["step_time"], p["step_amplitude"], p["rise_time"])
     if mode == "sine":

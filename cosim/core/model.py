@@ -13,13 +13,25 @@ __all__ = ["AvisModel", "skew", "point_jacobian"]
 
 
 def skew(p) -> np.ndarray:
-    """Cross-product matrix ``[p]x`` with ``skew(p) @ v == np.cross(p, v)``."""
+    """Cross-product matrix ``[p]x`` with ``skew(p) @ v == np.cross(p, v)``.
+
+    Parameters
+    ----------
+    p : array_like, shape (3,)
+        A vector.
+    """
     px, py, pz = np.asarray(p, dtype=float)
     return np.array([[0.0, -pz, py], [pz, 0.0, -px], [-py, px, 0.0]])
 
 
 def point_jacobian(p) -> np.ndarray:
-    """``J(p) = [I3, -[p]x]`` (3x6): small motion of body point ``p`` is ``J(p) q``."""
+    """``J(p) = [I3, -[p]x]`` (3x6): small motion of body point ``p`` is ``J(p) q``.
+
+    Parameters
+    ----------
+    p : array_like, shape (3,)
+        A point of the plate [m].
+    """
     return np.hstack([np.eye(3), -skew(p)])
 
 
@@ -33,6 +45,11 @@ class AvisModel:
     with ``q = [x y z phi_x phi_y phi_z]``. The state is ``X = [q; dq]`` (12),
     ``U`` the generalised force ``[f_x f_y f_z tau_x tau_y tau_z]`` and the
     ground input ``[q_b; dq_b]`` (12).
+
+    Parameters
+    ----------
+    params : AvisParameters, optional
+        The table's parameters (default: Table 1).
 
     Raises
     ------

@@ -28,6 +28,29 @@ def sampled_loop(model: AvisModel, gains: GainSet | None, ground: GroundSignal, 
     leaves the forces at zero (the passive table). ``plant`` is the plant core the
     plant FMU runs, with its faults, noise, saturation or payload (default: the
     plain table of ``model``'s parameters). Returns ``(t, pose, rate, forces)``.
+
+    Parameters
+    ----------
+    model : AvisModel
+        The table (the default plant core uses its parameters).
+    gains : GainSet or None
+        The controller; ``None`` for the passive table.
+    ground : GroundSignal
+        The ground motion.
+    step : float
+        Communication step [s].
+    n_steps : int
+        Number of steps.
+    feedforward : bool, optional
+        Ground feedforward on or off (default: the set's own).
+    references : sequence of (time, axis, value)
+        Reference set-points.
+    start : float
+        Start time [s].
+    delay : int
+        Communication delay of the controller's inputs [steps].
+    plant : Plant, optional
+        The plant core, with its faults, noise, saturation or payload.
     """
     plant = Plant(model.params) if plant is None else plant
     law = None

@@ -31,6 +31,30 @@ class Plant:
     :data:`~cosim.core.faults.FAULT_MODES`, ``fault_values``, from ``fault_time``);
     and a payload of ``payload_mass`` added at ``payload_time`` (pose and rate
     continuous, the model changes).
+
+    Parameters
+    ----------
+    params : AvisParameters, optional
+        The table (default: Table 1).
+    force_limit : float
+        Actuator saturation [N] (0 = off).
+    actuator_gain : array_like, shape (8,), optional
+        Effectiveness of each actuator (1 = healthy).
+    sensor_noise : (float, float)
+        Standard deviation of the noise on the displacement [m] and velocity [m/s]
+        sensors.
+    noise_seed : int
+        Seed of the sensor noise (and of the fault noise).
+    sensor_faults : array_like of int, shape (16,), optional
+        Fault mode per sensor channel.
+    fault_values : array_like, shape (16,), optional
+        Bias or noise level per channel.
+    fault_time : float
+        Time from which the faults act [s].
+    payload_mass : float
+        Mass added at ``payload_time`` [kg] (0 = none).
+    payload_time : float
+        Time of the payload change [s].
     """
 
     def __init__(self, params: AvisParameters | None = None, force_limit: float = 0.0,

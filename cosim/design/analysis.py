@@ -13,7 +13,15 @@ __all__ = ["transmissibility", "positioning", "ground_step_response", "loops"]
 
 
 def loops(model: AvisModel, gain_sets) -> dict[str, ClosedLoop]:
-    """``{"uncontrolled": ..., name: closed loop}`` for the given gain sets."""
+    """``{"uncontrolled": ..., name: closed loop}`` for the given gain sets.
+
+    Parameters
+    ----------
+    model : AvisModel
+        The table.
+    gain_sets : iterable of GainSet
+        The sets; the open loop is added as ``uncontrolled``.
+    """
     out = {"uncontrolled": open_loop(model)}
     for g in gain_sets:
         out[g.name] = closed_loop(model, g)
@@ -21,12 +29,28 @@ def loops(model: AvisModel, gain_sets) -> dict[str, ClosedLoop]:
 
 
 def transmissibility(loop: ClosedLoop, freqs_hz) -> np.ndarray:
-    """``q_b -> Y`` (Fig. 3), shape ``(nf, 6, 6)``; ``dq_b = jw q_b``."""
+    """``q_b -> Y`` (Fig. 3), shape ``(nf, 6, 6)``; ``dq_b = jw q_b``.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        The closed loop.
+    freqs_hz : array_like
+        Frequencies [Hz].
+    """
     return freqresp(loop.A, loop.Bq, loop.Cy, freqs_hz=freqs_hz, B1=loop.Bv)
 
 
 def positioning(loop: ClosedLoop, freqs_hz) -> np.ndarray:
-    """``r -> Y`` (Fig. 5, complementary sensitivity), shape ``(nf, 6, 6)``."""
+    """``r -> Y`` (Fig. 5, complementary sensitivity), shape ``(nf, 6, 6)``.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        The closed loop.
+    freqs_hz : array_like
+        Frequencies [Hz].
+    """
     return freqresp(loop.A, loop.Br, loop.Cy, freqs_hz=freqs_hz)
 
 
@@ -37,6 +61,17 @@ def ground_step_response(loop: ClosedLoop, h: float = 1e-4, stop: float = 7.0,
     The steps are piecewise constant in ``q_b``; the proper realisation of
     :meth:`ClosedLoop.ground_ss` turns the damper impulse into a jump, so a
     hold on ``q_b`` is exact. Returns ``(t, q_b, Y)``.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        The closed loop.
+    h : float
+        Output interval [s].
+    stop : float
+        Duration [s].
+    steps : sequence of (time, axis, size)
+        The ground steps.
     """
     A, B, C, D = loop.ground_ss()
     n = int(round(stop / h))

@@ -19,6 +19,17 @@ class ClosedLoop:
 
     ``dx/dt = A x + Br r + Bq q_b + Bv dq_b``, ``Y = Cy x``,
     ``U = Cu x + Du_q q_b + Du_v dq_b``.
+
+    Parameters
+    ----------
+    A : numpy.ndarray
+        State matrix of the loop.
+    Br, Bq, Bv : numpy.ndarray
+        Input matrices of the references, the ground pose and the ground rate.
+    Cy, Cu : numpy.ndarray
+        Output matrices of the pose and of the generalised forces.
+    Du_q, Du_v : numpy.ndarray
+        Feedthrough of the ground pose and rate into the forces (feedforward).
     """
 
     A: np.ndarray
@@ -39,7 +50,13 @@ class ClosedLoop:
 
 
 def open_loop(model: AvisModel) -> ClosedLoop:
-    """The passive table (``U = 0``) in the same form."""
+    """The passive table (``U = 0``) in the same form.
+
+    Parameters
+    ----------
+    model : AvisModel
+        The table.
+    """
     Bg = np.array(model.Bg)
     z = np.zeros((6, 12))
     return ClosedLoop(np.array(model.A), np.zeros((12, 6)), Bg[:, :6], Bg[:, 6:],
@@ -50,6 +67,15 @@ def closed_loop(model: AvisModel, gains: GainSet, feedforward: bool = True) -> C
     """Plant with ``U = -F X + G v + Kff [q_b; dq_b]`` and ``dv/dt = r - Y``.
 
     ``feedforward=False`` drops ``Kff`` (the controller is then Eq. 10).
+
+    Parameters
+    ----------
+    model : AvisModel
+        The table.
+    gains : GainSet
+        The gain set.
+    feedforward : bool
+        Whether the ground feedforward acts.
     """
     A, B, C, Bg = (np.array(x) for x in (model.A, model.B, model.C, model.Bg))
     F, G = gains.F, gains.G
@@ -77,6 +103,17 @@ def performance_channel(model: AvisModel, gains: GainSet, effort_weight: float,
     all of them alike. Feedforward does not enter. The state is
     ``[X; v; zeta]`` with the filter ``zeta' = -a zeta + diag(K)^-1 U``.
     Returns ``(A, Bw, Cz)``.
+
+    Parameters
+    ----------
+    model : AvisModel
+        The table.
+    gains : GainSet
+        The gain set.
+    effort_weight : float
+        ``rho``, the weight on the effort.
+    effort_corner : float
+        Corner of the effort's high-pass [Hz].
     """
     Kd = np.diag(np.diag(model.K))
     Kdi = np.diag(1.0 / np.diag(model.K))
@@ -90,13 +127,35 @@ def performance_channel(model: AvisModel, gains: GainSet, effort_weight: float,
 
 
 def time_scaled(A, B, C, T, omega_s):
-    """Realisation in scaled state ``T x`` and time ``omega_s t``; same H-inf norm."""
+    """Realisation in scaled state ``T x`` and time ``omega_s t``; same H-inf norm.
+
+    Parameters
+    ----------
+    A, B, C : numpy.ndarray
+        The state space.
+    T : numpy.ndarray
+        State scaling.
+    omega_s : float
+        Time scale [rad/s].
+    """
     Ti = np.linalg.inv(T)
     return T @ A @ Ti / omega_s, T @ B / omega_s, C @ Ti
 
 
 def freqresp(A, B, C, D=None, freqs_hz=None, B1=None) -> np.ndarray:
-    """Frequency response ``C (jwI - A)^-1 (B + jw B1) + D``, shape (nf, ny, nu)."""
+    """Frequency response ``C (jwI - A)^-1 (B + jw B1) + D``, shape (nf, ny, nu).
+
+    Parameters
+    ----------
+    A, B, C : numpy.ndarray
+        The state space.
+    D : numpy.ndarray, optional
+        Feedthrough.
+    freqs_hz : array_like
+        Frequencies [Hz].
+    B1 : numpy.ndarray, optional
+        Input matrix of the derivative of the input.
+    """
     w = 2j * np.pi * np.asarray(freqs_hz, float)
     n = A.shape[0]
     rhs = B[None, :, :] + (0 if B1 is None else w[:, None, None] * B1[None, :, :])
@@ -111,6 +170,11 @@ def decoupling_ratio(H) -> tuple[float, float]:
     """Worst ``max_{i!=j} |H_ij| / |H_jj|`` over frequency and input column ``j``.
 
     Returns ``(ratio, frequency_index)``.
+
+    Parameters
+    ----------
+    H : numpy.ndarray, shape (nf, n, n)
+        A frequency response.
     """
     mag = np.abs(H)
     diag = np.diagonal(mag, axis1=1, axis2=2)           # (nf, n)
@@ -134,6 +198,21 @@ def worst_decoupling(A, B, C, D=None, band=(0.01, 1000.0), n=600, B1=None,
     is then refined by a bounded scalar search between its grid neighbours, so that
     a narrow resonance between two grid points is not missed. Returns
     ``(ratio, frequency_hz)``.
+
+    Parameters
+    ----------
+    A, B, C : numpy.ndarray
+        The state space.
+    D : numpy.ndarray, optional
+        Feedthrough.
+    band : (float, float)
+        Frequency band [Hz].
+    n : int
+        Points of the log grid.
+    B1 : numpy.ndarray, optional
+        Input matrix of the derivative of the input.
+    peaks : int
+        How many of the grid's largest local maxima are refined.
     """
     from scipy.optimize import minimize_scalar
 

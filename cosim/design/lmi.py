@@ -21,6 +21,15 @@ class PoleRegion:
 
     Poles satisfy ``Re s <= -alpha``, ``|s| <= omega_max`` and damping
     ``>= zeta_min`` (a sector about the negative real axis). Units rad/s.
+
+    Parameters
+    ----------
+    alpha : float
+        Decay rate: ``Re s <= -alpha`` [rad/s].
+    omega_max : float
+        Disc radius: ``|s| <= omega_max`` [rad/s].
+    zeta_min : float
+        Minimum damping ratio.
     """
 
     alpha: float = ALPHA
@@ -72,6 +81,17 @@ class SolverOptions:
     exact arithmetic too. ``None`` picks per-solver defaults: tolerance 1e-9
     for Clarabel and 1e-6 for SCS (a first-order method, inaccurate below
     that here), margin 100 times the tolerance.
+
+    Parameters
+    ----------
+    solver : str
+        ``CLARABEL`` (default) or ``SCS``.
+    tol : float, optional
+        Solver tolerance (default per solver).
+    margin : float, optional
+        Strictness margin of the LMIs (default 100 times the tolerance).
+    max_iters : int
+        Iteration limit.
     """
 
     solver: str = "CLARABEL"
@@ -102,7 +122,19 @@ def _sym(X):
 
 
 def solve(problem: cp.Problem, options: SolverOptions, what: str, relax: str) -> None:
-    """Solve ``problem``; raise :class:`DesignError` unless the status is optimal."""
+    """Solve ``problem``; raise :class:`DesignError` unless the status is optimal.
+
+    Parameters
+    ----------
+    problem : cvxpy.Problem
+        The problem.
+    options : SolverOptions
+        Solver and tolerances.
+    what : str
+        What is solved, for messages.
+    relax : str
+        What to try when it fails, for messages.
+    """
     try:
         with warnings.catch_warnings():
             # an inaccurate solution is reported through the status check below
@@ -120,6 +152,17 @@ def pole_region_lmis(Mq, Q, region: PoleRegion, eps: float) -> list:
 
     ``Mq`` is ``A Q + B Z`` (an affine cvxpy expression), ``Q`` the Lyapunov
     variable.
+
+    Parameters
+    ----------
+    Mq : cvxpy expression
+        ``A Q + B Z``, the closed-loop state matrix times ``Q``.
+    Q : cvxpy variable
+        The Lyapunov matrix.
+    region : PoleRegion
+        The region.
+    eps : float
+        Strictness margin.
     """
     n = Q.shape[0]
     I1, I2 = np.eye(n), np.eye(2 * n)
@@ -137,6 +180,20 @@ def pole_region_lmis(Mq, Q, region: PoleRegion, eps: float) -> list:
 
 @dataclass(frozen=True)
 class SynthesisResult:
+    """The state feedback of :func:`hinf_state_feedback` and what certifies it.
+
+    Parameters
+    ----------
+    K : numpy.ndarray
+        State feedback ``u = K x``.
+    gamma : float
+        Bound of the synthesis.
+    Q : numpy.ndarray
+        Lyapunov matrix.
+    status : str
+        Solver status.
+    """
+
     K: np.ndarray
     gamma: float
     Q: np.ndarray
@@ -161,6 +218,23 @@ def hinf_state_feedback(A, Bu, Bw, Cz, Dz, region: PoleRegion,
     that ``Q`` and ``Z`` decouple from it (the filters' own poles are fixed and
     the closed loop is block-triangular, so its poles are those of the leading
     block and of the filters).
+
+    Parameters
+    ----------
+    A, Bu, Bw : numpy.ndarray
+        State matrix and the input matrices of the control and the disturbance.
+    Cz, Dz : numpy.ndarray
+        Performance output ``z = Cz x + Dz u``.
+    region : PoleRegion
+        The pole region.
+    options : SolverOptions
+        Solver and tolerances.
+    q_blocks, z_blocks : list of index arrays, optional
+        Block-diagonal structure of ``Q`` and ``Z``.
+    what : str
+        What is solved, for messages.
+    n_region : int, optional
+        Apply the pole region to the leading ``n_region`` states only.
     """
     A, Bu, Bw, Cz, Dz = (np.asarray(x, float) for x in (A, Bu, Bw, Cz, Dz))
     n, m = Bu.shape
@@ -207,6 +281,17 @@ def hinf_analysis(A, B, C, D=None, options: SolverOptions = SolverOptions(),
         [[A'P + P A, P B, C'], [B'P, -gamma I, D'], [C, D, -gamma I]] <= -margin I
 
     The strictness margin makes the result an upper bound.
+
+    Parameters
+    ----------
+    A, B, C : numpy.ndarray
+        The state space (``A`` stable).
+    D : numpy.ndarray, optional
+        Feedthrough.
+    options : SolverOptions
+        Solver and tolerances.
+    what : str
+        What is solved, for messages.
     """
     A, B, C = (np.asarray(x, float) for x in (A, B, C))
     n, nw, nz = A.shape[0], B.shape[1], C.shape[0]

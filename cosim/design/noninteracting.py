@@ -18,6 +18,13 @@ def relative_degrees(A, B, C, rtol: float = 1e-9) -> np.ndarray:
 
     ``r_i = min{ j : C_i A^(j-1) B != 0 }`` and ``n`` if no such ``j``; a row
     counts as zero when its norm is below ``rtol`` times ``|C_i| |A|^(j-1) |B|``.
+
+    Parameters
+    ----------
+    A, B, C : numpy.ndarray
+        The plant.
+    rtol : float
+        Relative tolerance of "zero" in the Markov parameters.
     """
     A, B, C = (np.asarray(x, float) for x in (A, B, C))
     n = A.shape[0]
@@ -40,6 +47,19 @@ class DecouplingStructure:
 
     ``S_a`` stacks ``C_i A^k`` for ``k < r_i``, output by output; ``blocks[i]``
     holds the rows of ``S_a`` that belong to output ``i``.
+
+    Parameters
+    ----------
+    degrees : numpy.ndarray
+        Relative degree of each output.
+    Delta : numpy.ndarray
+        Decoupling matrix ``Δ`` (Eq. 12).
+    A_star : numpy.ndarray
+        ``A*`` of Eq. (13).
+    S_a : numpy.ndarray
+        Output-derivative map ``S_a``.
+    blocks : tuple
+        Index arrays of the decoupled chains.
     """
 
     degrees: np.ndarray
@@ -75,6 +95,13 @@ class DecouplingStructure:
 
 def decoupling_structure(A, B, C, rtol: float = 1e-9) -> DecouplingStructure:
     """Compute ``Δ``, ``A*`` and ``S_a`` (Eq. 12, 15, 19).
+
+    Parameters
+    ----------
+    A, B, C : numpy.ndarray
+        The plant.
+    rtol : float
+        Relative tolerance of "zero" in the Markov parameters.
 
     Raises
     ------
@@ -112,6 +139,11 @@ def ground_feedforward(model: AvisModel) -> np.ndarray:
     each axis driven by its own ground coordinate only (README "Theory"). It is
     disturbance decoupling, not isolation: the diagonal part is left to the
     feedback loop.
+
+    Parameters
+    ----------
+    model : AvisModel
+        The table.
     """
     K, D = np.array(model.K), np.array(model.D)
     return -np.hstack([K - np.diag(np.diag(K)), D - np.diag(np.diag(D))])

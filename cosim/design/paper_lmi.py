@@ -18,6 +18,13 @@ def paper_lmi29_matrices(model: AvisModel, gains: GainSet):
     """``(Ã, B̃, C̃)`` of Eq. (27) for the ``F`` of a noninteracting gain set.
 
     ``Ã = [[A - B F, 0], [-C, 0]]``, ``B̃ = [B Δ^-1; 0]``, ``C̃ = [C 0]``.
+
+    Parameters
+    ----------
+    model : AvisModel
+        The table.
+    gains : GainSet
+        The gain set.
     """
     st = decoupling_structure(model.A, model.B, model.C)
     A, B, C = (np.array(x) for x in (model.A, model.B, model.C))
@@ -28,7 +35,15 @@ def paper_lmi29_matrices(model: AvisModel, gains: GainSet):
 
 
 def vv_block(At, Bt, Q, Z) -> np.ndarray:
-    """The integrator (v, v) block of ``Ã Q + Q Ã' + B̃ Z + Z' B̃' + I``."""
+    """The integrator (v, v) block of ``Ã Q + Q Ã' + B̃ Z + Z' B̃' + I``.
+
+    Parameters
+    ----------
+    At, Bt : numpy.ndarray
+        The augmented plant of LMI (29).
+    Q, Z : cvxpy expressions
+        The LMI's variables.
+    """
     L = At @ Q + Q @ At.T + Bt @ Z + Z.T @ Bt.T + np.eye(At.shape[0])
     return L[12:, 12:]
 
@@ -42,6 +57,15 @@ def solve_paper_lmi29(model: AvisModel, gains: GainSet,
     (1,1) term ``+ I`` of (29) means every state, the integrators included,
     is disturbed: ``d = [D_x; r]``. Solved in time-scaled coordinates; the
     (v, v) block argument does not depend on the scaling.
+
+    Parameters
+    ----------
+    model : AvisModel
+        The table.
+    gains : GainSet
+        The gain set.
+    options : SolverOptions
+        Solver and tolerances.
     """
     At, Bt, Ct = paper_lmi29_matrices(model, gains)
     ws = 110.0
@@ -67,7 +91,15 @@ def solve_paper_lmi29(model: AvisModel, gains: GainSet,
 
 
 def dc_gain_r_to_Y(model: AvisModel, gains: GainSet) -> np.ndarray:
-    """``T_rY(0) = -Cy A_cl^-1 Br``; ``I`` for every stabilising integral controller."""
+    """``T_rY(0) = -Cy A_cl^-1 Br``; ``I`` for every stabilising integral controller.
+
+    Parameters
+    ----------
+    model : AvisModel
+        The table.
+    gains : GainSet
+        The gain set.
+    """
     from .closedloop import closed_loop
     cl = closed_loop(model, gains)
     return -cl.Cy @ np.linalg.solve(cl.A, cl.Br)

@@ -32,7 +32,15 @@ def _zoh(A_bytes: bytes, B_bytes: bytes, n: int, m: int, h: float):
 
 
 def plant_zoh(model: AvisModel, h: float):
-    """``(Phi, Gamma)``: exact discretisation of ``dX = A X + B U`` with ``U`` held over ``h``."""
+    """``(Phi, Gamma)``: exact discretisation of ``dX = A X + B U`` with ``U`` held over ``h``.
+
+    Parameters
+    ----------
+    model : AvisModel
+        The table.
+    h : float
+        Step [s].
+    """
     A = np.ascontiguousarray(model.A, float)
     B = np.ascontiguousarray(model.B, float)
     return _zoh(A.tobytes(), B.tobytes(), A.shape[0], B.shape[1], float(h))
@@ -75,6 +83,19 @@ def delayed_loop_matrix(model: AvisModel, gains: GainSet, h: float,
     (forward Euler, as the FMU); the plant holds ``gain * U_c`` from ``delay``
     steps earlier over ``[t_k, t_k+1)``. ``gain`` scales every actuator alike
     (the gain margin); ``delay = 0`` is the loop without computation delay.
+
+    Parameters
+    ----------
+    model : AvisModel
+        The table.
+    gains : GainSet
+        The gain set.
+    h : float
+        Controller step [s].
+    delay : int
+        Steps from a sample to the force it gives.
+    gain : float
+        Uniform actuator gain.
     """
     delay = _steps("delay", delay)
     Kc = np.hstack([-gains.F, gains.G])                        # U_c = Kc [X; v]
@@ -97,6 +118,19 @@ def predictor_loop_matrix(model: AvisModel, gains: GainSet, h: float,
     plant apply it that much later, and ``gain`` scales every actuator alike. For
     ``extra = 0``, ``gain = 1`` and the nominal plant the loop equals the loop
     without delay. State ``[X; v; U_k-1 .. U_k-1-extra]``.
+
+    Parameters
+    ----------
+    model : AvisModel
+        The table.
+    gains : GainSet
+        The gain set.
+    h : float
+        Controller step [s].
+    extra : int
+        Extra communication delay [steps].
+    gain : float
+        Uniform actuator gain.
     """
     extra = _steps("extra", extra)
     M, Phi, Gam, C = _loop_with_buffer(model, h, 1 + extra, gain)
@@ -115,6 +149,21 @@ def spectral_radius(model: AvisModel, gains: GainSet, h: float,
 
     :func:`delayed_loop_matrix`, or with ``predictor`` :func:`predictor_loop_matrix`
     with ``delay - 1`` extra steps (the predictor covers the first step).
+
+    Parameters
+    ----------
+    model : AvisModel
+        The table.
+    gains : GainSet
+        The gain set.
+    h : float
+        Controller step [s].
+    delay : int
+        Steps of delay.
+    gain : float
+        Uniform actuator gain.
+    predictor : bool
+        With the one-step predictor.
     """
     M = (predictor_loop_matrix(model, gains, h, delay - CONTROLLER_DELAY, gain) if predictor
          else delayed_loop_matrix(model, gains, h, delay, gain))
@@ -128,6 +177,21 @@ def delay_margin_steps(model: AvisModel, gains: GainSet, h: float,
 
     The loop must be stable for every extra delay ``0..margin``; ``-1`` means it
     is unstable already with ``own_delay``.
+
+    Parameters
+    ----------
+    model : AvisModel
+        The table.
+    gains : GainSet
+        The gain set.
+    h : float
+        Controller step [s].
+    own_delay : int
+        The controller's own delay [steps].
+    max_extra : int
+        Largest extra delay tried [steps].
+    predictor : bool
+        With the one-step predictor instead of the plain delay.
     """
     margin = -1
     for extra in range(max_extra + 1):
@@ -156,6 +220,21 @@ def gain_margin(model: AvisModel, gains: GainSet, h: float,
     Found by bisection on the spectral radius, to a relative 1e-10; a bound
     that reaches ``1/limit`` or ``limit`` is reported as that value. ``(nan, nan)``
     if the nominal loop is unstable.
+
+    Parameters
+    ----------
+    model : AvisModel
+        The table.
+    gains : GainSet
+        The gain set.
+    h : float
+        Controller step [s].
+    delay : int
+        Steps of delay.
+    limit : float
+        Largest gain factor searched.
+    predictor : bool
+        With the one-step predictor.
     """
     def stable(k):
         return spectral_radius(model, gains, h, delay, k, predictor) < 1.0
@@ -184,6 +263,17 @@ def max_stable_step(model: AvisModel, gains: GainSet, delay: int = CONTROLLER_DE
 
     Scanned on a logarithmic grid of 5 % steps from ``h_min``, then refined by
     bisection to a relative 1e-9 below the first unstable grid point.
+
+    Parameters
+    ----------
+    model : AvisModel
+        The table.
+    gains : GainSet
+        The gain set.
+    delay : int
+        Steps of delay.
+    h_min, h_max : float
+        Range of steps searched [s].
     """
     def stable(h):
         return spectral_radius(model, gains, h, delay) < 1.0
@@ -201,7 +291,23 @@ def max_stable_step(model: AvisModel, gains: GainSet, delay: int = CONTROLLER_DE
 
 @dataclass(frozen=True)
 class SampledMargins:
-    """Certificate of the loop as co-simulated at step ``h`` with the controller's delay."""
+    """Certificate of the loop as co-simulated at step ``h`` with the controller's delay.
+
+    Parameters
+    ----------
+    h : float
+        Controller step [s].
+    delay : int
+        The controller's own computation delay [steps].
+    spectral_radius : float
+        Of the sampled loop at ``h``.
+    delay_margin_steps : int
+        Extra communication delay that keeps the loop stable [steps].
+    gain_margin : (float, float)
+        Uniform actuator-gain range that keeps it stable.
+    max_step : float
+        Largest stable step [s].
+    """
 
     h: float
     delay: int
@@ -219,7 +325,19 @@ class SampledMargins:
 
 def sampled_margins(model: AvisModel, gains: GainSet, h: float,
                     delay: int = CONTROLLER_DELAY) -> SampledMargins:
-    """All figures of :class:`SampledMargins` for one gain set."""
+    """All figures of :class:`SampledMargins` for one gain set.
+
+    Parameters
+    ----------
+    model : AvisModel
+        The table.
+    gains : GainSet
+        The gain set.
+    h : float
+        Controller step [s].
+    delay : int
+        The controller's own delay [steps].
+    """
     return SampledMargins(h, delay, spectral_radius(model, gains, h, delay),
                           delay_margin_steps(model, gains, h, delay),
                           gain_margin(model, gains, h, delay),

@@ -137,6 +137,13 @@ def design_noninteracting(model: AvisModel, spec: DesignSpec = DesignSpec()) -> 
     that the springs couple, so the LMI splits into independent groups
     (:func:`coupling_groups`); each group is solved for its own smallest
     ``gamma``, which also minimises the overall ``gamma = max``.
+
+    Parameters
+    ----------
+    model : AvisModel
+        The table.
+    spec : DesignSpec
+        The pole region, the objective's weights, the solvers and the controller step.
     """
     st = decoupling_structure(model.A, model.B, model.C)
     ws, rho, a = spec.omega_s, spec.effort_weight, spec.effort_corner
@@ -206,6 +213,15 @@ def design_its(model: AvisModel, spec: DesignSpec = DesignSpec(),
     ``include_reference=True`` adds ``r`` to the disturbance ``d`` as the paper
     does; integral action then fixes ``T_rY(0) = I``, so ``gamma >= 1``.
     It is there to show that fact, not for use.
+
+    Parameters
+    ----------
+    model : AvisModel
+        The table.
+    spec : DesignSpec
+        The pole region, the objective's weights, the solvers and the controller step.
+    include_reference : bool
+        Add the reference to the disturbance, as the paper does (see above).
     """
     ws, rho, a = spec.omega_s, spec.effort_weight, spec.effort_corner
     A, B, C = (np.array(x) for x in (model.A, model.B, model.C))
@@ -273,6 +289,19 @@ def certify(model: AvisModel, gains: GainSet, spec: DesignSpec = DesignSpec(),
       peak (:func:`cosim.design.closedloop.worst_decoupling`).
 
     With ``strict`` a failed check raises :class:`CertificationError`.
+
+    Parameters
+    ----------
+    model : AvisModel
+        The table.
+    gains : GainSet
+        The gain set.
+    spec : DesignSpec
+        The pole region, the objective's weights, the solvers and the controller step.
+    lmi_design : bool
+        An LMI design (its analysis bound is checked, its pole region enforced).
+    strict : bool
+        Raise :class:`CertificationError` for a wrong or unstable result.
     """
     cl = closed_loop(model, gains)
     poles = np.linalg.eigvals(cl.A)
@@ -362,6 +391,13 @@ def design_all(model: AvisModel | None = None, spec: DesignSpec = DesignSpec()):
     Returns ``(gain_sets, timings)``; ``timings`` holds the wall time [s] of
     each LMI design, of the certification of all four sets, and their
     ``"total"``.
+
+    Parameters
+    ----------
+    model : AvisModel, optional
+        The table (default: Table 1).
+    spec : DesignSpec
+        The pole region, the objective's weights, the solvers and the controller step.
     """
     model = AvisModel() if model is None else model
     timings = {}

@@ -32,7 +32,29 @@ RISE = 0.02
 
 @dataclass
 class TradeoffRow:
-    """One gain set (or the passive table) at one controller step."""
+    """One gain set (or the passive table) at one controller step.
+
+    Parameters
+    ----------
+    name : str
+        Gain set.
+    T_dB : numpy.ndarray
+        Transmissibility at the table's frequencies [dB].
+    bandwidth_hz, settling_s : float or None
+        Positioning bandwidth [Hz] and settling time [s].
+    peak_force_ideal, peak_force_rise : float or None
+        Peak actuator force for an ideal and a 20 ms ground step [N].
+    delay_margin_steps : int or None
+        Delay margin of the sampled loop [steps].
+    gain_margin : (float, float) or None
+        Uniform actuator-gain range that keeps it stable.
+    max_step : float or None
+        Largest stable controller step [s].
+    spectral_radius : float or None
+        Of the sampled loop at the step.
+    objective : float or None
+        H-infinity norm of the performance channel.
+    """
 
     name: str
     T_dB: np.ndarray                 # (len(freqs), 6): |q_b,i -> y_i| in dB
@@ -64,7 +86,19 @@ def _peak_force(model, g, h, rise, n):
 
 def tradeoff_row(model: AvisModel, g: GainSet, h: float, duration: float = 0.3) -> TradeoffRow:
     """Every column for gain set ``g`` at controller step ``h`` (certificate figures
-    recomputed at ``h``, so the row holds for steps other than the design's)."""
+    recomputed at ``h``, so the row holds for steps other than the design's).
+
+    Parameters
+    ----------
+    model : AvisModel
+        The table.
+    g : GainSet
+        The set.
+    h : float
+        Controller step [s].
+    duration : float
+        Length of the step responses [s].
+    """
     cl = closed_loop(model, g)
     f = np.array(TRADEOFF_FREQS_HZ)
     bw, ts = [], []
@@ -82,7 +116,13 @@ def tradeoff_row(model: AvisModel, g: GainSet, h: float, duration: float = 0.3) 
 
 
 def passive_row(model: AvisModel) -> TradeoffRow:
-    """The passive table: transmissibility only."""
+    """The passive table: transmissibility only.
+
+    Parameters
+    ----------
+    model : AvisModel
+        The table.
+    """
     f = np.array(TRADEOFF_FREQS_HZ)
     return TradeoffRow("passive", _diag_db(transmissibility(open_loop(model), f)),
                        None, None, None, None, None, None, None, None, None)
@@ -90,7 +130,17 @@ def passive_row(model: AvisModel) -> TradeoffRow:
 
 def step_table(model: AvisModel, sets, steps=(1e-3, 5e-4, 2.5e-4, 1.25e-4)) -> list[dict]:
     """Per gain set and step: spectral radius, delay margin and gain margin of the loop
-    with the controller's delay, for the choice of the controller step."""
+    with the controller's delay, for the choice of the controller step.
+
+    Parameters
+    ----------
+    model : AvisModel
+        The table.
+    sets : iterable of GainSet
+        The sets.
+    steps : sequence of float
+        Controller steps [s].
+    """
     rows = []
     for g in sets:
         for h in steps:
@@ -112,6 +162,15 @@ def route_table(model: AvisModel, sets, h: float) -> list[dict]:
     restores the loop without delay exactly. For each: the delay margin and the
     gain margin. (The spectral radius tells them apart little: it is the slow
     integrator pole near ``exp(-20 h)`` in both.)
+
+    Parameters
+    ----------
+    model : AvisModel
+        The table.
+    sets : iterable of GainSet
+        The sets.
+    h : float
+        Controller step [s].
     """
     rows = []
     for g in sets:
@@ -130,7 +189,19 @@ def _f(x, fmt):
 
 def tradeoff_markdown(rows: list[TradeoffRow], steps: list[dict], routes: list[dict],
                       h: float) -> list[str]:
-    """The trade-off section of ``design.md`` (Markdown lines)."""
+    """The trade-off section of ``design.md`` (Markdown lines).
+
+    Parameters
+    ----------
+    rows : list of TradeoffRow
+        The rows.
+    steps : list of dict
+        :func:`step_table`.
+    routes : list of dict
+        :func:`route_table`.
+    h : float
+        Controller step [s].
+    """
     freqs = ", ".join(f"{f:g}" for f in TRADEOFF_FREQS_HZ)
     out = ["## Trade-off", "",
            f"At the controller step h = {h:g} s, with the controller's one step of "
