@@ -138,7 +138,19 @@ def _forget(module: str) -> None:
 
 
 def build_fmu(identifier: str, out_dir, baked: dict, gateway: bool = True) -> Path:
-    """Build one FMU into ``out_dir`` and return its path."""
+    """Build one FMU into ``out_dir`` and return its path.
+
+    Parameters
+    ----------
+    identifier : str
+        Model identifier, a key of :data:`FMU_NAMES`.
+    out_dir : str or Path
+        Where to write the FMU.
+    baked : dict
+        Values baked into ``resources/baked.json`` (parameters, gains).
+    gateway : bool
+        Put the project's linux64 binary in.
+    """
     from pythonfmu import FmuBuilder
 
     out_dir = Path(out_dir)
@@ -194,6 +206,17 @@ def build_all(out_dir, gains_path=None, gateway: bool = True,
     build into the same folder at once (two first runs) serialise, and nobody sees
     a half-written FMU. ``only_missing`` returns the existing FMUs if all four are
     there once the lock is held.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        Folder of the FMUs (created if missing).
+    gains_path : str or Path, optional
+        A gains.json to bake; by default the design is run first.
+    gateway : bool
+        Put the project's linux64 binary in (default), not pythonfmu's.
+    only_missing : bool
+        Return the FMUs that exist if all four are there once the lock is held.
     """
     import fcntl
 

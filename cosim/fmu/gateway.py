@@ -68,7 +68,13 @@ def compile_gateway() -> Path | None:
 
 
 def glibc_versions(path) -> list[tuple[int, ...]]:
-    """The ``GLIBC_x.y`` symbol versions an ELF file requires, sorted (``objdump -T``)."""
+    """The ``GLIBC_x.y`` symbol versions an ELF file requires, sorted (``objdump -T``).
+
+    Parameters
+    ----------
+    path : str or Path
+        An ELF shared library.
+    """
     import re
     proc = subprocess.run(["objdump", "-T", str(path)], capture_output=True, text=True,
                           check=True)
@@ -84,6 +90,13 @@ def install_gateway(fmu_path, identifier: str) -> bool:
     pythonfmu's C++ library is not shipped for linux64. Idempotent: an FMU that
     has the project's binary already is left as it is. The binary to replace must be
     pythonfmu's; anything else is refused with ``RuntimeError``.
+
+    Parameters
+    ----------
+    fmu_path : str or Path
+        The FMU, rewritten in place.
+    identifier : str
+        Its model identifier.
     """
     lib = compile_gateway()
     if lib is None:

@@ -71,7 +71,13 @@ _derived: dict[str, dict] = {"N.m": {"kg": 1, "m": 2, "s": -2}}
 
 
 def unit_ratio(num: str, den: str) -> str:
-    """Name of the unit ``num / den`` (e.g. ``"N/m"``), registered for UnitDefinitions."""
+    """Name of the unit ``num / den`` (e.g. ``"N/m"``), registered for UnitDefinitions.
+
+    Parameters
+    ----------
+    num, den : str
+        Units of the numerator and the denominator (``N``, ``m.s``, ...).
+    """
     if den == "1":
         return num
     name = f"{num}/{den}" if "/" not in den and "." not in den else f"{num}/({den})"

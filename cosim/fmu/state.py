@@ -55,7 +55,17 @@ def _pack(node, payload: bytearray):
 
 
 def encode_state(model: str, guid: str, tree) -> bytes:
-    """Bytes of ``tree`` (dicts, lists, numbers, strings and numpy arrays)."""
+    """Bytes of ``tree`` (dicts, lists, numbers, strings and numpy arrays).
+
+    Parameters
+    ----------
+    model : str
+        Model identifier.
+    guid : str
+        The FMU's GUID.
+    tree : object
+        The state: dicts, lists, numbers, strings and numpy arrays.
+    """
     payload = bytearray()
     header = json.dumps({"model": model, "guid": guid, "state": _pack(tree, payload)},
                         allow_nan=True, separators=(",", ":")).encode("utf-8")
@@ -96,7 +106,13 @@ def _unpack(node, payload: memoryview, depth: int = 0):
 
 
 def decode_state(data: bytes) -> tuple[str, str, object]:
-    """``(model, guid, tree)`` from bytes of :func:`encode_state`; raises StateFormatError."""
+    """``(model, guid, tree)`` from bytes of :func:`encode_state`; raises StateFormatError.
+
+    Parameters
+    ----------
+    data : bytes
+        Serialised state.
+    """
     data = bytes(data)
     n0 = len(MAGIC) + _HEAD.size
     if len(data) < n0 or not data.startswith(MAGIC):
@@ -127,7 +143,18 @@ def decode_state(data: bytes) -> tuple[str, str, object]:
 
 def check_like(state, template, path: str = "state") -> None:
     """Raise StateFormatError unless ``state`` has the structure, types and array shapes
-    of ``template`` (the receiving instance's own state)."""
+    of ``template`` (the receiving instance's own state).
+
+    Parameters
+    ----------
+    state : object
+        A decoded state tree.
+    template : object
+        The instance's own state tree, which ``state`` must match in structure, types
+        and shapes.
+    path : str
+        Where in the tree, for messages.
+    """
     if isinstance(template, np.ndarray):
         if not (isinstance(state, np.ndarray) and state.shape == template.shape
                 and state.dtype == template.dtype):

@@ -16,7 +16,29 @@ class Call(NamedTuple):
     value references and their count, the ctypes buffer, where the values come from
     (indices into the output vector, a :class:`Delayed` or :class:`Combined`, or
     ``None`` for a read), a numpy view of the buffer, the instance's slot, and the
-    FMI function's name for messages."""
+    FMI function's name for messages.
+
+    Parameters
+    ----------
+    fn : callable
+        The raw fmi2GetReal or fmi2SetReal.
+    comp : ctypes pointer
+        The component.
+    vrs : ctypes array
+        Value references.
+    n : int
+        How many.
+    buf : ctypes array
+        The values' buffer.
+    src : numpy.ndarray or Delayed or Combined or None
+        Where the values come from (``None`` for a read).
+    dst : numpy.ndarray or None
+        A numpy view of ``buf``.
+    slot : object
+        The instance's slot.
+    name : str
+        The FMI function's name, for messages.
+    """
 
     fn: object
     comp: object
@@ -30,7 +52,17 @@ class Call(NamedTuple):
 
 
 class StepCall(NamedTuple):
-    """One fmi2DoStep: the raw function, the component and the instance's slot."""
+    """One fmi2DoStep: the raw function, the component and the instance's slot.
+
+    Parameters
+    ----------
+    fn : callable
+        The raw fmi2DoStep.
+    comp : ctypes pointer
+        The component.
+    slot : object
+        The instance's slot.
+    """
 
     fn: object
     comp: object
@@ -39,7 +71,13 @@ class StepCall(NamedTuple):
 
 class Plan(NamedTuple):
     """The flat call lists of one macro step, in order: ``reads`` (outputs, and the
-    inputs Gauss-Seidel sets before them), ``writes`` (the other inputs), ``steps``."""
+    inputs Gauss-Seidel sets before them), ``writes`` (the other inputs), ``steps``.
+
+    Parameters
+    ----------
+    reads, writes, steps : list
+        The :class:`Call` and :class:`StepCall` lists of a macro step.
+    """
 
     reads: list
     writes: list
@@ -47,7 +85,17 @@ class Plan(NamedTuple):
 
 
 class Delayed:
-    """Inputs that arrive ``n`` steps late: a ring of the gathered values (zeros before)."""
+    """Inputs that arrive ``n`` steps late: a ring of the gathered values (zeros before).
+
+    Parameters
+    ----------
+    src : numpy.ndarray
+        Indices into the output vector.
+    n : int
+        Delay [steps].
+    dst : numpy.ndarray
+        Where the delayed values go.
+    """
 
     def __init__(self, src, n, dst):
         self.src, self.n, self.dst = src, n, dst
@@ -60,7 +108,13 @@ class Delayed:
 
 class Combined:
     """Inputs that are linear combinations of outputs: ``dst = M vals[src]``, then
-    optionally ``n`` steps late (a ring of the combined values, zeros before)."""
+    optionally ``n`` steps late (a ring of the combined values, zeros before).
+
+    Parameters
+    ----------
+    rows : list of list of (int, float)
+        Per input, its terms: an index into the output vector and a gain.
+    """
 
     def __init__(self, rows):
         cols = sorted({i for row in rows for i, _ in row})
@@ -121,7 +175,17 @@ ALGORITHMS = {"gauss-seidel": GaussSeidel(), "jacobi": Jacobi()}
 class Events:
     """Input events in time order: :meth:`fire` sets those due at ``t`` (within
     ``1e-9`` of a step) through their instance's slot, noting each slot in ``at[0]``
-    first, for a failure's message."""
+    first, for a failure's message.
+
+    Parameters
+    ----------
+    events : iterable of InputEvent
+        The events.
+    slots : dict
+        The instances' slots by name.
+    h : float
+        The step [s], for the time tolerance.
+    """
 
     def __init__(self, events, slots, h: float):
         self.events = sorted(events, key=lambda e: e.time)
@@ -145,6 +209,19 @@ def input_groups(algorithm, order, conns, index, vr_of_input):
 
     ``algorithm`` (one of :data:`ALGORITHMS`) decides. Each entry is
     ``(source index or [(index, gain), ...], value reference)``.
+
+    Parameters
+    ----------
+    algorithm : GaussSeidel or Jacobi
+        One of :data:`ALGORITHMS`.
+    order : list of str
+        Instances in the algorithm's order.
+    conns : list of Connection
+        The wiring.
+    index : dict
+        Index of each ``instance.output`` in the output vector.
+    vr_of_input : dict
+        Value reference of each instance's inputs, by name.
     """
     position = {n: k for k, n in enumerate(order)}
     early = {n: [] for n in order}
@@ -179,6 +256,23 @@ def build_plan(order, slots, early, late, out_vrs, offset, vals, delays) -> Plan
     into ``writes``, after every read. ``vals`` is the output vector (every instance's
     Real outputs, at ``offset``); ``delays`` the communication delay of each
     instance's inputs [steps].
+
+    Parameters
+    ----------
+    order : list of str
+        Instances in the order the algorithm gives.
+    slots : dict
+        The instances' slots by name.
+    early, late : dict
+        :func:`input_groups`.
+    out_vrs : dict
+        Value references of each instance's Real outputs.
+    offset : dict
+        Where each instance's outputs start in ``vals``.
+    vals : numpy.ndarray
+        The output vector.
+    delays : dict
+        Communication delay of each instance's inputs [steps].
     """
     reads, writes, steps = [], [], []
     for n in order:

@@ -69,13 +69,33 @@ def _extract(path: str, mtime: float):
 
 
 def extracted(path):
-    """``(model_description, unzip_dir)``, extracted once per file version and process."""
+    """``(model_description, unzip_dir)``, extracted once per file version and process.
+
+    Parameters
+    ----------
+    path : str or Path
+        The FMU file.
+    """
     path = Path(path).resolve()
     return _extract(str(path), path.stat().st_mtime)
 
 
 @dataclass
 class LogRecord:
+    """One message an FMU logged.
+
+    Parameters
+    ----------
+    instance : str
+        Instance name.
+    status : int
+        fmi2Status of the message.
+    category : str
+        Log category.
+    message : str
+        The text.
+    """
+
     instance: str
     status: int
     category: str
@@ -88,6 +108,19 @@ class FmuInstance:
 
     Use as a context manager: ``terminate`` and ``freeInstance`` run on exit,
     whatever happened. ``start_values`` are set in initialisation mode.
+
+    Parameters
+    ----------
+    path : str or Path
+        The FMU file.
+    name : str
+        Instance name.
+    start_values : dict
+        Set in initialisation mode, by variable name.
+    start_time : float
+        Start time of the experiment [s].
+    echo : bool
+        Print the FMU's log messages as they come.
     """
 
     path: Path

@@ -20,7 +20,15 @@ __all__ = ["Master", "MasterError", "Result", "Session", "simulate", "connection
 
 @dataclass
 class Result:
-    """Recorded values: a structured array with ``time`` and ``instance.variable`` fields."""
+    """Recorded values: a structured array with ``time`` and ``instance.variable`` fields.
+
+    Parameters
+    ----------
+    data : numpy.ndarray
+        Structured array: ``time`` and the recorded ``instance.variable`` fields.
+    start_values : dict
+        The start values as the FMUs report them after initialisation.
+    """
 
     data: np.ndarray
     #: Start values as the FMUs report them after initialisation, ``{"plant.m": 288.0}``.
@@ -111,6 +119,11 @@ class Master:
     that depends on an input is read after that input is set); Jacobi reads
     every output first and so delays each feedthrough path by one step. The
     project's FMUs declare no feedthrough, so both give the same trajectory.
+
+    Parameters
+    ----------
+    spec : SystemSpec
+        The system; its FMUs are loaded and its start values checked here.
     """
 
     def __init__(self, spec: SystemSpec):
@@ -319,5 +332,15 @@ class _Fail(Exception):
 
 
 def simulate(spec: SystemSpec, progress: bool = False, session: Session | None = None) -> Result:
-    """Run ``spec`` and return the :class:`Result` (see :class:`Master`)."""
+    """Run ``spec`` and return the :class:`Result` (see :class:`Master`).
+
+    Parameters
+    ----------
+    spec : SystemSpec
+        The system.
+    progress : bool
+        Show progress (a bar on a terminal, a few lines in a log).
+    session : Session, optional
+        Instances to reuse (reset) across runs.
+    """
     return Master(spec).run(progress=progress, session=session)

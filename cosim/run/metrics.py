@@ -22,6 +22,13 @@ def divergence(result, limit: float = DIVERGED):
 
     Returns ``(row, column, value)`` or ``None`` when the run stayed bounded (or
     recorded no pose).
+
+    Parameters
+    ----------
+    result : Result
+        A run.
+    limit : float
+        Largest plausible pose [m or rad].
     """
     cols = [c for c in (f"plant.{a}" for a in AXES) if c in result.columns]
     if not cols:
@@ -37,7 +44,15 @@ def divergence(result, limit: float = DIVERGED):
 
 
 def band_rms(t, v, f_lo=1.0, f_hi=80.0):
-    """RMS of ``v`` in each one-third-octave band from its FFT (Parseval), per band."""
+    """RMS of ``v`` in each one-third-octave band from its FFT (Parseval), per band.
+
+    Parameters
+    ----------
+    t, v : array_like
+        Equally spaced times [s] and a velocity [m/s].
+    f_lo, f_hi : float
+        Band range [Hz].
+    """
     t = np.asarray(t)
     v = np.asarray(v) - np.mean(v)
     n = v.size
@@ -52,7 +67,13 @@ def band_rms(t, v, f_lo=1.0, f_hi=80.0):
 
 
 def vc_class_reached(level: float) -> str:
-    """Tightest vibration criterion whose band limit the level meets ('none' if above ISO-OR)."""
+    """Tightest vibration criterion whose band limit the level meets ('none' if above ISO-OR).
+
+    Parameters
+    ----------
+    level : float
+        Largest one-third-octave RMS velocity [m/s].
+    """
     ok = [(lim, name) for name, lim in VC_CLASSES.items() if level <= lim]
     return min(ok)[1] if ok else "none"
 
@@ -63,6 +84,11 @@ def metric_settings(scenario: str, **kw) -> dict:
     ``step_size`` [m or rad] and ``window`` [s] for the step scenarios (the x
     step at 1 s), ``amplitude`` and ``axis`` for ``sine``, ``settle`` [s] for
     ``sine``, ``vc`` and ``table``. Unknown keys are refused.
+
+    Parameters
+    ----------
+    scenario : str
+        The scenario's name.
     """
     out = {"scenario": scenario, "step_size": 0.01, "window": [1.0, 2.0],
            "amplitude": 1e-4, "axis": "z", "settle": 1.0}
@@ -96,6 +122,13 @@ def run_metrics(result, settings) -> dict:
       ground's, on the axis the ground moves most (``attenuation_dB``).
 
     Raises ``FloatingPointError`` when the run diverged (non-finite or beyond 1 m/rad).
+
+    Parameters
+    ----------
+    result : Result
+        The run, with the plant's pose and rates recorded.
+    settings : dict or str
+        :func:`metric_settings`, or a scenario name for its defaults.
     """
     if isinstance(settings, str):
         settings = metric_settings(settings)

@@ -15,6 +15,15 @@ class Pacer:
     It sleeps most of the wait and spins the last millisecond. ``clock`` (seconds)
     and ``sleep`` can be replaced, for tests. :meth:`stats` gives the deadline misses
     (a step that starts more than one step late) and the lateness.
+
+    Parameters
+    ----------
+    h : float
+        Step [s].
+    n_points : int
+        Communication points of the run.
+    clock, sleep : callable, optional
+        Clock [s] and sleep function (default ``time.perf_counter``, ``time.sleep``).
     """
 
     def __init__(self, h: float, n_points: int, clock=None, sleep=None):
@@ -47,7 +56,19 @@ class Pacer:
 
 
 class Recorder:
-    """Rows ``[t, recorded outputs]`` every ``every`` steps into a preallocated array."""
+    """Rows ``[t, recorded outputs]`` every ``every`` steps into a preallocated array.
+
+    Parameters
+    ----------
+    record : list of str
+        The ``instance.variable`` outputs to record.
+    index : dict
+        Index of each output in the output vector.
+    n_steps : int
+        Steps of the run.
+    every : int
+        Record every ``every`` steps.
+    """
 
     def __init__(self, record: list[str], index: dict, n_steps: int, every: int):
         missing = [r for r in record if r not in index]

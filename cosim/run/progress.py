@@ -10,7 +10,23 @@ __all__ = ["progress", "PlainProgress"]
 
 class PlainProgress:
     """A tqdm stand-in for logs (CI, pipes, files): one line at each ``every`` fraction
-    of the total, and one at the end, instead of thousands of ``\\r`` updates."""
+    of the total, and one at the end, instead of thousands of ``\\r`` updates.
+
+    Parameters
+    ----------
+    total : int
+        Units of work.
+    desc, unit : str
+        What is done, and its unit (``sweep``, ``run``).
+    initial : int
+        Units already done (a resumed sweep).
+    every : float
+        Fraction of the total between two lines.
+    file : file-like, optional
+        Where to write (default stderr).
+    clock : callable
+        Clock [s], for the elapsed time.
+    """
 
     def __init__(self, total: int, desc: str, unit: str, initial: int = 0,
                  every: float = 0.25, file=None, clock=time.monotonic):
@@ -59,7 +75,21 @@ class PlainProgress:
 
 def progress(total: int, desc: str, unit: str, initial: int = 0, leave: bool = True,
              file=None):
-    """A tqdm bar when ``file`` (default stderr) is a terminal, else :class:`PlainProgress`."""
+    """A tqdm bar when ``file`` (default stderr) is a terminal, else :class:`PlainProgress`.
+
+    Parameters
+    ----------
+    total : int
+        Units of work.
+    desc, unit : str
+        What is done, and its unit.
+    initial : int
+        Units already done.
+    leave : bool
+        Keep the bar when done.
+    file : file-like, optional
+        Where to write (default stderr).
+    """
     stream = sys.stderr if file is None else file
     isatty = getattr(stream, "isatty", None)
     if isatty is not None and isatty():

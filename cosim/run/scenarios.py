@@ -48,7 +48,15 @@ def _number(value, default: float) -> float:
 
 
 def gain_start_values(g: GainSet, feedforward: bool) -> dict:
-    """Start values that load gain set ``g`` into a controller FMU."""
+    """Start values that load gain set ``g`` into a controller FMU.
+
+    Parameters
+    ----------
+    g : GainSet
+        The gains.
+    feedforward : bool
+        Ground feedforward on or off.
+    """
     out = {f"{k}[{i + 1},{j + 1}]": float(M[i, j])
            for k, M in (("F", g.F), ("G", g.G), ("Kff", g.Kff))
            for i in range(M.shape[0]) for j in range(M.shape[1])}
@@ -59,7 +67,17 @@ def gain_start_values(g: GainSet, feedforward: bool) -> dict:
 
 
 def controller_fmu(controller: str, fmu_dir, presets: dict | None = None):
-    """``(fmu path, start values)`` of the controller instance, or ``None`` for ``none``."""
+    """``(fmu path, start values)`` of the controller instance, or ``None`` for ``none``.
+
+    Parameters
+    ----------
+    controller : str
+        A key of :data:`CONTROLLERS`.
+    fmu_dir : str or Path
+        Folder of the FMUs (and of their gains.json).
+    presets : dict, optional
+        Gain sets by name, to use instead of gains.json or the printed gains.
+    """
     fmu_dir = Path(fmu_dir)
     if controller not in CONTROLLERS:
         raise ParameterError(f"controller must be one of {list(CONTROLLERS)}, "
@@ -96,6 +114,37 @@ def scenario(name: str, fmu_dir, controller: str = "noninteracting",
     along ``axis`` at ``freq`` Hz. ``vc``: floor vibration of ``vc_class``.
     ``table``: recorded motion from ``file``. The spec's ``metrics`` holds how a
     run of it is judged (:func:`cosim.run.metrics.run_metrics`).
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`SCENARIOS`.
+    fmu_dir : str or Path
+        Folder of the FMUs.
+    controller : str
+        A key of :data:`CONTROLLERS`.
+    step : float
+        Communication step [s].
+    stop : float, optional
+        Stop time [s] (default per scenario).
+    rise_time : float
+        ``paper-steps``: raised-cosine rise of the ground steps [s].
+    freq, amplitude : float
+        ``sine``: frequency [Hz] and amplitude [m or rad].
+    axis : str
+        ``sine``: the excited axis.
+    vc_class : str
+        ``vc``: the floor's class.
+    file : str, optional
+        ``table``: the motion file.
+    seed : int
+        ``vc``: seed of the floor vibration.
+    record : list of str, optional
+        Outputs to record (default all).
+    output_interval : float, optional
+        Recording interval [s], a multiple of ``step``.
+    plant_start, controller_start, ground_start : dict, optional
+        Start values of the instances.
     """
     if name not in SCENARIOS:
         raise ParameterError(f"scenario must be one of {list(SCENARIOS)}, got {name!r}")

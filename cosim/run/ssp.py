@@ -44,6 +44,15 @@ def export_ssp(spec: SystemSpec, path, name: str = "avis") -> Path:
     step size, so it goes into the DefaultExperiment as the Open Simulation
     Platform's ``FixedStepAlgorithm`` annotation, which libcosim reads; other
     importers need it passed (fmpy's ``simulate_ssp(step_size=...)``).
+
+    Parameters
+    ----------
+    spec : SystemSpec
+        The system.
+    path : str or Path
+        The .ssp file to write.
+    name : str
+        The system's name in the SSD.
     """
     path = Path(path)
     mds = {i.name: extracted(i.fmu)[0] for i in spec.instances}
@@ -110,6 +119,11 @@ def fmpy_parameter_set(ssp_path):
     ``fmpy.ssp.simulation.simulate_ssp`` applies only a ``parameter_set``
     argument with names ``component.variable``; String values are left out,
     as it cannot set them.
+
+    Parameters
+    ----------
+    ssp_path : str or Path
+        An .ssp file written by :func:`export_ssp`.
     """
     from fmpy.ssp.ssd import Parameter, ParameterSet, find_components, read_ssd
 

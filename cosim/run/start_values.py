@@ -18,6 +18,13 @@ def parse_assignments(items, option: str = "--set") -> dict[str, str]:
 
     The FMU's model description decides a value's type later
     (:func:`resolve_start_values`); here only the form ``INST.VAR=VALUE`` is checked.
+
+    Parameters
+    ----------
+    items : iterable of str
+        ``INSTANCE.VARIABLE=VALUE`` items.
+    option : str
+        The command-line option, for messages.
     """
     out: dict[str, str] = {}
     for item in items or []:
@@ -33,7 +40,15 @@ def parse_assignments(items, option: str = "--set") -> dict[str, str]:
 
 
 def group_by_instance(values: dict, instances) -> dict[str, dict]:
-    """``{"plant.m": v}`` -> ``{"plant": {"m": v}, ...}``; an unknown instance is an error."""
+    """``{"plant.m": v}`` -> ``{"plant": {"m": v}, ...}``; an unknown instance is an error.
+
+    Parameters
+    ----------
+    values : dict
+        ``{"instance.variable": value}``.
+    instances : iterable of str
+        The instance names.
+    """
     out = {i: {} for i in instances}
     bad = sorted({n.partition(".")[0] for n in values} - set(out))
     if bad:
@@ -52,6 +67,13 @@ def coerce(var, value):
     """``value`` (a number, a bool or text) as the Python value of FMI variable ``var``.
 
     Raises :class:`ValueError` with what was expected.
+
+    Parameters
+    ----------
+    var : fmpy ScalarVariable
+        The variable (its ``type`` decides).
+    value : object
+        A number, a bool or text.
     """
     kind = var.type
     if kind == "Real":
@@ -94,6 +116,13 @@ def resolve_start_values(spec, mds: dict) -> dict[str, dict]:
     Every name must be a parameter or an input of its FMU (``mds``: model
     descriptions by instance name), and every value must fit its type. All
     problems are reported at once, unknown names with their closest matches.
+
+    Parameters
+    ----------
+    spec : SystemSpec
+        The system.
+    mds : dict
+        Model descriptions by instance name.
     """
     problems, out = [], {}
     for inst in spec.instances:

@@ -18,7 +18,17 @@ __all__ = ["InstanceSpec", "SystemSpec", "InputEvent", "Connection", "connection
 
 @dataclass
 class InstanceSpec:
-    """One FMU instance: ``name``, FMU file and start values (set in initialisation mode)."""
+    """One FMU instance: ``name``, FMU file and start values (set in initialisation mode).
+
+    Parameters
+    ----------
+    name : str
+        Instance name.
+    fmu : str
+        The FMU file.
+    start_values : dict
+        Set in initialisation mode.
+    """
 
     name: str
     fmu: str
@@ -27,7 +37,17 @@ class InstanceSpec:
 
 @dataclass
 class InputEvent:
-    """At ``time``, the master sets input ``target`` (``"instance.variable"``) to ``value``."""
+    """At ``time``, the master sets input ``target`` (``"instance.variable"``) to ``value``.
+
+    Parameters
+    ----------
+    time : float
+        When [s].
+    target : str
+        ``instance.variable``, a Real input.
+    value : float
+        The value set.
+    """
 
     time: float
     target: str
@@ -45,6 +65,27 @@ class SystemSpec:
     output of every instance) every ``output_interval`` (a multiple of
     ``step``; ``None``: every step). ``metrics`` holds the settings that
     :func:`cosim.run.metrics.run_metrics` judges a run by.
+
+    Parameters
+    ----------
+    instances : list of InstanceSpec
+        The instances.
+    step, stop, start : float
+        Communication step, stop and start time [s].
+    connections : dict
+        Overrides of the by-name wiring (see above).
+    record : list of str, optional
+        Outputs to record (default all).
+    output_interval : float, optional
+        Recording interval [s].
+    events : list of InputEvent
+        Inputs set at given times.
+    algorithm : str
+        ``gauss-seidel`` or ``jacobi``.
+    delays : dict
+        Communication delay of each instance's inputs [steps].
+    metrics : dict
+        How a run is judged (:func:`cosim.run.metrics.metric_settings`).
     """
 
     instances: list[InstanceSpec]
@@ -120,6 +161,21 @@ class MasterError(CosimError, RuntimeError):
     Attributes ``instance``, ``function``, ``time``, ``step`` and ``status``
     locate the failing call (``None`` where not applicable); ``result`` holds
     the recorded rows up to the failure.
+
+    Parameters
+    ----------
+    message : str
+        What happened.
+    instance, function : str, optional
+        The failing instance and FMI function.
+    time : float, optional
+        Where [s].
+    step : int, optional
+        At which step.
+    status : int, optional
+        The fmi2Status returned.
+    result : Result, optional
+        The rows recorded up to the failure.
     """
 
     def __init__(self, message, instance=None, function=None, time=None, step=None,
@@ -139,7 +195,17 @@ def _inputs(md):
 
 class Connection(NamedTuple):
     """One term of an input: ``dst.dst_var`` takes ``gain`` times ``src.src_var``
-    (``gain`` ``None``: a plain copy)."""
+    (``gain`` ``None``: a plain copy).
+
+    Parameters
+    ----------
+    src, src_var : str
+        Source instance and output.
+    dst, dst_var : str
+        Destination instance and input.
+    gain : float or None
+        The term's gain (``None``: a plain copy).
+    """
 
     src: str
     src_var: str
@@ -157,6 +223,13 @@ def connections(spec: SystemSpec, mds: dict) -> list[Connection]:
     (a unit or sign conversion, a coordinate transformation). ``gain`` is ``None``
     for a plain copy. Two candidate sources for one input is an error: say which
     one to use.
+
+    Parameters
+    ----------
+    spec : SystemSpec
+        The system.
+    mds : dict
+        Model descriptions by instance name.
     """
     outs = {}
     for inst in spec.instances:
@@ -220,6 +293,15 @@ def step_order(spec: SystemSpec, mds: dict, conns) -> list[str]:
     """Instances in an order where each one's outputs are read after its feedthrough inputs.
 
     Raises :class:`MasterError` for an algebraic loop.
+
+    Parameters
+    ----------
+    spec : SystemSpec
+        The system.
+    mds : dict
+        Model descriptions by instance name.
+    conns : list of Connection
+        The wiring.
     """
     names = [i.name for i in spec.instances]
     ft = {n: _feedthrough(mds[n]) for n in names}
