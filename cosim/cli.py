@@ -197,6 +197,7 @@ def _readable_file(text: str) -> Path:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The command line's parser: every command and option, with its help."""
     p = argparse.ArgumentParser(
         prog="python -m cosim",
         description="6-DoF active vibration isolation table: noninteracting control by "
@@ -551,6 +552,13 @@ def _bench(args) -> int:
 
 
 def main(argv=None) -> int:
+    """Run a command; return its exit code (0 ok, 1 a failed run, 2 a usage error).
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments (default: the process's).
+    """
     args = build_parser().parse_args(argv)
     from .apps.workflow import run_design, run_figures
     try:

@@ -14,7 +14,7 @@ from cosim import AvisModel, AvisParameters, PlantStepper
 from cosim.core.control_law import SampledController
 from cosim.core.ground import GROUND_NAMES, VCFloor
 from cosim.core.parameters import ACTUATORS, AXES, CONTROLLER_STEP, SENSORS_D, SENSORS_S
-from cosim.run.fmi import FmuInstance
+from cosim.run.fmi import FmuInstance, fmi2Error
 
 from .reference import ode_step, quad_step, rewrite_fmu
 
@@ -237,7 +237,7 @@ def _error_case(fmu_dir, name, action, **start):
     try:
         with pytest.raises(FMICallException) as exc:
             action(inst)
-        return exc.value, " | ".join(inst.messages(min_status=3))
+        return exc.value, " | ".join(inst.messages(min_status=fmi2Error))
     finally:
         inst.close()
 
@@ -277,7 +277,7 @@ def _init(inst):
 def test_bad_input_gives_fmi2error_with_message(fmu_dir, name, action, start, function, match):
     err, messages = _error_case(fmu_dir, name, action, **start)
     assert err.function == function
-    assert err.status == 3                       # fmi2Error, not fatal
+    assert err.status == fmi2Error                       # fmi2Error, not fatal
     assert re.search(match, messages), messages
 
 
@@ -288,7 +288,7 @@ def test_error_state_refuses_later_steps(fmu_dir):
             inst.set("f_x1", float("nan"))
         with pytest.raises(FMICallException) as exc:
             inst.fmu.doStep(0.0, 1e-3)
-        assert exc.value.status == 3
+        assert exc.value.status == fmi2Error
         assert "doStep refused at t = 0 s: setReal: f_x1 = nan" in inst.messages(3)[-1]
     finally:
         inst.close()
@@ -304,7 +304,7 @@ def test_wrong_matrix_size_in_baked_gains(fmu_dir, tmp_path):
     rewrite_fmu(fmu_dir / "ItsController.fmu", tmp_path / "ItsController.fmu",
                 "resources/baked.json", five_rows)
     err, messages = _error_case(tmp_path, "ItsController", _init)
-    assert err.status == 3
+    assert err.status == fmi2Error
     assert "baked gains in resources are invalid: F must have shape (6, 12), got (5, 12)" \
         in messages
 
@@ -491,7 +491,7 @@ def test_process_exits_cleanly_after_errors(fmu_dir):
     import sys
     script = f"""
 import math
-from cosim.run.fmi import FmuInstance
+from cosim.run.fmi import FmuInstance, fmi2Error
 for name in ("AvisPlant", "NoninteractingController"):
     inst = FmuInstance(r"{fmu_dir}/" + name + ".fmu", "x").initialize()
     try:
@@ -534,7 +534,7 @@ def test_a_layout_of_another_version_turns_the_fast_path_off(fmu_dir, tmp_path):
                                           b"GATEWAY_LAYOUT_VERSION = 2"))
     # a process of its own: in this one, the FMU's modules are loaded already
     code = f"""
-from cosim.run.fmi import FmuInstance
+from cosim.run.fmi import FmuInstance, fmi2Error
 inst = FmuInstance({str(dst)!r}, "v2", {{}})
 assert any("is not version 1 with 8-byte values and indices; the fast path is off" in m
            for m in inst.messages(1)), inst.messages(0)
@@ -555,7 +555,7 @@ print("ok")
 def test_percent_in_a_message_is_text(fmu_dir):
     """A refused value quoted in the message is not a printf format (a crash before)."""
     err, messages = _error_case(fmu_dir, "GroundVibration", _init, mode="100%s%s%s%n%s")
-    assert err.status == 3
+    assert err.status == fmi2Error
     assert "mode = '100%s%s%s%n%s' is unknown" in messages
 
 
@@ -574,7 +574,7 @@ def test_error_status_without_host_logging(fmu_dir):
         vr = next(v.valueReference for v in md.modelVariables if v.name == "mode")
         with pytest.raises(FMICallException) as exc:
             fmu.setString([vr], ["abc"])
-        assert exc.value.status == 3
+        assert exc.value.status == fmi2Error
     finally:
         try:
             fmu.terminate()
@@ -594,7 +594,7 @@ def test_bad_value_references_are_errors_not_fatal(fmu_dir, call):
                 inst.fmu.setReal([99999], [1.0])
             else:
                 inst.fmu.getReal([0])
-        assert exc.value.status == 3
+        assert exc.value.status == fmi2Error
         assert "value references" in " ".join(inst.messages(3))
     finally:
         inst.close()
@@ -626,7 +626,7 @@ def test_controller_refuses_a_step_above_max_step(fmu_dir, designed):
         inst.fmu.doStep(0.0, 0.999 * hmax)                 # inside: fine
         with pytest.raises(FMICallException) as exc:
             inst.fmu.doStep(0.999 * hmax, 0.02)
-        assert exc.value.status == 3
+        assert exc.value.status == fmi2Error
         assert re.search(r"communicationStepSize = 0\.02 s at t = [0-9.e-]+ s exceeds "
                          r"max_step = 0\.000\d+ s, the largest step at which the loop",
                          " ".join(inst.messages(3)))
@@ -676,7 +676,7 @@ def test_bad_state_bytes_are_refused_cleanly(fmu_dir, tmp_path, case):
         state = c.fmu.deSerializeFMUstate(data)
         with pytest.raises(FMICallException) as exc:
             c.fmu.setFMUstate(state)
-        assert exc.value.status == 3                      # fmi2Error, not fatal
+        assert exc.value.status == fmi2Error                      # fmi2Error, not fatal
         msg = " ".join(c.messages(3))
         assert "setFMUstate: state refused:" in msg and "keeps its own state" in msg
         c.fmu.freeFMUstate(state)
@@ -778,7 +778,7 @@ def test_fmi_call_sequence_is_enforced(fmu_dir, calls, bad, match):
              "terminate": f.terminate}[c]()
         with pytest.raises(FMICallException) as exc:
             bad(f)
-        assert exc.value.status == 3
+        assert exc.value.status == fmi2Error
         assert re.search(match, " ".join(inst.messages(3))), inst.messages(3)
     finally:
         inst.close()                 # a second fmi2Terminate is refused, and ignored there
@@ -798,7 +798,7 @@ def test_communication_point_must_be_the_instance_time(fmu_dir, t, match):
         p.fmu.doStep(0.0, h)
         with pytest.raises(FMICallException) as exc:
             p.fmu.doStep(t, h)
-        assert exc.value.status == 3
+        assert exc.value.status == fmi2Error
         assert re.search(match, " ".join(p.messages(3))), p.messages(3)
         t_acc = h
         for _ in range(1000):          # t += h drifts in the last digits: still accepted
@@ -838,7 +838,7 @@ def test_states_that_decode_but_do_not_fit_are_refused(fmu_dir, name, edit, matc
         state = c.fmu.deSerializeFMUstate(data)
         with pytest.raises(FMICallException) as exc:
             c.fmu.setFMUstate(state)
-        assert exc.value.status == 3
+        assert exc.value.status == fmi2Error
         assert re.search(match, " ".join(c.messages(3))), c.messages(3)
         c.fmu.freeFMUstate(state)
         assert c.get(out) == before
@@ -889,7 +889,7 @@ def test_bad_values_are_errors_not_fatal(fmu_dir, tmp_path, name, start, match):
     elif start.get("table_file") == "ZIP":
         start = {**start, "table_file": str(fmu_dir / "AvisPlant.fmu")}
     err, messages = _error_case(fmu_dir, name, _init, **start)
-    assert err.status == 3, messages
+    assert err.status == fmi2Error, messages
     assert re.search(match, messages), messages
     assert len(messages) < 400                      # no kilobytes of the file in it
 
@@ -908,7 +908,7 @@ def test_set_string_on_the_gateway_layout_is_an_error(fmu_dir):
     with _open(fmu_dir, "AvisPlant") as p:
         with pytest.raises(FMICallException) as exc:
             p.fmu.setString([0], ["0x1 0x2 0x3 4 0x5"])
-        assert exc.value.status == 3
+        assert exc.value.status == fmi2Error
         assert "_gateway_layout is internal to this FMU" in " ".join(p.messages(3))
         p.fmu.doStep(0.0, CONTROLLER_STEP)
 
@@ -938,7 +938,7 @@ def test_memory_is_flat_over_a_thousand_instances(fmu_dir):
     import sys
     code = f"""
 import gc, sys
-from cosim.run.fmi import FmuInstance
+from cosim.run.fmi import FmuInstance, fmi2Error
 def rss():
     for line in open("/proc/self/status"):
         if line.startswith("VmRSS"):

@@ -42,7 +42,13 @@ DEFAULT_REQUIREMENTS = {
 
 
 def load_requirements(path=None) -> dict:
-    """The defaults, overridden by a TOML file's tables of the same names."""
+    """The defaults, overridden by a TOML file's tables of the same names.
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        A TOML file overriding the defaults.
+    """
     req = copy.deepcopy(DEFAULT_REQUIREMENTS)
     if path is None:
         return req
@@ -92,7 +98,17 @@ def _kind_of(default) -> str:
 def resolve_interface(path, mapping=None, variant: str = "auto") -> Interface:
     """The :class:`~cosim.apps.bench_interface.Interface` of a controller FMU: its variant,
     what it connects (after ``mapping``, a dict or a mapping file) and what not.
-    Raises :class:`BenchError` with every problem when it does not fit."""
+    Raises :class:`BenchError` with every problem when it does not fit.
+
+    Parameters
+    ----------
+    path : str or Path
+        The controller FMU.
+    mapping : dict or str or Path, optional
+        A mapping, or a mapping file.
+    variant : str
+        ``auto``, ``sensors`` or ``modal``.
+    """
     from fmpy import read_model_description
     mapping_file = None
     if mapping is not None and not isinstance(mapping, dict):
@@ -114,6 +130,15 @@ def check_interface(path, mapping=None, variant: str = "auto") -> list[str]:
     pose and rate in and generalised forces out) are required, as Real variables
     with their units (a missing unit is accepted, a different one is not, unless a
     mapping scales it); ground signals and references are optional.
+
+    Parameters
+    ----------
+    path : str or Path
+        The controller FMU.
+    mapping : dict or str or Path, optional
+        A mapping, or a mapping file.
+    variant : str
+        ``auto``, ``sensors`` or ``modal``.
     """
     try:
         resolve_interface(path, mapping, variant)
@@ -125,7 +150,21 @@ def check_interface(path, mapping=None, variant: str = "auto") -> list[str]:
 @dataclass
 class Check:
     """One requirement's verdict: ``passed`` is ``None`` when it does not apply (the
-    controller lacks a signal it needs); ``value`` then says why."""
+    controller lacks a signal it needs); ``value`` then says why.
+
+    Parameters
+    ----------
+    requirement : str
+        What is checked.
+    scenario : str
+        In which scenario.
+    value : str
+        What was found (or why it does not apply).
+    limit : str
+        What is required.
+    passed : bool or None
+        The verdict; ``None``: not applicable.
+    """
 
     requirement: str
     scenario: str
@@ -156,7 +195,31 @@ FAULTS = {
 @dataclass
 class BenchReport:
     """What the bench found: the checks, the data behind the pictures, the figures
-    (``(caption, path)``), the fault table and the controller's identity."""
+    (``(caption, path)``), the fault table and the controller's identity.
+
+    Parameters
+    ----------
+    controller : str
+        The controller FMU's file name.
+    checks : list of Check
+        The verdicts.
+    figures : list of (str, Path)
+        Caption and file of each picture.
+    realtime : list
+        ``(run, statistics)`` of the paced runs.
+    faults : list
+        ``(fault, bounded, peak, end, cross-axis peak, error)`` per injected fault.
+    interface : Interface, optional
+        How the controller was connected.
+    identity : dict
+        What identifies the controller (:func:`cosim.apps.bench_report.controller_identity`).
+    sine : dict
+        The sine runs' transmissibility per axis.
+    vc : dict
+        The VC chart's bands.
+    fault_free : (float, float), optional
+        Peak and end pose of the fault-free ground-step run.
+    """
 
     controller: str
     checks: list = field(default_factory=list)
@@ -254,6 +317,33 @@ def run_bench(controller_fmu, fmu_dir, out_dir, scenarios=SCENARIOS, requirement
     ``interface`` is ``auto``, ``sensors`` or ``modal``. Raises :class:`BenchError`
     when the interface does not fit (with every problem listed), before anything
     runs. A requirement that needs a signal the controller lacks is not applicable.
+
+    Parameters
+    ----------
+    controller_fmu : str or Path
+        The controller under test.
+    fmu_dir : str or Path
+        Folder of our plant and ground FMUs.
+    out_dir : str or Path
+        Where the reports and figures go.
+    scenarios : sequence of str
+        A subset of :data:`SCENARIOS`.
+    requirements : dict, optional
+        :func:`load_requirements` (default: the defaults).
+    start_values : dict, optional
+        ``{"instance.variable": value}`` for the controller, plant and ground.
+    step : float
+        Communication step [s].
+    realtime : bool
+        Pace the runs to the wall clock.
+    faults : bool
+        Run the fault injection.
+    mapping : dict or str or Path, optional
+        The controller's names and units (a mapping or a mapping file).
+    interface : str
+        ``auto``, ``sensors`` or ``modal``.
+    clock : callable, optional
+        Clock of the real-time pacing [s].
     """
     from .bench_report import controller_identity, write_reports
     from .plotting import (

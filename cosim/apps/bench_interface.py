@@ -72,6 +72,19 @@ class Interface:
     controller's value is ``scale`` times ours. ``unused`` lists our optional signals
     the controller does not read; ``unconnected`` the controller's own Real inputs
     that the bench leaves at their start values.
+
+    Parameters
+    ----------
+    variant : str
+        ``sensors`` or ``modal``.
+    inputs, outputs : dict
+        Our signal -> (controller variable, scale).
+    unused : list of str
+        Our optional signals the controller does not read.
+    unconnected : list of str
+        The controller's Real inputs left at their start values.
+    mapping_file : str, optional
+        The mapping file used.
     """
 
     variant: str
@@ -114,6 +127,11 @@ def load_mapping(path) -> dict[str, tuple[str, float]]:
     ``scale * value`` and its output is divided by ``scale`` (1000 for a sensor in
     mm, -1 for one mounted reversed, 0.001 for a force in kN). ``name`` defaults to
     our name (a scale alone).
+
+    Parameters
+    ----------
+    path : str or Path
+        The TOML mapping file.
     """
     data, _ = _toml(path)
     unknown = sorted(set(data) - {"signals"})
@@ -155,6 +173,17 @@ def resolve_interface(md, mapping: dict | None = None, variant: str = "auto",
     Sensors (or, for ``modal``, pose and rate) and forces (or generalised forces) are
     required; ground signals and references are optional. Raises
     :class:`BenchError` with every problem at once.
+
+    Parameters
+    ----------
+    md : fmpy ModelDescription
+        The controller's model description.
+    mapping : dict, optional
+        Our signal -> (controller variable, scale).
+    variant : str
+        ``auto``, ``sensors`` or ``modal``.
+    mapping_file : str, optional
+        The file the mapping came from, for the report.
     """
     if variant not in ("auto", "sensors", "modal"):
         raise BenchError(f"interface variant {variant!r}; expected auto, sensors or modal")
@@ -221,7 +250,15 @@ def resolve_interface(md, mapping: dict | None = None, variant: str = "auto",
 def harness_connections(iface: Interface, model) -> dict:
     """``SystemSpec.connections`` that wire a controller instance named ``controller``
     to ``plant`` and ``ground`` through the interface (scales, and R⁺ / Ba⁺ for the
-    modal variant); the controller's other inputs stay unconnected."""
+    modal variant); the controller's other inputs stay unconnected.
+
+    Parameters
+    ----------
+    iface : Interface
+        How the controller fits.
+    model : AvisModel
+        The plant's model, for ``R⁺`` and ``Ba⁺`` (modal variant).
+    """
     conns: dict = {}
     if iface.variant == "sensors":
         for sig in SENSORS_D + SENSORS_S:
@@ -256,7 +293,13 @@ def harness_connections(iface: Interface, model) -> dict:
 
 def mapping_template(md=None) -> str:
     """A mapping file to fill in: every signal, with the controller's likely variable
-    when ``md`` is given (same name), else our name."""
+    when ``md`` is given (same name), else our name.
+
+    Parameters
+    ----------
+    md : fmpy ModelDescription, optional
+        A controller's model description, whose names are used where they match.
+    """
     names = {v.name for v in md.modelVariables} if md is not None else set()
     lines = ["# Mapping of the bench's signals to the controller's variables.",
              "# scale: the controller's units per ours (1000 for mm, -1 for a reversed "
@@ -278,7 +321,13 @@ def mapping_template(md=None) -> str:
 
 def interface_text(params=None) -> str:
     """The interface as Markdown: frame and sign conventions, positions, every signal,
-    the two variants and the mapping file (``cosim bench --print-interface``)."""
+    the two variants and the mapping file (``cosim bench --print-interface``).
+
+    Parameters
+    ----------
+    params : AvisParameters, optional
+        The table whose positions are listed (default: Table 1).
+    """
     from ..core.parameters import AvisParameters
     p = AvisParameters() if params is None else params
     act, sen = p.actuator_positions, p.sensor_positions

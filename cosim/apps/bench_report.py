@@ -34,7 +34,15 @@ pre{background:#f7f7f7;padding:8px;overflow-x:auto;font-size:12px}
 
 def fmt(x, digits: int = 4) -> str:
     """A number with ``digits`` significant digits (no float noise such as
-    5.3870000000000005); text passes through."""
+    5.3870000000000005); text passes through.
+
+    Parameters
+    ----------
+    x : float or str
+        The value.
+    digits : int
+        Significant digits.
+    """
     if isinstance(x, str):
         return x
     try:
@@ -45,7 +53,13 @@ def fmt(x, digits: int = 4) -> str:
 
 def controller_identity(path) -> dict:
     """What identifies the controller under test: file, model name, GUID, generation
-    tool and, where the FMU bakes gains (``resources/baked.json``), their hash."""
+    tool and, where the FMU bakes gains (``resources/baked.json``), their hash.
+
+    Parameters
+    ----------
+    path : str or Path
+        The controller FMU.
+    """
     from fmpy import read_model_description
     path = Path(path)
     out = {"file": path.name}
@@ -79,7 +93,13 @@ def _version() -> str:
 
 def grouped_checks(checks) -> list[tuple[str, list]]:
     """Checks by scenario, in the order the scenarios ran; failing rows first in each,
-    then passing, then not applicable."""
+    then passing, then not applicable.
+
+    Parameters
+    ----------
+    checks : list of Check
+        The verdicts.
+    """
     order = {"FAIL": 0, "pass": 1, "n/a": 2}
     groups: dict = {}
     for c in checks:
@@ -93,7 +113,17 @@ def _img(path: Path, alt: str) -> str:
 
 
 def write_reports(rep, out: Path, req: dict) -> tuple[Path, Path]:
-    """Write ``report.md`` and the self-contained ``report.html`` for ``rep``."""
+    """Write ``report.md`` and the self-contained ``report.html`` for ``rep``.
+
+    Parameters
+    ----------
+    rep : BenchReport
+        What the bench found.
+    out : Path
+        The report folder.
+    req : dict
+        The requirements used.
+    """
     out = Path(out)
     applicable = rep.applicable
     n_pass = sum(bool(c.passed) for c in applicable)

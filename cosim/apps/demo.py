@@ -23,7 +23,19 @@ def _pose(res):
 
 
 def run_cosim_figures(out_dir, fmu_dir, step=CONTROLLER_STEP, progress=False) -> list[Path]:
-    """Fig. 4 from co-simulation: ideal steps and 20 ms raised-cosine steps."""
+    """Fig. 4 from co-simulation: ideal steps and 20 ms raised-cosine steps.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        Where the figures go.
+    fmu_dir : str or Path
+        Folder of the FMUs.
+    step : float
+        Communication step [s].
+    progress : bool
+        Show progress.
+    """
     from .plotting import step_figure
 
     out = Path(out_dir)
@@ -51,6 +63,17 @@ def axis_step_summary(fmu_dir, step=CONTROLLER_STEP, rise_time=0.0, controllers=
     Per row: the controller, the stepped axis, the peak of that axis, its
     attenuation ``20 log10(peak / 0.01)`` in dB, and the largest motion of any
     other axis (cross-axis), with the axis that shows it.
+
+    Parameters
+    ----------
+    fmu_dir : str or Path
+        Folder of the FMUs.
+    step : float
+        Communication step [s].
+    rise_time : float
+        Rise time of the ground steps [s].
+    controllers : sequence of str
+        Controllers to run.
     """
     rows = []
     for ctrl in controllers:
@@ -72,7 +95,17 @@ def axis_step_summary(fmu_dir, step=CONTROLLER_STEP, rise_time=0.0, controllers=
 
 
 def residue_ratios(fmu_dir, steps=(5e-4, 2.5e-4, 1.25e-4), rise_time=0.02):
-    """Noninteracting loop, x ground step: peak phi_y per peak x for several steps."""
+    """Noninteracting loop, x ground step: peak phi_y per peak x for several steps.
+
+    Parameters
+    ----------
+    fmu_dir : str or Path
+        Folder of the FMUs.
+    steps : sequence of float
+        Communication steps to compare [s].
+    rise_time : float
+        Rise time of the ground steps [s].
+    """
     out = []
     for h in steps:
         spec = scenario("paper-steps", fmu_dir, "noninteracting", step=h, stop=1.6,
@@ -83,7 +116,17 @@ def residue_ratios(fmu_dir, steps=(5e-4, 2.5e-4, 1.25e-4), rise_time=0.02):
 
 
 def write_summary(out_dir, fmu_dir, step=CONTROLLER_STEP) -> list[Path]:
-    """``summary.md`` and ``summary.csv``: attenuation and cross-axis peaks per controller."""
+    """``summary.md`` and ``summary.csv``: attenuation and cross-axis peaks per controller.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        Where summary.md and summary.csv go.
+    fmu_dir : str or Path
+        Folder of the FMUs.
+    step : float
+        Communication step [s].
+    """
     out = Path(out_dir)
     lines = ["# Co-simulation summary", "",
              f"Co-simulation of the FMUs at h = {step:g} s. One run per axis and "

@@ -42,6 +42,21 @@ def bode_grid(freqs_hz, responses: dict, path, title: str, input_names, floor_db
 
     Row ``i`` is output ``Y_i``, column ``j`` input ``j``. Magnitudes below
     ``floor_db`` (structural zeros, decoupled channels) are drawn at the floor.
+
+    Parameters
+    ----------
+    freqs_hz : array_like
+        Frequencies [Hz].
+    responses : dict
+        Name -> frequency response, shape (nf, 6, 6).
+    path : str or Path
+        The image file.
+    title : str
+        The figure's title.
+    input_names : sequence of str
+        Names of the inputs (columns).
+    floor_db, top_db : float
+        Range of the magnitude axes [dB].
     """
     fig, axes = plt.subplots(6, 6, figsize=(17, 13), sharex=True, sharey=True)
     for name, H in responses.items():
@@ -78,6 +93,23 @@ def step_figure(t, ground, responses: dict, path, title: str, zoom=("its", "noni
     cross-axis motion of ``zoom`` controllers (right).
 
     ``ground`` and ``responses[name]`` have shape ``(len(t), 6)``.
+
+    Parameters
+    ----------
+    t : array_like
+        Times [s].
+    ground : array_like, shape (n, 6)
+        The ground pose.
+    responses : dict
+        Controller -> pose, shape (n, 6).
+    path : str or Path
+        The image file.
+    title : str
+        The figure's title.
+    zoom : sequence of str
+        Controllers whose cross-axis motion is zoomed.
+    own_window : float
+        Length of the zoom after each step [s].
     """
     fig, axes = plt.subplots(6, 2, figsize=(14, 13), sharex=True)
     for i, axis in enumerate(AXES):
@@ -182,7 +214,15 @@ def robustness_figure(rows, path):
 def interface_layout(path, params=None):
     """Top and side views of the springs, actuators (arrows along their positive force;
     a dot or a cross across the page) and sensors, at the parameters' positions (the
-    interface document's figure)."""
+    interface document's figure).
+
+    Parameters
+    ----------
+    path : str or Path
+        The image file.
+    params : AvisParameters, optional
+        The table (default: Table 1).
+    """
     from ..core.parameters import ACTUATORS, AvisParameters
     p = AvisParameters() if params is None else params
     act, sen, spr = p.actuator_positions, p.sensor_positions, p.spring_positions
@@ -246,6 +286,19 @@ def vc_chart(fc, curves: dict, classes: dict, path, title: str):
 
     ``curves``: label -> band values [m/s] (the first is drawn boldest); ``classes``:
     name -> limit [m/s], drawn as horizontal lines.
+
+    Parameters
+    ----------
+    fc : array_like
+        Band centres [Hz].
+    curves : dict
+        Label -> band values [m/s].
+    classes : dict
+        Criterion -> limit [m/s].
+    path : str or Path
+        The image file.
+    title : str
+        The figure's title.
     """
     fig, ax = plt.subplots(figsize=(8.5, 5))
     styles = [dict(color="tab:blue", lw=2.2, marker="o", ms=4),
@@ -275,6 +328,15 @@ def transmissibility_chart(data: dict, path, title: str):
     with the requirement drawn as the largest allowed controlled value.
 
     ``data``: axis -> dict(freqs, controlled_dB, passive_dB, limit_dB).
+
+    Parameters
+    ----------
+    data : dict
+        Axis -> dict(freqs, controlled_dB, passive_dB, limit_dB).
+    path : str or Path
+        The image file.
+    title : str
+        The figure's title.
     """
     n = max(1, len(data))
     fig, axes = plt.subplots(1, n, figsize=(5.2 * n, 4.2), squeeze=False)
@@ -302,6 +364,19 @@ def bench_time_response(t, controlled, passive, path, title: str, window=(1.0, 2
     controlled one on its own (µm, µrad), and the cross-axis motion during the x step.
 
     ``controlled`` and ``passive``: arrays (n, 6) of the pose.
+
+    Parameters
+    ----------
+    t : array_like
+        Times [s].
+    controlled, passive : array_like, shape (n, 6)
+        The pose, with the controller and without.
+    path : str or Path
+        The image file.
+    title : str
+        The figure's title.
+    window : (float, float)
+        The zoomed window of the x step [s].
     """
     t = np.asarray(t)
     C, P = np.asarray(controlled) * 1e6, np.asarray(passive) * 1e6
@@ -336,6 +411,21 @@ def fault_bars(labels, peaks, ends, base_peak: float, base_end: float, path, tit
 
     A fault whose run did not stay bounded (``bounded`` false, or no finite peak) gets
     no bars but a red "diverged" mark; values below the axis floor sit on it.
+
+    Parameters
+    ----------
+    labels : sequence of str
+        The faults.
+    peaks, ends : sequence of float
+        Peak and end pose of each fault's run [m or rad].
+    base_peak, base_end : float
+        The same for the fault-free run.
+    path : str or Path
+        The image file.
+    title : str
+        The figure's title.
+    bounded : sequence of bool, optional
+        Whether each run stayed bounded.
     """
     y = np.arange(len(labels))
     fig, ax = plt.subplots(figsize=(9, 0.45 * len(labels) + 1.8))

@@ -28,7 +28,17 @@ SCHEDULER_TIMEOUT = 10
 
 @dataclass(frozen=True)
 class RunSpec:
-    """One run: its index, controller and start values ``{"plant.m": 300.0, ...}``."""
+    """One run: its index, controller and start values ``{"plant.m": 300.0, ...}``.
+
+    Parameters
+    ----------
+    run_id : int
+        The run's index.
+    controller : str
+        Its controller.
+    params : tuple
+        Sorted ``(instance.variable, value)`` pairs.
+    """
 
     run_id: int
     controller: str
@@ -52,6 +62,25 @@ class SweepSpec:
     controller. ``scenario_kwargs`` go to :func:`cosim.run.scenarios.scenario`;
     ``start`` holds start values every run shares, ``{"plant.force_limit": 200}``.
     Every name reads ``instance.variable``.
+
+    Parameters
+    ----------
+    scenario : str
+        The scenario of every run.
+    controllers : list of str
+        The controllers, each combined with every point.
+    vary : dict
+        Grid values per start value.
+    sample : dict
+        Distributions per start value.
+    runs : int
+        Number of random draws.
+    seed : int
+        Seed of the draws.
+    scenario_kwargs : dict
+        Options of :func:`cosim.run.scenarios.scenario`.
+    start : dict
+        Start values every run shares.
     """
 
     scenario: str = "paper-steps"
@@ -86,7 +115,13 @@ class SweepSpec:
 
 
 def parse_vary(items) -> dict:
-    """``["plant.m=250,288,350"]`` -> ``{"plant.m": [250.0, 288.0, 350.0]}``."""
+    """``["plant.m=250,288,350"]`` -> ``{"plant.m": [250.0, 288.0, 350.0]}``.
+
+    Parameters
+    ----------
+    items : iterable of str
+        ``INST.VAR=V1,V2,...`` items.
+    """
     out = {}
     for item in items or []:
         name, sep, values = item.partition("=")
@@ -100,7 +135,13 @@ def parse_vary(items) -> dict:
 
 
 def parse_sample(items) -> dict:
-    """``["plant.m=uniform:250:350"]`` -> ``{"plant.m": ("uniform", 250.0, 350.0)}``."""
+    """``["plant.m=uniform:250:350"]`` -> ``{"plant.m": ("uniform", 250.0, 350.0)}``.
+
+    Parameters
+    ----------
+    items : iterable of str
+        ``INST.VAR=DIST:A:B`` items.
+    """
     out = {}
     for item in items or []:
         name, sep, spec = item.partition("=")
@@ -116,7 +157,13 @@ def parse_sample(items) -> dict:
 
 
 def expand_runs(spec: SweepSpec) -> list[RunSpec]:
-    """Every run of the sweep, in a fixed order (the run ids)."""
+    """Every run of the sweep, in a fixed order (the run ids).
+
+    Parameters
+    ----------
+    spec : SweepSpec
+        The sweep.
+    """
     grid_names = sorted(spec.vary)
     grid = list(itertools.product(*[spec.vary[n] for n in grid_names])) or [()]
     rng = np.random.default_rng(spec.seed)
@@ -161,6 +208,17 @@ def run_chunk(runs, sweep: SweepSpec, fmus, trajectories: str | None = None) -> 
 
     ``fmus`` is a folder or ``{file name: bytes}`` (shipped once to each
     worker). A failing run is recorded with its error; the others go on.
+
+    Parameters
+    ----------
+    runs : list of RunSpec
+        The runs of the chunk.
+    sweep : SweepSpec
+        The sweep.
+    fmus : str or Path or dict
+        Folder of the FMUs, or their bytes by file name.
+    trajectories : str, optional
+        Folder to write every run's result to.
     """
     from ..run.master import Session, simulate
     from ..run.scenarios import scenario
@@ -260,6 +318,29 @@ def run_sweep(sweep: SweepSpec, fmu_dir, out_dir, scheduler: str | None = None,
     ``runs.csv`` as chunks finish, so an interrupted sweep keeps them; with
     ``resume`` the runs already there are skipped. Returns ``(rows, n_failed)``
     with the rows sorted by run id.
+
+    Parameters
+    ----------
+    sweep : SweepSpec
+        The sweep.
+    fmu_dir : str or Path
+        Folder of the FMUs.
+    out_dir : str or Path
+        Where runs.csv, runs.parquet and sweep.json go.
+    scheduler : str, optional
+        ``None`` (a LocalCluster), ``"serial"``, or a dask scheduler's address.
+    workers : int, optional
+        LocalCluster workers (default: one per core).
+    chunk_size : int
+        Runs per task.
+    resume : bool
+        Skip the runs already in runs.csv.
+    trajectories : bool
+        Also write every run's result.
+    progress : bool
+        Show progress.
+    processes : bool
+        LocalCluster workers as processes (default), not threads.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -406,7 +487,19 @@ def _write_parquet(rows, cols, path):
 def robustness_study(runs: int = 32, seed: int = 0, spread: float = 0.3,
                      com: float = 0.03) -> SweepSpec:
     """The built-in example: payload mass and inertia ±``spread``, centre of mass offset
-    up to ``com`` m along x and y, noninteracting against ITS (nominal controllers)."""
+    up to ``com`` m along x and y, noninteracting against ITS (nominal controllers).
+
+    Parameters
+    ----------
+    runs : int
+        Number of draws.
+    seed : int
+        Seed of the draws.
+    spread : float
+        Relative spread of the mass and inertias.
+    com : float
+        Largest centre-of-mass offset [m].
+    """
     from ..core.parameters import AvisParameters
     p = AvisParameters()
     sample = {"plant.m": ("uniform", p.m * (1 - spread), p.m * (1 + spread))}

@@ -22,7 +22,21 @@ def _fmt(x, digits=4):
 
 def design_report(sets, timings: dict, spec: DesignSpec, model: AvisModel,
                   tradeoff: list[str] | None = None) -> str:
-    """Markdown summary of a design run (what ``design.md`` holds)."""
+    """Markdown summary of a design run (what ``design.md`` holds).
+
+    Parameters
+    ----------
+    sets : list of GainSet
+        The certified sets.
+    timings : dict
+        Design and certification times [s].
+    spec : DesignSpec
+        The design's options.
+    model : AvisModel
+        The table.
+    tradeoff : list of str, optional
+        The trade-off section's lines.
+    """
     r = spec.region
     lines = [
         "# Controller design report", "",
@@ -84,7 +98,17 @@ def design_report(sets, timings: dict, spec: DesignSpec, model: AvisModel,
 
 
 def tradeoff_section(model: AvisModel, sets, spec: DesignSpec) -> list[str]:
-    """The trade-off tables of ``design.md`` at the design's controller step."""
+    """The trade-off tables of ``design.md`` at the design's controller step.
+
+    Parameters
+    ----------
+    model : AvisModel
+        The table.
+    sets : list of GainSet
+        The certified sets.
+    spec : DesignSpec
+        The design's options.
+    """
     from ..design.tradeoff import (
         passive_row,
         route_table,
@@ -99,7 +123,17 @@ def tradeoff_section(model: AvisModel, sets, spec: DesignSpec) -> list[str]:
 
 def run_design(out_dir, spec: DesignSpec = DesignSpec(),
                params: AvisParameters | None = None) -> dict[str, GainSet]:
-    """Design and certify every gain set; write ``gains.json`` and ``design.md``."""
+    """Design and certify every gain set; write ``gains.json`` and ``design.md``.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        Where gains.json and design.md go.
+    spec : DesignSpec
+        The design's options.
+    params : AvisParameters, optional
+        The table (default: Table 1).
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     model = AvisModel(params)
@@ -112,7 +146,19 @@ def run_design(out_dir, spec: DesignSpec = DesignSpec(),
 
 def run_figures(out_dir, gains: dict[str, GainSet] | str | Path | None = None,
                 params: AvisParameters | None = None, step: float = 1e-4) -> list[Path]:
-    """Write Fig. 3, Fig. 5 and the continuous-loop Fig. 4 as PNG files."""
+    """Write Fig. 3, Fig. 5 and the continuous-loop Fig. 4 as PNG files.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        Where the figures go.
+    gains : dict or str or Path, optional
+        Gain sets, or a gains.json (default: the design is run first).
+    params : AvisParameters, optional
+        The table (default: Table 1).
+    step : float
+        Time step of the step responses [s].
+    """
     from .plotting import bode_grid, step_figure  # matplotlib only when plotting
 
     out = Path(out_dir)

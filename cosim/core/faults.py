@@ -10,6 +10,7 @@ __all__ = ["SensorFaults", "FAULT_MODES"]
 
 #: Sensor fault modes, as the plant FMU's ``sensor_fault[i]`` Integer parameters.
 FAULT_MODES = {0: "none", 1: "stuck", 2: "bias", 3: "dropout", 4: "noise"}
+NONE, STUCK, BIAS, DROPOUT, NOISE = range(5)
 
 
 class SensorFaults:
@@ -45,17 +46,17 @@ class SensorFaults:
         if not self.active or t < self.t_fault - 1e-9:
             return
         m = self.modes
-        stuck = m == 1
+        stuck = m == STUCK
         new = stuck & np.isnan(self.held)
         self.held[new] = y[new]
         y[stuck] = self.held[stuck]
-        y[m == 2] += self.values[m == 2]
-        y[m == 3] = 0.0
-        y[m == 4] += self.noise[m == 4]
+        y[m == BIAS] += self.values[m == BIAS]
+        y[m == DROPOUT] = 0.0
+        y[m == NOISE] += self.noise[m == NOISE]
 
     def advance(self) -> None:
         """Draw the noise of the next point."""
-        if self.active and np.any(self.modes == 4):
+        if self.active and np.any(self.modes == NOISE):
             self.noise = self.values * self.rng.standard_normal(N_CHANNELS)
 
     def state(self) -> dict:

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from .exchange import ALGORITHMS, Events, build_plan, input_groups
-from .fmi import STATUS_NAMES, FmuInstance, extracted, fmi2Warning
+from .fmi import STATUS_NAMES, FmuInstance, extracted, fmi2Discard, fmi2Warning
 from .pacing import Pacer, Recorder
 from .start_values import resolve_start_values
 from .system import MasterError, SystemSpec, _inputs, _outputs, connections, step_order
@@ -311,7 +311,7 @@ class Master:
         log = ""
         for inst in opened:
             if inst.name == name:
-                msgs = inst.messages(min_status=2)
+                msgs = inst.messages(min_status=fmi2Discard)
                 if msgs:
                     log = f"; the FMU said: {msgs[-1]}"
         what = (f"{function} returned "
