@@ -15,7 +15,8 @@ from ..core.gains import GainSet, load_gains, save_gains
 from ..core.parameters import AvisParameters
 from .slave import BAKED_FILE
 
-__all__ = ["build_all", "build_fmu", "CORE_MODULES", "FMU_NAMES", "FmuBuildError"]
+__all__ = ["build_all", "build_fmu", "CORE_MODULES", "FMU_NAMES", "BAKED_GAINS",
+           "FmuBuildError"]
 
 
 
@@ -40,6 +41,11 @@ FMU_NAMES = {
     "GroundVibration": ("ground_vibration.py", "ground_vibration"),
     "NoninteractingController": ("avis_controller.py", "noninteracting_controller"),
     "ItsController": ("avis_controller.py", "its_controller"),
+}
+#: The controller FMUs' baked gains: model identifier -> (gain set, ground feedforward).
+BAKED_GAINS = {
+    "NoninteractingController": ("noninteracting", True),
+    "ItsController": ("its", False),
 }
 
 
@@ -254,15 +260,12 @@ def _build_all(stage: Path, out_dir: Path, gains_path, gateway: bool) -> list[Pa
         params = AvisParameters.from_dict(params).to_dict()   # refused here, not in pythonfmu
         # the FMU folder carries the gains it was built from
         shutil.copy2(gains_path, stage / "gains.json")
-    for name in ("noninteracting", "its"):
+    for name, _ in BAKED_GAINS.values():
         if name not in gains:
             raise FmuBuildError(f"gain set {name!r} missing from {str(gains_path)!r}")
-    baked = {
-        "AvisPlant": {"params": params},
-        "GroundVibration": {},
-        "NoninteractingController": _controller_baked(gains["noninteracting"], params, True),
-        "ItsController": _controller_baked(gains["its"], params, False),
-    }
+    baked = {"AvisPlant": {"params": params}, "GroundVibration": {}}
+    baked.update({identifier: _controller_baked(gains[name], params, ff)
+                  for identifier, (name, ff) in BAKED_GAINS.items()})
     paths = []
     for identifier in FMU_NAMES:
         path = build_fmu(identifier, stage, baked[identifier], gateway=gateway)
