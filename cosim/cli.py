@@ -343,6 +343,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "repeatable. Unknown names are refused before the run")
     b.add_argument("--step", type=POSITIVE, default=CONTROLLER_STEP,
                    help=f"communication step [s] (default {CONTROLLER_STEP:g})")
+    b.add_argument("--no-faults", action="store_true",
+                   help="skip the fault injection (nine more ground-step runs), for a quick "
+                        "check of the requirements")
     b.add_argument("--realtime", action="store_true",
                    help="pace the master to the wall clock and report deadline misses and "
                         "jitter (for a controller on hardware or in another process)")
@@ -542,8 +545,8 @@ def _bench(args) -> int:
     _ensure_fmus(args.fmus)
     rep = run_bench(args.controller, args.fmus, args.out,
                     [s.strip() for s in args.scenarios.split(",")],
-                    requirements, start, args.step, args.realtime, mapping=args.map,
-                    interface=args.interface)
+                    requirements, start, args.step, args.realtime,
+                    faults=not args.no_faults, mapping=args.map, interface=args.interface)
     for c in rep.checks:
         print(f"{c.verdict:<4}  {c.requirement} [{c.scenario}]: {c.value} ({c.limit})")
     print(f"{'PASS' if rep.passed else 'FAIL'}: wrote {args.out / 'report.md'} and "

@@ -108,11 +108,12 @@ def test_wrong_signs_fail(fmu_dir, tmp_path):
     """F[1,1] with the wrong sign destabilises x: the bench says so, exit code 1."""
     code = main(["bench", str(fmu_dir / "ItsController.fmu"), "--scenarios",
                  "paper-steps,positioning", "--start", "controller.F[1,1]=-2e7",
-                 "--fmus", str(fmu_dir),
+                 "--no-faults", "--fmus", str(fmu_dir),
                  "--out", str(tmp_path)])
     assert code == 1
     text = (tmp_path / "report.md").read_text()
     assert "— FAIL" in text
+    assert "## Fault injection" not in text                 # --no-faults
     paper = text.split("## paper-steps")[1].split("## ")[0]
     assert re.search(r"\| stability: bounded pose \| [0-9.e+]+ \| <= 0.05 m or rad \| FAIL \|",
                      paper)
@@ -179,7 +180,8 @@ def test_requirements_from_toml(fmu_dir, tmp_path):
     req = load_requirements(toml)
     assert req["force"]["limit_N"] == 100.0 and req["cross_axis"]["max_peak"] == 1e-4
     rep = run_bench(fmu_dir / "NoninteractingController.fmu", fmu_dir, tmp_path / "r",
-                    scenarios=["paper-steps"], requirements=req)
+                    scenarios=["paper-steps"], requirements=req, faults=False)
+    assert rep.faults == []                          # skipped on request
     force = [c for c in rep.checks if c.requirement == "peak actuator force"][0]
     assert not force.passed and not rep.passed
     bad = tmp_path / "bad.toml"
