@@ -98,6 +98,25 @@ def test_resume_refuses_a_different_sweep(fmu_dir, tmp_path):
     assert (tmp_path / "runs.csv").read_text() == before       # untouched
 
 
+def test_resume_of_a_sweep_written_before_shared_start_values(fmu_dir, tmp_path):
+    """A sweep.json without the ``start`` field (older versions) is the same sweep as one
+    with no shared start values; a different ``start`` is refused."""
+    import json
+    sweep = SweepSpec("paper-steps", ["its"], vary={"plant.m": [288.0, 300.0]},
+                      scenario_kwargs={"stop": 1.05})
+    run_sweep(sweep, fmu_dir, tmp_path, scheduler="serial", progress=False)
+    stored = json.loads((tmp_path / "sweep.json").read_text())
+    del stored["start"]
+    (tmp_path / "sweep.json").write_text(json.dumps(stored))
+    rows, failed = run_sweep(sweep, fmu_dir, tmp_path, scheduler="serial", resume=True,
+                             progress=False)
+    assert failed == 0 and len(rows) == 2
+    sweep.start = {"plant.force_limit": 200.0}
+    with pytest.raises(ParameterError, match=r"start: \{\} there, \{'plant.force_limit': "
+                                             r"200.0\} here"):
+        run_sweep(sweep, fmu_dir, tmp_path, scheduler="serial", resume=True, progress=False)
+
+
 def test_same_seed_same_table(fmu_dir, tmp_path):
     sweep = SweepSpec("paper-steps", ["its"], sample={"plant.Jyy": ("normal", 15.6, 1.0)},
                       runs=3, seed=11, scenario_kwargs={"stop": 1.2})

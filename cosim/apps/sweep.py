@@ -300,6 +300,7 @@ def _check_resume(out: Path, sweep: SweepSpec) -> None:
                              "cannot be checked to be the same sweep; run without --resume "
                              "to start over")
     old, new = json.loads(stored.read_text()), _definition(sweep)
+    old.setdefault("start", {})     # written before sweeps had shared start values
     diff = [f"{k}: {old.get(k)!r} there, {new.get(k)!r} here"
             for k in sorted(set(old) | set(new)) if old.get(k) != new.get(k)]
     if diff:
