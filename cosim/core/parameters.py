@@ -56,6 +56,17 @@ _SCALARS_GEOMETRY = ("a", "b", "c", "l_xy", "l_xz", "l_yx", "l_yz", "l_zx", "l_z
 _SENSOR_FIELDS = ("L_xy", "L_xz", "L_yx", "L_yz", "L_zx", "L_zy")
 
 
+def _real(name: str, value, expected: str) -> float:
+    """``value`` as a finite float, or :class:`ParameterError` naming the parameter."""
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(f"parameter {name!r} must be {expected}, got {value!r}") from None
+    if not np.isfinite(out):
+        raise ParameterError(f"parameter {name!r} must be finite, got {value!r}")
+    return out
+
+
 def _unit_axes(axes: str) -> np.ndarray:
     return np.array([np.eye(3)["xyz".index(a)] for a in axes])
 
@@ -131,14 +142,7 @@ class AvisParameters:
 
     def __post_init__(self):
         for name in _SCALARS_POSITIVE + _SCALARS_GEOMETRY:
-            value = getattr(self, name)
-            try:
-                value = float(value)
-            except (TypeError, ValueError):
-                raise ParameterError(
-                    f"parameter {name!r} must be a real number, got {value!r}") from None
-            if not np.isfinite(value):
-                raise ParameterError(f"parameter {name!r} must be finite, got {value!r}")
+            value = _real(name, getattr(self, name), "a real number")
             if name in _SCALARS_POSITIVE and value <= 0.0:
                 raise ParameterError(
                     f"parameter {name!r} must be positive, got {value!r}")
@@ -148,16 +152,8 @@ class AvisParameters:
             object.__setattr__(self, name, value)
         for name in _SENSOR_FIELDS:
             value = getattr(self, name)
-            if value is None:        # stays unresolved: the sensor follows its actuator
-                continue
-            try:
-                value = float(value)
-            except (TypeError, ValueError):
-                raise ParameterError(
-                    f"parameter {name!r} must be a real number or None, got {value!r}") from None
-            if not np.isfinite(value):
-                raise ParameterError(f"parameter {name!r} must be finite, got {value!r}")
-            object.__setattr__(self, name, value)
+            if value is not None:    # None stays unresolved: the sensor follows its actuator
+                object.__setattr__(self, name, _real(name, value, "a real number or None"))
         off = np.array(self.com_offset, dtype=float).reshape(-1)
         if off.shape != (3,) or not np.all(np.isfinite(off)):
             raise ParameterError(f"parameter 'com_offset' must be 3 finite numbers [m], "

@@ -102,7 +102,7 @@ class Plant:
         self.faults = SensorFaults(modes, values, fault_time, int(noise_seed))
         self.stepper = PlantStepper(self.model)
         self._output_map(self.model)
-        self._zq = np.zeros(2 * _NQ + _NQ)
+        self._zq = np.zeros(3 * _NQ)                  # [z; q_b at the end of the step]
 
     def _output_map(self, model: AvisModel) -> None:
         # y = C [z; q_b]: pose, rate = w + Lw q_b, sensors R q and R dq

@@ -998,7 +998,6 @@ fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 static fmi2Status set_values(Instance *g, const char *method, PyObject *values, size_t n,
                              const fmi2ValueReference vr[], const char *fmi)
 {
-    (void)n;
     return plain(g, method, tuple(2, vr_list(vr, n), values), fmi) == fmi2Error ? fmi2Error
                                                                                 : fmi2OK;
 }
