@@ -35,7 +35,7 @@ from cosim.core.parameters import CONTROLLER_STEP  # noqa: E402
 from cosim.run.fmi import FmuInstance  # noqa: E402
 from cosim.run.master import Master  # noqa: E402
 from cosim.run.scenarios import scenario  # noqa: E402
-from cosim.run.system import connections, step_order  # noqa: E402
+from cosim.run.system import connections, feedthrough, step_order  # noqa: E402
 
 H = CONTROLLER_STEP
 
@@ -60,9 +60,9 @@ def _open_three(fmu_dir):
 def floor_per_step(fmu_dir, n, high_level=False):
     """The master's FMI calls, in its order, by hand: (a) low level or (b) high level.
 
-    Per step, in the dependency order: set the inputs whose sources come earlier
-    (the plant's ground inputs, the controller's sensors and ground), get the
-    outputs; then set the remaining inputs (the plant's forces); then doStep.
+    Per step, in the dependency order: set the inputs that an output depends on and
+    whose sources come earlier (none: the FMUs have no direct feedthrough), get the
+    outputs; then set the remaining inputs, one call per instance; then doStep.
     """
     spec, m, insts = _open_three(fmu_dir)
     try:
@@ -72,10 +72,12 @@ def floor_per_step(fmu_dir, n, high_level=False):
         outs = {k: [v.valueReference for v in i.md.modelVariables if v.causality == "output"]
                 for k, i in insts.items()}
 
+        fed = {k: feedthrough(i.md) for k, i in insts.items()}
+
         def group(early):
             g = {k: [] for k in insts}
             for s, sv, d, dv, _ in conns:
-                if (pos[s] < pos[d]) == early:
+                if (dv in fed[d] and pos[s] < pos[d]) == early:
                     g[d].append((s, outs[s].index(insts[s].vars[sv].valueReference),
                                  insts[d].vars[dv].valueReference))
             return g

@@ -18,6 +18,7 @@ _par = _pkg.core.parameters
 _model = _pkg.core.model
 _law = _pkg.core.control_law
 _err = _pkg.core.errors
+_native = _pkg.fmu.native
 
 C, V = Fmi2Causality, Fmi2Variability
 GROUND, GROUND_RATE, REFS = _par.GROUND_POSE, _par.GROUND_RATE, _par.REFERENCES
@@ -44,9 +45,18 @@ class AvisController(_slave.ArraySlave):
                    "(noninteracting or ITS gains)")
 
     outputs_before_step = False
+    # state [v; f], [x; v], f+, r, R⁺d, r - R⁺d, h (r - R⁺d), the stacked gains, R⁺
+    NX, NXV = _law.N_X, _law.N_X + NQ
+    native_words = (_law.STATE_SIZE + NXV + _par.N_ACT + 4 * NQ + _par.N_ACT * NXV
+                    + NQ * _par.N_SENS)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        nb = self.native
+        self.w_state, self.w_xv, self.w_fn = (nb.alloc(_law.STATE_SIZE), nb.alloc(self.NXV),
+                                              nb.alloc(_par.N_ACT))
+        self.w_r, self.w_ry, self.w_e, self.w_he = (nb.alloc(NQ) for _ in range(4))
+        self.w_k, self.w_rp = nb.alloc(_par.N_ACT * self.NXV), nb.alloc(NQ * _par.N_SENS)
         self.baked_error = None
         baked = self.load_baked()
         p = _par.AvisParameters.from_dict(baked.get("params", {})).to_dict()
@@ -120,7 +130,9 @@ class AvisController(_slave.ArraySlave):
             K = r[self.p_K].reshape(SHAPES["Kff"])
             if self.law is None or not self.initialised:
                 old = self.law
-                self.law = _law.SampledController(model, F, G, K)
+                self.law = _law.SampledController(
+                    model, F, G, K, state=self.native.view(self.w_state, _law.STATE_SIZE),
+                    ordered=True)
                 if old is not None:
                     self.law.v, self.law.f = old.v, old.f
             else:
@@ -145,6 +157,27 @@ class AvisController(_slave.ArraySlave):
         r = self.real
         self.law.step(h, r[self.sl_x], r[self.sl_r])
         return None
+
+    def native_program(self, h):
+        # f+ = K [x; v], v+ = v + h (r - R⁺d), f = f+: the law's step without saturation
+        law = self.law
+        if law.force_limit > 0.0:
+            return False
+        nb, NX, NXV, na, ns = self.native, self.NX, self.NXV, _par.N_ACT, _par.N_SENS
+        xv, v, f = self.w_xv, self.w_state, self.w_state + NQ
+        nb.put(self.w_k, law.stacked_gain())
+        nb.put(self.w_rp, law.R_pinv)
+        nb.op("LOAD", xv, self.sl_x.start, NX)
+        nb.op("COPY", xv + NX, v, NQ)
+        nb.op("GEMV", self.w_fn, self.w_k, xv, na, NXV)
+        nb.op("LOAD", self.w_r, self.sl_r.start, NQ)
+        nb.op("GEMV", self.w_ry, self.w_rp, xv, NQ, ns)
+        nb.op("SUB", self.w_e, self.w_r, self.w_ry, NQ)
+        nb.op("SCALE", self.w_he, self.w_e, NQ, _native.STEP)
+        nb.op("ADD", v, v, self.w_he, NQ)
+        nb.op("COPY", f, self.w_fn, na)
+        nb.op("STORE", self.sl_f.start, f, na)
+        return True
 
     def internal_state(self):
         return {"v": self.law.v.copy(), "f": self.law.f.copy(),

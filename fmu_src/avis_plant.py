@@ -11,6 +11,8 @@ _par = _pkg.core.parameters
 _err = _pkg.core.errors
 _faults = _pkg.core.faults
 _plant = _pkg.core.plant
+_disc = _pkg.core.discretize
+_native = _pkg.fmu.native
 
 C, V = Fmi2Causality, Fmi2Variability
 POSE, RATE, GROUND, GROUND_RATE = _par.AXES, _par.RATES, _par.GROUND_POSE, _par.GROUND_RATE
@@ -47,9 +49,18 @@ class AvisPlant(_slave.ArraySlave):
                    "2021): exact discretisation of the linear rigid-body model")
 
     outputs_before_step = False
+    # state [z; q_b,end], workspace [z; u], z+, h v_b, the outputs, [Phi Gu], C
+    NZ, NU, NY = 2 * _par.N_DOF, _plant.N_INPUTS, _plant.N_OUTPUTS
+    native_words = (_disc.STATE_SIZE + (NZ + NU) + NZ + _par.N_DOF + NY
+                    + NZ * (NZ + NU) + NY * _disc.STATE_SIZE)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        nb, NZ, NU, NY = self.native, self.NZ, self.NU, self.NY
+        self.w_state = nb.alloc(_disc.STATE_SIZE)
+        self.w_zu, self.w_zn = nb.alloc(NZ + NU), nb.alloc(NZ)
+        self.w_hv, self.w_y = nb.alloc(_par.N_DOF), nb.alloc(NY)
+        self.w_phigu, self.w_c = nb.alloc(NZ * (NZ + NU)), nb.alloc(NY * _disc.STATE_SIZE)
         baked = self.load_baked()
         p = _par.AvisParameters.from_dict(baked.get("params", {})).to_dict()
         A = self.add_real
@@ -121,7 +132,6 @@ class AvisPlant(_slave.ArraySlave):
         self.sl_f = slice(self.i_f[0], self.i_vb[-1] + 1)        # [f, q_b, v_b] contiguous
         self.sl_o = slice(self.o[0], self.o[-1] + 1)
         self.plant = None
-        self.t = 0.0
 
     def check_other(self, name, value):
         if name == "noise_seed" and not (isinstance(value, int) and value >= 0):
@@ -130,9 +140,6 @@ class AvisPlant(_slave.ArraySlave):
             return (f"{name} = {value!r} is unknown; expected one of "
                     f"{sorted(_faults.FAULT_MODES)} ({', '.join(_faults.FAULT_MODES.values())})")
         return None
-
-    def experiment(self, start_time):
-        self.t = start_time
 
     def _geometry(self) -> dict:
         r = self.real
@@ -156,7 +163,8 @@ class AvisPlant(_slave.ArraySlave):
                 sensor_faults=[getattr(self, f"sensor_fault_{i + 1}")
                                for i in range(_par.N_CHANNELS)],
                 fault_values=r[self.p_fval], fault_time=float(r[self.p_ftime]),
-                payload_mass=float(r[self.p_pmass]), payload_time=float(r[self.p_ptime]))
+                payload_mass=float(r[self.p_pmass]), payload_time=float(r[self.p_ptime]),
+                state=self.native.view(self.w_state, _disc.STATE_SIZE), ordered=True)
         except _err.ParameterError as exc:
             return f"parameters rejected: {exc}"
         if self.plant is not None:
@@ -165,16 +173,35 @@ class AvisPlant(_slave.ArraySlave):
         return None
 
     def update_outputs(self):
-        self.real[self.sl_o] = self.plant.outputs(self.t)
+        self.real[self.sl_o] = self.plant.outputs(self._time)
 
     def step(self, t, h):
         self.plant.step(t, h, self.real[self.sl_f])       # [f; q_b; v_b], contiguous
-        self.t = t + h
         return None
 
+    def native_program(self, h):
+        # z+ = [Phi Gu] [z; u], q_b,end = q_b + h v_b, y = C [z; q_b,end]: the plant core's
+        # step and outputs, whenever nothing nonlinear or random is on
+        pl = self.plant
+        if (pl.noise_on or pl.faults.active or pl.force_limit > 0.0 or pl.gain_on
+                or (pl.model_after is not None and not pl.payload_done)):
+            return False
+        nb, NZ, NU, NQ = self.native, self.NZ, self.NU, _par.N_DOF
+        zu, st, na = self.w_zu, self.w_state, _par.N_ACT
+        nb.put(self.w_phigu, pl.stepper.disc(h).PhiGu)
+        nb.put(self.w_c, pl.C)
+        nb.op("COPY", zu, st, NZ)
+        nb.op("LOAD", zu + NZ, self.sl_f.start, NU)
+        nb.op("GEMV", self.w_zn, self.w_phigu, zu, NZ, NZ + NU)
+        nb.op("COPY", st, self.w_zn, NZ)
+        nb.op("SCALE", self.w_hv, zu + NZ + na + NQ, NQ, _native.STEP)      # h v_b
+        nb.op("ADD", st + NZ, zu + NZ + na, self.w_hv, NQ)
+        nb.op("GEMV", self.w_y, self.w_c, st, self.NY, _disc.STATE_SIZE)
+        nb.op("STORE", self.sl_o.start, self.w_y, self.NY)
+        return True
+
     def internal_state(self):
-        return {**self.plant.state(), "t": self.t}
+        return self.plant.state()
 
     def set_internal_state(self, state):
         self.plant.set_state(state)
-        self.t = state["t"]

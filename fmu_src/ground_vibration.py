@@ -27,9 +27,15 @@ class GroundVibration(_slave.ArraySlave):
 
     outputs_before_step = False
     eager_outputs = True
+    # a table of ideal steps: thresholds, rows [q_b; dq_b] (one more than thresholds), out
+    NT, NY = _par.N_DOF, 2 * _par.N_DOF
+    native_words = NT + (NT + 1) * NY + NY
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        nb = self.native
+        self.w_thr, self.w_rows = nb.alloc(self.NT), nb.alloc((self.NT + 1) * self.NY)
+        self.w_y = nb.alloc(self.NY)
         A = self.add_real
         self.o = [A(n, 0.0, C.output, u, f"ground pose, {a}", depends=[])
                   for n, u, a in zip(_ground.GROUND_NAMES[:6], LIN, AXES, strict=True)]
@@ -71,7 +77,6 @@ class GroundVibration(_slave.ArraySlave):
         self.sl_q = slice(self.o[0], self.o[5] + 1)
         self.sl_dq = slice(self.o[6], self.o[-1] + 1)
         self.signal = None
-        self.t = 0.0
 
     def check_other(self, name, value):
         if name == "seed" and not (isinstance(value, int) and value >= 0):
@@ -82,9 +87,6 @@ class GroundVibration(_slave.ArraySlave):
             return (f"vc_class = {value!r} is unknown; expected one of "
                     f"{list(_ground.VC_CLASSES)}")
         return None
-
-    def experiment(self, start_time):
-        self.t = start_time
 
     def apply_parameters(self):
         r = self.real
@@ -109,17 +111,23 @@ class GroundVibration(_slave.ArraySlave):
         return None
 
     def update_outputs(self):
-        q, dq = self.signal(self.t)
+        q, dq = self.signal(self._time)
         r = self.real
         r[self.sl_q] = q
         r[self.sl_dq] = dq
 
     def step(self, t, h):
-        self.t = t + h
-        return None
+        return None                  # the time is all the state there is
 
-    def internal_state(self):
-        return {"t": self.t}
-
-    def set_internal_state(self, state):
-        self.t = state["t"]
+    def native_program(self, h):
+        # the outputs at the new time, looked up in the signal's own table (ideal steps)
+        table = self.signal.tabulated()
+        if table is None or self.sl_dq.start != self.sl_q.stop:
+            return False
+        thr, rows = table
+        nb = self.native
+        nb.put(self.w_thr, thr)
+        nb.put(self.w_rows, rows)
+        nb.op("TABLE", self.w_y, self.w_thr, thr.size, self.w_rows, self.NY)
+        nb.op("STORE", self.sl_q.start, self.w_y, self.NY)
+        return True

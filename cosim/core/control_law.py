@@ -4,14 +4,19 @@ from __future__ import annotations
 
 import numpy as np
 
+from .errors import ParameterError
 from .gains import check_shape
+from .linalg import matvec
 from .model import AvisModel
 from .parameters import N_ACT, N_CHANNELS, N_DOF, N_SENS
 
 #: [d; s; q_b; v_b]: the sensors and the ground pose and rate the law samples.
 N_X = N_CHANNELS + 2 * N_DOF
 
-__all__ = ["SampledController"]
+#: Size of a :class:`SampledController` state buffer ``[v; f]``.
+STATE_SIZE = N_DOF + N_ACT
+
+__all__ = ["SampledController", "N_X", "STATE_SIZE"]
 
 
 class SampledController:
@@ -39,18 +44,51 @@ class SampledController:
         Whether ``Kff`` acts (default True).
     force_limit : float
         Saturation of each force command [N], with anti-windup (0 = off).
+    state : numpy.ndarray, optional
+        Buffer ``[v; f]`` (14) of the state, used in place as it is (default: a new one
+        of zeros). Every update writes into it, so a holder of its address (the FMU's
+        C binary) always sees the current state.
+    ordered : bool
+        Sum the products in the fixed order of
+        :func:`~cosim.core.linalg.ordered_matvec` (the controller FMUs do), not BLAS's.
     """
 
     def __init__(self, model: AvisModel, F, G, Kff, ground_feedforward: bool = True,
-                 force_limit: float = 0.0):
+                 force_limit: float = 0.0, state: np.ndarray | None = None,
+                 ordered: bool = False):
         self.Ba_pinv = np.array(model.Ba_pinv)
         self.R_pinv = np.array(model.R_pinv)
         self.set_gains(F, G, Kff)
         self.ground_feedforward = bool(ground_feedforward)
         self.force_limit = float(force_limit)
-        self.v = np.zeros(N_DOF)
-        self.f = np.zeros(N_ACT)
+        if state is None:
+            state = np.zeros(STATE_SIZE)
+        elif not (isinstance(state, np.ndarray) and state.shape == (STATE_SIZE,)
+                  and state.dtype == np.float64 and state.flags.c_contiguous):
+            raise ParameterError(f"state must be a contiguous float64 array of shape "
+                                 f"({STATE_SIZE},), got {getattr(state, 'shape', state)!r}")
+        self.state = state
+        self._v, self._f = state[:N_DOF], state[N_DOF:]
         self.saturated = False
+        self._mv = matvec(ordered)
+
+    @property
+    def v(self) -> np.ndarray:
+        """The integrator state (6), a view of :attr:`state`; assigning copies into it."""
+        return self._v
+
+    @v.setter
+    def v(self, value) -> None:
+        self._v[:] = value
+
+    @property
+    def f(self) -> np.ndarray:
+        """The force command held over the current step (8), a view of :attr:`state`."""
+        return self._f
+
+    @f.setter
+    def f(self, value) -> None:
+        self._f[:] = value
 
     def set_gains(self, F, G, Kff):
         self.F = check_shape("F", F, (N_DOF, 2 * N_DOF))
@@ -69,9 +107,13 @@ class SampledController:
 
     def reset(self):
         """Integrator and held output to zero (the state before the first step)."""
-        self.v = np.zeros(N_DOF)
-        self.f = np.zeros(N_ACT)
+        self.state[:] = 0.0
         self.saturated = False
+
+    def stacked_gain(self) -> np.ndarray:
+        """The gain ``K`` (8x34) of ``f = K [d; s; q_b; v_b; v]``, as the step applies it
+        (without ``Kff`` when the feedforward is off)."""
+        return self._Kin if self.ground_feedforward else self._Kin_noff
 
     def command(self, x) -> np.ndarray:
         """Force command for ``x = [d; s; q_b; v_b]`` (28) and the current ``v``.
@@ -82,7 +124,7 @@ class SampledController:
         xv = self._xv
         xv[:N_X] = x
         xv[N_X:] = self.v
-        f = K @ xv
+        f = self._mv(K, xv)
         if self.force_limit > 0.0:
             lim = self.force_limit
             self.saturated = bool(np.any(np.abs(f) > lim))
@@ -97,6 +139,6 @@ class SampledController:
         """
         f = self.command(x)
         if not (self.force_limit > 0.0 and self.saturated):
-            self.v = self.v + h * (np.asarray(r) - self.R_pinv @ x[:N_SENS])
+            self.v = self.v + h * (np.asarray(r) - self._mv(self.R_pinv, x[:N_SENS]))
         self.f = f
         return f

@@ -9,10 +9,15 @@ import numpy as np
 from scipy.linalg import expm
 
 from .errors import ParameterError
+from .linalg import matvec
 from .model import AvisModel
 from .parameters import N_ACT, N_DOF
 
-__all__ = ["DiscretePlant", "PlantDiscretizer", "PlantStepper", "ground_state_matrices"]
+__all__ = ["DiscretePlant", "PlantDiscretizer", "PlantStepper", "ground_state_matrices",
+           "STATE_SIZE"]
+
+#: Size of a :class:`PlantStepper` state buffer ``[z; q_b,end]``.
+STATE_SIZE = 3 * N_DOF
 
 
 def ground_state_matrices(model: AvisModel):
@@ -146,16 +151,52 @@ class PlantStepper:
         The table.
     discretizer : PlantDiscretizer, optional
         Shared cache of step maps (default: a new one).
+    state : numpy.ndarray, optional
+        Buffer of shape ``(18,)`` that holds ``[z; q_b,end]``, used in place as it is
+        (default: a new one of zeros). Every update writes into it, so a holder of its
+        address (the FMU's C binary) always sees the current state.
+    ordered : bool
+        Sum the products of :meth:`step_stacked` in the fixed order of
+        :func:`~cosim.core.linalg.ordered_matvec` (the FMUs' C binary's), not BLAS's.
     """
 
-    def __init__(self, model: AvisModel, discretizer: PlantDiscretizer | None = None):
+    def __init__(self, model: AvisModel, discretizer: PlantDiscretizer | None = None,
+                 state: np.ndarray | None = None, ordered: bool = False):
         self.model = model
         self.disc = PlantDiscretizer(model) if discretizer is None else discretizer
         self.Lw = self.disc.Lw
         self.R = np.array(model.R)
-        self.z = np.zeros(2 * N_DOF)
-        self.qb_end = np.zeros(N_DOF)
+        if state is None:
+            state = np.zeros(STATE_SIZE)
+        elif not (isinstance(state, np.ndarray) and state.shape == (STATE_SIZE,)
+                  and state.dtype == np.float64 and state.flags.c_contiguous):
+            raise ParameterError(f"state must be a contiguous float64 array of shape "
+                                 f"({STATE_SIZE},), got {getattr(state, 'shape', state)!r}")
+        # [z; q_b,end] in one buffer, updated in place: a caller may hold its address
+        self.state = state
+        self._z = state[:2 * N_DOF]
+        self._qb = state[2 * N_DOF:]
         self._zu = np.zeros(2 * N_DOF + N_ACT + 2 * N_DOF)   # [z; f; q_b; v_b]
+        self.ordered = bool(ordered)
+        self._mv = matvec(self.ordered)
+
+    @property
+    def z(self) -> np.ndarray:
+        """The state ``[q; w]`` (12), a view of :attr:`state`; assigning copies into it."""
+        return self._z
+
+    @z.setter
+    def z(self, value) -> None:
+        self._z[:] = value
+
+    @property
+    def qb_end(self) -> np.ndarray:
+        """The ground pose at the end of the last step (6), a view of :attr:`state`."""
+        return self._qb
+
+    @qb_end.setter
+    def qb_end(self, value) -> None:
+        self._qb[:] = value
 
     def reset(self, q0=None, dq0=None, qb0=None):
         """Set the initial pose, rate and ground pose (all default to zero)."""
@@ -163,7 +204,7 @@ class PlantStepper:
         dq0 = np.zeros(N_DOF) if dq0 is None else np.asarray(dq0, float)
         qb0 = np.zeros(N_DOF) if qb0 is None else np.asarray(qb0, float)
         self.z = np.concatenate([q0, dq0 - self.Lw @ qb0])
-        self.qb_end = qb0.copy()
+        self.qb_end = qb0
 
     def outputs(self):
         """Return ``(q, dq)`` at the current point, from the state."""
@@ -184,8 +225,8 @@ class PlantStepper:
         """
         d = self.disc(h)
         zu = self._zu
-        zu[:2 * N_DOF] = self.z
+        zu[:2 * N_DOF] = self._z
         zu[2 * N_DOF:] = u
-        self.z = d.PhiGu @ zu
-        self.qb_end = u[N_ACT:N_ACT + N_DOF] + h * u[N_ACT + N_DOF:]
-        return self.z
+        self._z[:] = self._mv(d.PhiGu, zu)
+        self._qb[:] = u[N_ACT:N_ACT + N_DOF] + h * u[N_ACT + N_DOF:]
+        return self._z

@@ -90,6 +90,15 @@ class GroundSignal:
         """Return ``(q_b, dq_b)`` at time ``t``, two arrays of shape (6,)."""
         raise NotImplementedError
 
+    def tabulated(self):
+        """The signal as a piecewise-constant table, or None if it is not one.
+
+        Returns ``(thresholds, rows)``: ``m`` increasing times and ``m + 1`` rows
+        ``[q_b; dq_b]`` (12), such that the signal at ``t`` is ``rows[k]`` with
+        ``k`` the number of thresholds ``<= t``, bit for bit.
+        """
+        return None
+
 
 class Steps(GroundSignal):
     """One step per axis: ``amplitude[i]`` at ``time[i]``, raised cosine of ``rise_time``.
@@ -118,6 +127,16 @@ class Steps(GroundSignal):
             return self.amplitude * (t >= self.time - STEP_TIME_TOL), self._zero
         u, du = _raised_cosine(np.full(6, float(t)), self.time, self.rise_time)
         return self.amplitude * u, self.amplitude * du
+
+    def tabulated(self):
+        """Ideal steps as a table (see :meth:`GroundSignal.tabulated`); None with a rise."""
+        if self.rise_time != 0.0:
+            return None
+        # the signal's own comparisons, t >= time - tol, switch exactly at these doubles
+        thr = np.unique(self.time - STEP_TIME_TOL)
+        at = np.concatenate([[np.nextafter(thr[0], -np.inf)], thr])
+        rows = np.array([np.concatenate(self(t)) for t in at])
+        return thr, rows
 
 
 class Sine(GroundSignal):

@@ -7,6 +7,7 @@ import numpy as np
 from .discretize import PlantStepper
 from .errors import ParameterError
 from .faults import FAULT_MODES, SensorFaults
+from .linalg import matvec
 from .model import AvisModel
 from .parameters import ACTUATORS, AXES, RATES, SENSORS_D, SENSORS_S, AvisParameters
 
@@ -55,12 +56,19 @@ class Plant:
         Mass added at ``payload_time`` [kg] (0 = none).
     payload_time : float
         Time of the payload change [s].
+    state : numpy.ndarray, optional
+        Buffer ``[z; q_b,end]`` (18) of the state, used in place as it is
+        (:class:`~cosim.core.discretize.PlantStepper`); default: a new one.
+    ordered : bool
+        Sum the step's and the outputs' products in the fixed order of
+        :func:`~cosim.core.linalg.ordered_matvec` (the plant FMU does), not BLAS's.
     """
 
     def __init__(self, params: AvisParameters | None = None, force_limit: float = 0.0,
                  actuator_gain=None, sensor_noise=(0.0, 0.0), noise_seed: int = 0,
                  sensor_faults=None, fault_values=None, fault_time: float = 0.0,
-                 payload_mass: float = 0.0, payload_time: float = 1.0):
+                 payload_mass: float = 0.0, payload_time: float = 1.0, state=None,
+                 ordered: bool = False):
         params = AvisParameters() if params is None else params
         gain = np.ones(_NA) if actuator_gain is None else np.array(actuator_gain, float)
         modes = np.zeros(2 * _NS, int) if sensor_faults is None else np.array(sensor_faults)
@@ -100,7 +108,9 @@ class Plant:
         self.noise = self.sig * self.rng.standard_normal(2 * _NS) if self.noise_on \
             else np.zeros(2 * _NS)
         self.faults = SensorFaults(modes, values, fault_time, int(noise_seed))
-        self.stepper = PlantStepper(self.model)
+        self.ordered = bool(ordered)
+        self._mv = matvec(self.ordered)
+        self.stepper = PlantStepper(self.model, state=state, ordered=self.ordered)
         self._output_map(self.model)
         self._zq = np.zeros(3 * _NQ)                  # [z; q_b at the end of the step]
 
@@ -112,14 +122,14 @@ class Plant:
 
     def take_state(self, other: Plant) -> None:
         """Continue from another plant's state (parameters changed before a run)."""
-        self.stepper.z, self.stepper.qb_end = other.stepper.z, other.stepper.qb_end
+        self.stepper.state[:] = other.stepper.state     # the same buffer is fine
 
     def outputs(self, t: float) -> np.ndarray:
         """``[q; dq; d; s]`` at ``t`` from the state, with noise and faults (28)."""
         zq = self._zq
         zq[:2 * _NQ] = self.stepper.z
         zq[2 * _NQ:] = self.stepper.qb_end
-        out = self.C @ zq
+        out = self._mv(self.C, zq)
         if self.noise_on:
             out[2 * _NQ:] += self.noise
         if self.faults.active:
@@ -145,7 +155,8 @@ class Plant:
     def _switch_payload(self) -> None:
         q, dq = self.stepper.outputs()
         qb_end = self.stepper.qb_end
-        self.stepper = PlantStepper(self.model_after)
+        self.stepper = PlantStepper(self.model_after, state=self.stepper.state,
+                                    ordered=self.ordered)
         self.stepper.reset(q0=q, dq0=dq, qb0=qb_end)
         self._output_map(self.model_after)
         self.payload_done = True
@@ -158,7 +169,7 @@ class Plant:
     def set_state(self, state: dict) -> None:
         if state["payload_done"] != self.payload_done:    # the model of that state
             model = self.model_after if state["payload_done"] else self.model
-            self.stepper = PlantStepper(model)
+            self.stepper = PlantStepper(model, state=self.stepper.state, ordered=self.ordered)
             self._output_map(model)
         self.stepper.z = state["z"]
         self.stepper.qb_end = state["qb_end"]

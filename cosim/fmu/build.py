@@ -32,9 +32,9 @@ def _fmu_src() -> Path:
 
 FMU_SRC = _fmu_src()
 #: Modules of ``cosim`` bundled into every FMU: numpy/scipy only, no cvxpy or plotting.
-CORE_MODULES = {"core": ("errors", "parameters", "model", "discretize", "gains", "plant",
-                         "control_law", "ground", "faults"),
-                "fmu": ("state", "slave")}
+CORE_MODULES = {"core": ("errors", "parameters", "linalg", "model", "discretize", "gains",
+                         "plant", "control_law", "ground", "faults"),
+                "fmu": ("state", "native", "slave")}
 #: The four FMUs: model identifier -> (template script, module name)
 FMU_NAMES = {
     "AvisPlant": ("avis_plant.py", "avis_plant"),

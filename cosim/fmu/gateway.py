@@ -52,8 +52,10 @@ def compile_gateway() -> Path | None:
     out = Path(tempfile.mkdtemp(prefix="avis_gateway_")) / "gateway.so"
     failures = []
     for cmd, portable in _compilers():
-        full = cmd + ["-shared", "-fPIC", "-O2", "-Wall", f"-I{include}", "-o", str(out),
-                      str(GATEWAY_SOURCE), "-ldl", "-lm", "-lpthread"]
+        # no FMA contraction: the native steps round as the Python path does, op by op
+        full = cmd + ["-shared", "-fPIC", "-O2", "-ffp-contract=off", "-Wall",
+                      f"-I{include}", "-o", str(out), str(GATEWAY_SOURCE), "-ldl", "-lm",
+                      "-lpthread"]
         proc = subprocess.run(full, capture_output=True, text=True)
         if proc.returncode == 0:
             if not portable:

@@ -27,11 +27,12 @@ from pythonfmu import (
 )
 from pythonfmu.enums import Fmi2Status
 
+from .native import TIME, NativeBlock
 from .state import StateFormatError, check_like, decode_state, encode_state
 
 __all__ = ["ArraySlave", "UNIT_DEFINITIONS", "BAKED_FILE", "unit_ratio", "GATEWAY_VARIABLE",
-           "GATEWAY_LAYOUT_VERSION", "FLAG_STALE", "FLAG_ERRORS",
-           "TIME_RTOL"]
+           "GATEWAY_LAYOUT_VERSION", "FLAG_STALE", "FLAG_ERRORS", "FLAG_NATIVE",
+           "FLAG_NATIVE_STEPS", "FAST_INPUT", "FAST_STALES", "TIME_RTOL"]
 
 #: A communication point within this of the instance's time (relative to the time or the
 #: step, whichever is larger) is the same point: hosts accumulate times in floating point.
@@ -42,9 +43,13 @@ TIME_RTOL = 1e-9
 GATEWAY_VARIABLE = "_gateway_layout"
 #: Version of the layout string the C binary reads; it checks the version and the
 #: element sizes, and turns its fast path off on a mismatch.
-GATEWAY_LAYOUT_VERSION = 1
-#: Slots of the flag array shared with the C binary (``FLAG_STALE``, ``FLAG_ERRORS`` there).
-FLAG_STALE, FLAG_ERRORS = 0, 1
+GATEWAY_LAYOUT_VERSION = 2
+#: Slots of the flag array shared with the C binary (the same names there): outputs stale,
+#: refusals so far, a native step program published (cosim.fmu.native), native steps run.
+FLAG_STALE, FLAG_ERRORS, FLAG_NATIVE, FLAG_NATIVE_STEPS = 0, 1, 2, 3
+#: Bits of the gateway's fast-input mask: the C binary may set the value itself; setting
+#: it makes the outputs stale (an output depends on it).
+FAST_INPUT, FAST_STALES = 1, 2
 
 #: Name of the baked-parameter file in an FMU's resources folder.
 BAKED_FILE = "baked.json"
@@ -106,9 +111,21 @@ class ArraySlave(Fmi2Slave):
     ``False`` with the message. The status gateway that ``build_fmus.py``
     compiles into the FMU turns a call that logged an error into
     ``fmi2Error``.
+
+    Native steps. A subclass whose step can be purely linear sets
+    :attr:`native_words`, keeps its state in :attr:`native` (a
+    :class:`~cosim.fmu.native.NativeBlock`) and implements
+    :meth:`native_program`; after each step that Python ran, the program is
+    published, and the C binary runs the following steps of the same size
+    itself, until anything the program does not cover happens.
     """
 
+    #: Doubles of native block the subclass needs (0: no native steps).
+    native_words = 0
+
     def __init__(self, **kwargs):
+        # the native block first: it holds the time, which everything below may set
+        self.native = NativeBlock(self.native_words)
         super().__init__(**kwargs)
         if self.resources is not None:
             # pythonfmu puts the resources folder on sys.path for every instance: once is enough
@@ -116,7 +133,8 @@ class ArraySlave(Fmi2Slave):
             while sys.path.count(res) > 1:
                 sys.path.remove(res)
         # flags[0]: outputs stale. Shared with the gateway's C fast path (see _gateway).
-        self._flags = np.array([1, 0], dtype=np.int64)
+        self._flags = np.array([1, 0, 0, 0], dtype=np.int64)
+        self.native_step = bool(self.native_words)
         self._real_list: list[float] = []
         self._ridx_list: list[int] = []          # per value reference: index in _real or -1
         self._names: list[str] = []
@@ -194,6 +212,21 @@ class ArraySlave(Fmi2Slave):
 
     def finalize(self):
         """Freeze the declarations into arrays (call at the end of ``__init__``)."""
+        if self.native_words:
+            self.add_other("boolean", "native_step", "native_step", _C.parameter,
+                           "run purely linear steps in the FMU's C binary, without "
+                           "Python (false: every step in Python, for debugging; the "
+                           "results agree to rounding)")
+            var = Integer("native_steps", causality=_C.local, variability=_V.discrete,
+                          initial=Fmi2Initial.calculated,
+                          description="diagnostics: number of steps the C binary ran "
+                                      "natively so far",
+                          getter=lambda: int(self._flags[FLAG_NATIVE_STEPS]),
+                          setter=lambda v: self.refuse("setInteger: native_steps is a "
+                                                       "diagnostic of this FMU and cannot "
+                                                       "be set"))
+            self._register(var, "native_steps", False, False)
+            self._ridx_list.extend([-1] * (var.value_reference + 1 - len(self._ridx_list)))
         self.real = np.array(self._real_list, dtype=float)
         self._ridx = np.array(self._ridx_list, dtype=np.int64)
         self._vr_of_real = np.flatnonzero(self._ridx >= 0)
@@ -204,15 +237,55 @@ class ArraySlave(Fmi2Slave):
         self._lo_open = np.array(self._lower_open, bool)
         self._is_param = np.array(self._param, bool)
         self._fast_in = np.zeros(len(self._names), dtype=np.uint8)
+        # inputs that an output depends on (direct feedthrough): setting one makes the
+        # outputs stale; any other input leaves them as they are (they come from the state)
+        fed = {name for deps in self._depends.values() for name in deps}
         for v in self.vars.values():
             i = self._ridx[v.value_reference]
             # the gateway checks finiteness only: inputs with a lower bound stay in Python
             if v.causality == _C.input and i >= 0 and not np.isfinite(self._lo[i]):
-                self._fast_in[v.value_reference] = 1
+                self._fast_in[v.value_reference] = FAST_INPUT | (
+                    FAST_STALES if v.name in fed else 0)
         self._fast_in_all = self._fast_in.copy()
         outs = [self._ridx[v.value_reference] for v in self.vars.values()
                 if v.causality == _C.output and self._ridx[v.value_reference] >= 0]
         self._out_slice = slice(min(outs), max(outs) + 1) if outs else slice(0, 0)
+
+    @property
+    def _time(self) -> float:
+        """The time of the next communication point, in the native block (the C binary
+        advances it when it runs a step)."""
+        return float(self.native.block[TIME])
+
+    @_time.setter
+    def _time(self, value: float) -> None:
+        self.native.block[TIME] = value
+
+    @property
+    def _params_dirty(self) -> bool:
+        return self.__params_dirty
+
+    @_params_dirty.setter
+    def _params_dirty(self, value: bool) -> None:
+        self.__params_dirty = bool(value)
+        if value:
+            self._native_off()
+
+    def _native_off(self) -> None:
+        """Withdraw the native program: the next step runs in Python."""
+        self._flags[FLAG_NATIVE] = 0
+        self.native.clear()
+
+    def _native_publish(self, h: float) -> None:
+        """Publish the native program for steps of ``h``, if the slave has one now."""
+        self._native_off()
+        if self.native_words and self.native_step and self.error_message is None:
+            self.native.begin(h)
+            if self.native_program(h):
+                self.native.commit()
+                self._flags[FLAG_NATIVE] = 1
+            else:
+                self.native.clear()
 
     @property
     def _stale(self) -> bool:
@@ -223,17 +296,22 @@ class ArraySlave(Fmi2Slave):
         self._flags[FLAG_STALE] = 1 if value else 0
 
     def _gateway(self) -> str:
-        """Addresses for the gateway: values, VR->index, fast-input mask, VR count, flags.
+        """Addresses for the gateway: values, VR->index, fast-input mask, VR count, flags,
+        the element sizes, then the value count, the native block and the code array
+        with their sizes.
 
         The gateway then serves fmi2SetReal of finite Real inputs and
-        fmi2GetReal of fresh values from this memory without entering Python;
-        anything else (a non-finite value, a parameter, stale outputs) comes here.
+        fmi2GetReal of fresh values from this memory without entering Python, and
+        runs a published native step program; anything else (a non-finite value,
+        a parameter, stale outputs, a step the program does not cover) comes here.
         """
+        nb = self.native
         return (f"AVISGW{GATEWAY_LAYOUT_VERSION} {self.real.ctypes.data:#x} "
                 f"{self._ridx.ctypes.data:#x} {self._fast_in.ctypes.data:#x} "
                 f"{self._ridx.size} {self._flags.ctypes.data:#x} "
                 f"{self.real.itemsize} {self._ridx.itemsize} {self._fast_in.itemsize} "
-                f"{self._flags.size}")
+                f"{self._flags.size} {self.real.size} {nb.block.ctypes.data:#x} "
+                f"{nb.block.size} {nb.code.ctypes.data:#x} {nb.code.size}")
 
     def _refuse_layout(self, value) -> None:
         self.refuse(f"setString: {GATEWAY_VARIABLE} is internal to this FMU and cannot be "
@@ -266,6 +344,7 @@ class ArraySlave(Fmi2Slave):
         failed, whatever the host's logging settings.
         """
         self.error_message = message
+        self._native_off()
         self._flags[FLAG_ERRORS] += 1
         self.log(message, Fmi2Status.error)
 
@@ -398,7 +477,8 @@ class ArraySlave(Fmi2Slave):
         if self._illegal("fmi2Terminate", "step"):
             return
         self._fmi_state = "terminated"
-        self._fast_in[:] = 0          # setReal now goes to Python, which refuses it
+        self._native_off()            # doStep and setReal now go to Python, which refuse them
+        self._fast_in[:] = 0
 
     def _refresh(self):
         if self._params_dirty:
@@ -449,6 +529,8 @@ class ArraySlave(Fmi2Slave):
         self._stale = True
         if self.eager_outputs:
             self._refresh()          # fresh for the next getReal, served by the gateway
+        if self.native_words:
+            self._native_publish(step_size)
         return True
 
     # --- hooks ----------------------------------------------------------------------
@@ -462,6 +544,12 @@ class ArraySlave(Fmi2Slave):
     def apply_parameters(self) -> str | None:
         """Rebuild whatever depends on parameters; return an error message or None."""
         return None
+
+    def native_program(self, h: float) -> bool:
+        """Build the native program for steps of ``h`` into :attr:`native`, between its
+        ``begin`` and ``commit`` (called here); return False when the next step needs
+        Python (a feature the program does not cover is on)."""
+        return False
 
     def experiment(self, start_time: float) -> None:
         """The experiment's start time, from fmi2SetupExperiment."""
@@ -556,6 +644,7 @@ class ArraySlave(Fmi2Slave):
                 raise StateFormatError(msg)
 
     def _apply_tree(self, tree) -> None:
+        self._native_off()            # published again after the next step in Python
         self.real[:] = tree["real"]
         for attr, value in tree["others"].items():
             setattr(self, attr, value)      # valid when the state was taken

@@ -141,8 +141,10 @@ class Combined:
 
 
 class GaussSeidel:
-    """Instances in the order of their declared dependencies; an input whose sources
-    all come earlier is set just before its instance's outputs are read."""
+    """Instances in the order of their declared dependencies; an input that an output
+    depends on, and whose sources all come earlier, is set just before its instance's
+    outputs are read. Any other input is set after every read, all of an instance's
+    in one call."""
 
     name = "gauss-seidel"
 
@@ -150,8 +152,8 @@ class GaussSeidel:
         from .system import step_order
         return step_order(spec, mds, conns)
 
-    def early(self, source_positions, position) -> bool:
-        return all(p < position for p in source_positions)
+    def early(self, source_positions, position, fed=True) -> bool:
+        return fed and all(p < position for p in source_positions)
 
 
 class Jacobi:
@@ -163,7 +165,7 @@ class Jacobi:
     def order(self, spec, mds, conns):
         return [i.name for i in spec.instances]
 
-    def early(self, source_positions, position) -> bool:
+    def early(self, source_positions, position, fed=True) -> bool:
         return False
 
 
@@ -204,7 +206,7 @@ class Events:
                               else float("inf"))
 
 
-def input_groups(algorithm, order, conns, index, vr_of_input):
+def input_groups(algorithm, order, conns, index, vr_of_input, feedthrough=None):
     """Per instance, the inputs set ``early`` (before its outputs are read) and ``late``.
 
     ``algorithm`` (one of :data:`ALGORITHMS`) decides. Each entry is
@@ -222,6 +224,8 @@ def input_groups(algorithm, order, conns, index, vr_of_input):
         Index of each ``instance.output`` in the output vector.
     vr_of_input : dict
         Value reference of each instance's inputs, by name.
+    feedthrough : dict, optional
+        Per instance, the inputs that some output depends on (default: all inputs).
     """
     position = {n: k for k, n in enumerate(order)}
     early = {n: [] for n in order}
@@ -231,7 +235,8 @@ def input_groups(algorithm, order, conns, index, vr_of_input):
         terms.setdefault((c.dst, c.dst_var), []).append((index[f"{c.src}.{c.src_var}"],
                                                           c.gain, c.src))
     for (d, dvar), ts in terms.items():
-        first = algorithm.early([position[s] for _, _, s in ts], position[d])
+        fed = feedthrough is None or dvar in feedthrough[d]
+        first = algorithm.early([position[s] for _, _, s in ts], position[d], fed)
         plain = len(ts) == 1 and ts[0][1] is None
         entry = (ts[0][0] if plain else [(i, g) for i, g, _ in ts], vr_of_input[d][dvar])
         (early if first else late)[d].append(entry)

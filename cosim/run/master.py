@@ -12,7 +12,8 @@ from .exchange import ALGORITHMS, Events, build_plan, input_groups
 from .fmi import STATUS_NAMES, FmuInstance, extracted, fmi2Discard, fmi2Warning
 from .pacing import Pacer, Recorder
 from .start_values import resolve_start_values
-from .system import MasterError, SystemSpec, _inputs, _outputs, connections, step_order
+from .system import (MasterError, SystemSpec, _inputs, _outputs, connections, feedthrough,
+                     step_order)
 
 __all__ = ["Master", "MasterError", "Result", "Session", "simulate", "connections",
            "step_order"]
@@ -180,7 +181,7 @@ class Master:
         vr_of_input = {n: {v.name: v.valueReference for v in _inputs(self.mds[n])}
                        for n in names}
         early, late = input_groups(self.algorithm, self.order, self.connections, index,
-                                   vr_of_input)
+                                   vr_of_input, {n: feedthrough(self.mds[n]) for n in names})
         events = sorted(spec.events, key=lambda e: e.time)
         for e in events:
             inst, _, var = e.target.partition(".")

@@ -13,7 +13,7 @@ from ..core.errors import CosimError, ParameterError
 from ..core.parameters import CONTROLLER_STEP
 
 __all__ = ["InstanceSpec", "SystemSpec", "InputEvent", "Connection", "connections",
-           "step_order", "MasterError"]
+           "step_order", "feedthrough", "MasterError"]
 
 
 @dataclass
@@ -278,8 +278,14 @@ def connections(spec: SystemSpec, mds: dict) -> list[Connection]:
     return result
 
 
-def _feedthrough(md) -> set[str]:
-    """Inputs on which some output depends (no ``dependencies`` attribute: all inputs)."""
+def feedthrough(md) -> set[str]:
+    """Inputs on which some output depends (no ``dependencies`` attribute: all inputs).
+
+    Parameters
+    ----------
+    md : fmpy.model_description.ModelDescription
+        The FMU's model description.
+    """
     ins = {v.name for v in _inputs(md)}
     dep = set()
     for u in md.outputs:
@@ -304,7 +310,7 @@ def step_order(spec: SystemSpec, mds: dict, conns) -> list[str]:
         The wiring.
     """
     names = [i.name for i in spec.instances]
-    ft = {n: _feedthrough(mds[n]) for n in names}
+    ft = {n: feedthrough(mds[n]) for n in names}
     edges = {n: set() for n in names}
     for src, _, dst, dvar, _ in conns:
         if dvar in ft[dst] and src != dst:

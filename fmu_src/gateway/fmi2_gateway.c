@@ -17,11 +17,21 @@
  *
  * Fast path. A slave publishes, in the String variable with value reference 0,
  * the addresses of its value array, its value-reference to index map, its mask
- * of Real inputs and its "outputs stale" flag. fmi2SetReal of finite Real inputs
+ * of Real inputs (with the inputs the outputs depend on) and its "outputs stale" flag. fmi2SetReal of finite Real inputs
  * and fmi2GetReal of fresh values are then served from that memory without
  * entering Python; every other call (a non-finite value, a parameter, stale
  * outputs, state, steps) goes to Python. The addresses are read again after
  * fmi2Reset, which replaces the Python object.
+ *
+ * Native steps. A slave whose next step is purely linear also publishes a step
+ * program (cosim/fmu/native.py): a few vector operations over its value array and
+ * its native block, which holds its state, its step maps and its time. fmi2DoStep
+ * at the instance's time with exactly the program's step size runs the program
+ * here, without Python; any other step goes to Python, which withdraws the program
+ * whenever something it does not cover happens and publishes it again after a
+ * step of its own. Every field of a program is checked against the array sizes
+ * before it runs; a malformed program is refused with a warning, once, and the
+ * instance goes on in Python.
  *
  * Python. In a host that runs Python already (fmpy, libcosimpy), the calls go to
  * that interpreter. In a host without one, the library starts one, once per
@@ -437,10 +447,17 @@ typedef struct {
     /* fast path: the slave's memory (NULL when the slave did not publish it) */
     double *values;
     const long long *index;       /* value reference -> index in values, or -1 */
-    const unsigned char *fast_in; /* value reference -> 1 for a Real input */
+    const unsigned char *fast_in; /* value reference -> FAST_* bits */
     size_t n_vr;
-    long long *flags;             /* [0] != 0: outputs stale; [1]: errors so far */
+    long long *flags;             /* FLAG_* slots below */
     int pending;                  /* an error logged outside a call (by the constructor) */
+    /* native steps: the slave's native block and step program (NULL when not published) */
+    size_t n_values;
+    double *block;
+    size_t n_block;
+    const long long *code;
+    size_t n_code;
+    int native_refused;           /* a malformed program was seen: Python from now on */
 } Instance;
 
 static void host_log(Instance *g, fmi2Status status, const char *category, const char *msg)
@@ -567,20 +584,155 @@ static PyObject *vr_list(const fmi2ValueReference vr[], size_t n)
 /* The layout string of fmu/slave.py (GATEWAY_LAYOUT_VERSION there): version, the
  * addresses of values, index, fast-input mask, the VR count, the flags, then the
  * element sizes and the number of flag slots, all checked before the fast path is on. */
-#define LAYOUT_VERSION 1
+#define LAYOUT_VERSION 2
 #define FLAG_STALE 0      /* outputs must be computed in Python before a read */
 #define FLAG_ERRORS 1     /* the slave's count of refusals so far */
+#define FLAG_NATIVE 2     /* a step program is published */
+#define FLAG_NATIVE_STEPS 3   /* steps run here, counted for diagnostics */
+#define N_FLAGS 4
+/* bits of the fast-input mask (FAST_INPUT, FAST_STALES of fmu/slave.py) */
+#define FAST_INPUT 1      /* a Real input this library may set */
+#define FAST_STALES 2     /* an output depends on it: setting it makes the outputs stale */
+
+/* --- native steps (the program format of cosim/fmu/native.py) --------------------- */
+
+#define CODE_VERSION 1
+#define CODE_HEADER 2      /* version, number of operations */
+#define OP_WIDTH 6         /* opcode and five fields */
+#define NATIVE_HEADER 2    /* block[0]: the instance's time; block[1]: the program's step */
+#define NATIVE_TIME 0
+#define NATIVE_STEP 1
+/* a communication point this close to the instance's time is that time (TIME_RTOL of
+ * fmu/slave.py, which refuses any other) */
+#define TIME_RTOL 1e-9
+enum { OP_COPY = 1, OP_LOAD, OP_STORE, OP_GEMV, OP_ADD, OP_SUB, OP_SCALE, OP_TABLE };
+
+/* [off, off + n) lies in [0, size) */
+static int in_range(long long off, long long n, size_t size)
+{
+    return off >= 0 && n >= 0 && (unsigned long long)off <= size &&
+           (unsigned long long)n <= size - (unsigned long long)off;
+}
+
+/* [a, a + n) and [b, b + m) share no element */
+static int apart(long long a, long long n, long long b, long long m)
+{
+    return a + n <= b || b + m <= a;
+}
+
+/* An element-wise operand: the destination itself, or apart from it. */
+static int elementwise(long long dst, long long src, long long n)
+{
+    return src == dst || apart(dst, n, src, n);
+}
+
+static int op_ok(const long long *o, size_t nw, size_t nv)
+{
+    long long a = o[1], b = o[2], c = o[3], d = o[4], e = o[5];
+    switch (o[0]) {
+    case OP_COPY:
+        return in_range(a, c, nw) && in_range(b, c, nw);
+    case OP_LOAD:
+        return in_range(a, c, nw) && in_range(b, c, nv);
+    case OP_STORE:
+        return in_range(a, c, nv) && in_range(b, c, nw);
+    case OP_GEMV:
+        return d >= 0 && e >= 0 && d <= (long long)nw && e <= (long long)nw &&
+               in_range(b, d * e, nw) && in_range(c, e, nw) && in_range(a, d, nw) &&
+               apart(a, d, b, d * e) && apart(a, d, c, e);
+    case OP_ADD:
+    case OP_SUB:
+        return in_range(a, d, nw) && in_range(b, d, nw) && in_range(c, d, nw) &&
+               elementwise(a, b, d) && elementwise(a, c, d);
+    case OP_SCALE:
+        return in_range(a, c, nw) && in_range(b, c, nw) && in_range(d, 1, nw) &&
+               elementwise(a, b, c) && apart(a, c, d, 1);
+    case OP_TABLE:
+        return c >= 0 && e >= 0 && c < (long long)nw && e <= (long long)nw &&
+               in_range(b, c, nw) && in_range(d, (c + 1) * e, nw) && in_range(a, e, nw) &&
+               apart(a, e, b, c) && apart(a, e, d, (c + 1) * e) && apart(a, e, NATIVE_TIME, 1);
+    default:
+        return 0;
+    }
+}
+
+/* Run the published program for a step to t_new: 1 when it ran, 0 when the program is
+ * malformed (nothing changed). Outputs that are not finite leave the outputs stale and
+ * withdraw the program, so that Python sees them and fails the instance, as it would. */
+static int run_native(Instance *g, double t_new)
+{
+    const long long *code = g->code, *o;
+    double *W = g->block, *V = g->values;
+    long long nops = code[1], i, j, k;
+    size_t nw = g->n_block, nv = g->n_values;
+    int finite = 1;
+    if (code[0] != CODE_VERSION || nops <= 0 ||
+        (unsigned long long)nops > (g->n_code - CODE_HEADER) / OP_WIDTH)
+        return 0;
+    for (i = 0; i < nops; i++)
+        if (!op_ok(code + CODE_HEADER + i * OP_WIDTH, nw, nv)) return 0;
+    W[NATIVE_TIME] = t_new;
+    for (i = 0; i < nops; i++) {
+        long long a, b, c, d, e;
+        o = code + CODE_HEADER + i * OP_WIDTH;
+        a = o[1], b = o[2], c = o[3], d = o[4], e = o[5];
+        switch (o[0]) {
+        case OP_COPY:
+            memmove(W + a, W + b, (size_t)c * sizeof(double));
+            break;
+        case OP_LOAD:
+            memcpy(W + a, V + b, (size_t)c * sizeof(double));
+            break;
+        case OP_STORE:
+            for (j = 0; j < c; j++) {
+                V[a + j] = W[b + j];
+                finite &= isfinite(W[b + j]) != 0;
+            }
+            break;
+        case OP_GEMV:
+            for (j = 0; j < d; j++) {
+                const double *m = W + b + j * e, *x = W + c;
+                /* left to right, products rounded one by one: the order of
+                 * cosim.core.linalg.ordered_matvec, so Python agrees bit for bit */
+                double acc = e > 0 ? m[0] * x[0] : 0.0;
+                for (k = 1; k < e; k++) acc += m[k] * x[k];
+                W[a + j] = acc;
+            }
+            break;
+        case OP_ADD:
+            for (j = 0; j < d; j++) W[a + j] = W[b + j] + W[c + j];
+            break;
+        case OP_SUB:
+            for (j = 0; j < d; j++) W[a + j] = W[b + j] - W[c + j];
+            break;
+        case OP_SCALE:
+            for (j = 0; j < c; j++) W[a + j] = W[d] * W[b + j];
+            break;
+        case OP_TABLE:
+            for (k = 0, j = 0; j < c; j++) k += W[NATIVE_TIME] >= W[b + j];
+            memcpy(W + a, W + d + k * e, (size_t)e * sizeof(double));
+            break;
+        }
+    }
+    g->flags[FLAG_STALE] = finite ? 0 : 1;
+    if (!finite) g->flags[FLAG_NATIVE] = 0;
+    g->flags[FLAG_NATIVE_STEPS]++;
+    return 1;
+}
 
 static void handshake(Instance *g)
 {
-    void *values, *index, *fast_in, *flags;
-    size_t n, s_value, s_index, s_mask, n_flags;
+    void *values, *index, *fast_in, *flags, *block, *code;
+    size_t n, s_value, s_index, s_mask, n_flags, n_values, n_block, n_code;
     int version = 0;
     PyObject *r, *s;
     const char *text;
     char msg[512];
     fmi2ValueReference vr = 0;
     g->values = NULL;
+    g->block = NULL;
+    g->code = NULL;
+    g->native_refused = 0;
     r = call(g, g->slave, "get_string", tuple(1, vr_list(&vr, 1)), "fmi2Instantiate");
     if (r == NULL) return;
     if (g->worst >= (int)fmi2Error) g->pending = 1;  /* the constructor's messages */
@@ -591,10 +743,11 @@ static void handshake(Instance *g)
         DECREF(r);
         return;
     }
-    if (sscanf(text, "AVISGW%d %p %p %p %zu %p %zu %zu %zu %zu", &version, &values, &index,
-               &fast_in, &n, &flags, &s_value, &s_index, &s_mask, &n_flags) != 10 ||
+    if (sscanf(text, "AVISGW%d %p %p %p %zu %p %zu %zu %zu %zu %zu %p %zu %p %zu", &version,
+               &values, &index, &fast_in, &n, &flags, &s_value, &s_index, &s_mask, &n_flags,
+               &n_values, &block, &n_block, &code, &n_code) != 15 ||
         version != LAYOUT_VERSION || s_value != sizeof(double) ||
-        s_index != sizeof(long long) || s_mask != 1 || n_flags < 2) {
+        s_index != sizeof(long long) || s_mask != 1 || n_flags < N_FLAGS) {
         snprintf(msg, sizeof msg, "fmi2Instantiate: the slave's memory layout '%.200s' is "
                  "not version %d with 8-byte values and indices; the fast path is off (every "
                  "call goes to Python)", text, LAYOUT_VERSION);
@@ -607,6 +760,13 @@ static void handshake(Instance *g)
         g->fast_in = (const unsigned char *)fast_in;
         g->n_vr = n;
         g->flags = (long long *)flags;
+        g->n_values = n_values;
+        if (block != NULL && code != NULL && n_block >= NATIVE_HEADER && n_code >= CODE_HEADER) {
+            g->block = (double *)block;
+            g->n_block = n_block;
+            g->code = (const long long *)code;
+            g->n_code = n_code;
+        }
         g->values = (double *)values;
         if (g->flags[FLAG_ERRORS] != 0) g->pending = 1;   /* the constructor refused its baked values */
     }
@@ -1009,11 +1169,16 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
     PyObject *l;
     size_t i;
     if (g != NULL && g->values != NULL && !g->pending && !g->broken) {
-        for (i = 0; i < n; i++)      /* Real inputs with finite values only */
-            if (vr[i] >= g->n_vr || !g->fast_in[vr[i]] || !isfinite(v[i])) break;
+        unsigned char stales = 0;
+        for (i = 0; i < n; i++) {    /* Real inputs with finite values only */
+            if (vr[i] >= g->n_vr || !(g->fast_in[vr[i]] & FAST_INPUT) || !isfinite(v[i]))
+                break;
+            stales |= g->fast_in[vr[i]];
+        }
         if (i == n) {
             for (i = 0; i < n; i++) g->values[g->index[vr[i]]] = v[i];
-            g->flags[FLAG_STALE] = 1;
+            /* outputs that come from the state alone stay fresh */
+            if (stales & FAST_STALES) g->flags[FLAG_STALE] = 1;
             return fmi2OK;
         }
     }
@@ -1225,6 +1390,22 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
     Instance *g = G;
     fmi2Status st;
     (void)noSetPrior;
+    /* the published linear step, at the instance's time with the program's step size */
+    if (g != NULL && g->values != NULL && g->block != NULL && !g->pending && !g->broken &&
+        !g->native_refused && g->flags[FLAG_NATIVE] == 1 && h == g->block[NATIVE_STEP] &&
+        isfinite(t)) {
+        double now = g->block[NATIVE_TIME];
+        if (fabs(t - now) <= TIME_RTOL * (fabs(now) > h ? fabs(now) : h)) {
+            if (run_native(g, t + h)) {
+                g->last_time = t + h;
+                return fmi2OK;
+            }
+            g->native_refused = 1;
+            host_log(g, fmi2Warning, "logStatusWarning", "fmi2DoStep: the slave's native "
+                     "step program is malformed; this instance runs every step in Python");
+        }
+    }
+    {
     ENTER(g, "fmi2DoStep", 0)
     st = plain(g, "do_step", tuple(2, py.PyFloat_FromDouble(t), py.PyFloat_FromDouble(h)),
                "fmi2DoStep");
@@ -1232,6 +1413,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
     if (st == fmi2OK || st == fmi2Warning) g->last_time = t + h;
     py.PyGILState_Release(gil_);
     return st;
+    }
 }
 
 fmi2Status fmi2CancelStep(fmi2Component c)
