@@ -12,6 +12,8 @@ wall time per macro step and the real-time factor at the controller step (0.25 m
 * (c) fmpy's ``simulate_ssp`` on the exported SSP, per step from two run
   lengths (it loads and initialises inside);
 * (d) the monolithic numpy loop (``cosim.core.monolithic.sampled_loop``);
+* (e) the floor (a) with every step in Python (``native_step = false`` on the three
+  FMUs): the FMUs as they ran before their C binary ran linear steps natively;
 
 and the ratios between them.
 """
@@ -49,22 +51,22 @@ def master_per_step(fmu_dir, n):
     return m.loop_seconds / n
 
 
-def _open_three(fmu_dir):
+def _open_three(fmu_dir, native=True):
     spec = scenario("paper-steps", fmu_dir, "noninteracting", step=H, stop=1.0)
-    insts = [FmuInstance(Path(i.fmu), i.name, i.start_values).initialize()
-             for i in spec.instances]
+    insts = [FmuInstance(Path(i.fmu), i.name, {**i.start_values, "native_step": native}
+                         ).initialize() for i in spec.instances]
     m = Master(spec)
     return spec, m, {i.name: i for i in insts}
 
 
-def floor_per_step(fmu_dir, n, high_level=False):
+def floor_per_step(fmu_dir, n, high_level=False, native=True):
     """The master's FMI calls, in its order, by hand: (a) low level or (b) high level.
 
     Per step, in the dependency order: set the inputs that an output depends on and
     whose sources come earlier (none: the FMUs have no direct feedthrough), get the
     outputs; then set the remaining inputs, one call per instance; then doStep.
     """
-    spec, m, insts = _open_three(fmu_dir)
+    spec, m, insts = _open_three(fmu_dir, native)
     try:
         conns = connections(spec, m.mds)
         order = step_order(spec, m.mds, conns)
@@ -192,7 +194,9 @@ def main(argv=None):
              "(b) fmpy high-level getReal/setReal":
                  lambda: floor_per_step(a.fmus, n, high_level=True),
              "(c) fmpy simulate_ssp": lambda: ssp_per_step(a.fmus, n),
-             "(d) monolithic numpy loop": lambda: monolithic_per_step(a.fmus, n)}
+             "(d) monolithic numpy loop": lambda: monolithic_per_step(a.fmus, n),
+             "(e) floor, every step in Python": lambda: floor_per_step(a.fmus, n,
+                                                                       native=False)}
     # interleaved repeats, best of each: the least disturbed measurement
     res = {k: float("inf") for k in cases}
     for _ in range(a.repeat):
@@ -206,7 +210,8 @@ def main(argv=None):
     print(f"  master / floor (a)          = {m / res['(a) floor, fmpy low-level calls']:.3f}")
     print(f"  master / high-level (b)     = {m / res['(b) fmpy high-level getReal/setReal']:.3f}")
     print(f"  master / simulate_ssp (c)   = {m / res['(c) fmpy simulate_ssp']:.3f}")
-    print(f"  master / monolithic (d)     = {m / res['(d) monolithic numpy loop']:.1f}")
+    print(f"  master / monolithic (d)     = {m / res['(d) monolithic numpy loop']:.2f}")
+    print(f"  Python floor (e) / master   = {res['(e) floor, every step in Python'] / m:.2f}")
 
 
 if __name__ == "__main__":

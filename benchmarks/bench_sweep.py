@@ -6,9 +6,11 @@ ratios are measured in the same run:
 
 * serial: the runs in this process, one after the other (``run_chunk``), the
   baseline of a plain loop over fmpy;
+* serial, every step in Python (``native_step = false`` on the three FMUs): the
+  FMUs as they ran before their C binary ran linear steps natively;
 * dask, 1 worker process and 2 worker processes (LocalCluster): the speedup;
-* dask, 1 process with 2 threads: pythonfmu's slaves hold the GIL while they
-  compute, so threads do not help.
+* dask, 1 process with 2 threads: the master's loop holds the GIL, and so does a
+  step that runs in Python; a native step does not.
 
 Cluster start-up is excluded: the cluster is started, warmed with one chunk,
 then timed.
@@ -27,17 +29,21 @@ from cosim.apps.sweep import SweepSpec, expand_runs, run_chunk  # noqa: E402
 from cosim.core.parameters import CONTROLLER_STEP  # noqa: E402
 
 
-def _sweep(n):
+def _sweep(n, native=True):
+    start = {} if native else {f"{i}.native_step": False
+                               for i in ("ground", "plant", "controller")}
     return SweepSpec("paper-steps", ["noninteracting"],
                      sample={"plant.m": ("uniform", 250.0, 350.0)}, runs=n, seed=0,
-                     scenario_kwargs={"stop": 0.5})
+                     scenario_kwargs={"stop": 0.5}, start=start)
 
 
-def serial(fmus, n, chunk):
-    runs = expand_runs(_sweep(n))
+def serial(fmus, n, chunk, native=True):
+    sweep = _sweep(n, native)
+    runs = expand_runs(sweep)
     t = time.perf_counter()
     for i in range(0, n, chunk):
-        run_chunk(runs[i:i + chunk], _sweep(n), str(fmus))
+        rows = run_chunk(runs[i:i + chunk], sweep, str(fmus))
+        assert all(r["status"] == "ok" for r in rows), rows
     return n / (time.perf_counter() - t)
 
 
@@ -78,6 +84,7 @@ def main(argv=None):
         from cosim.fmu.build import build_all
         build_all(a.fmus)
     r = {"serial loop in this process": serial(a.fmus, a.runs, a.chunk),
+         "serial, every step in Python": serial(a.fmus, a.runs, a.chunk, native=False),
          "dask, 1 worker process": dask_rate(a.fmus, a.runs, a.chunk, 1, 1),
          "dask, 2 worker processes": dask_rate(a.fmus, a.runs, a.chunk, 2, 1),
          "dask, 1 process x 2 threads": dask_rate(a.fmus, a.runs, a.chunk, 1, 2)}
@@ -89,6 +96,8 @@ def main(argv=None):
     print(f"  speedup, 2 workers / 1 worker      = {two / one:.2f}")
     print(f"  speedup, 2 threads / 1 worker      = {r['dask, 1 process x 2 threads'] / one:.2f}")
     print(f"  2 workers / serial loop            = {two / r['serial loop in this process']:.2f}")
+    print(f"  serial: native / every step in Python = "
+          f"{r['serial loop in this process'] / r['serial, every step in Python']:.2f}")
 
 
 if __name__ == "__main__":

@@ -518,11 +518,16 @@ def test_gateway_layout_handshake(fmu_dir):
         assert p.md.modelVariables[0].name == "_gateway_layout"
         text = p.fmu.getString([0])[0]
         text = text.decode() if isinstance(text, bytes) else text
-        assert re.fullmatch(r"AVISGW1 0x[0-9a-f]+ 0x[0-9a-f]+ 0x[0-9a-f]+ \d+ 0x[0-9a-f]+ "
-                            r"8 8 1 2", text)
+        assert re.fullmatch(r"AVISGW2 0x[0-9a-f]+ 0x[0-9a-f]+ 0x[0-9a-f]+ \d+ 0x[0-9a-f]+ "
+                            r"8 8 1 4 \d+ 0x[0-9a-f]+ \d+ 0x[0-9a-f]+ \d+", text)
+        y0 = p.get(["x", "d_x1"])
         p.fmu.setReal(p.vr(["f_x1", "x_b"]), [12.5, 0.001])      # served by the gateway
-        assert p.get(["f_x1", "x_b"]) == [12.5, 0.001]            # outputs stale: Python
-        assert p.get(["f_x1"]) == [12.5]                          # fresh: the gateway
+        # no output depends on an input: the outputs stay fresh, the gateway serves them
+        assert p.get(["f_x1", "x_b"]) == [12.5, 0.001]
+        assert p.get(["x", "d_x1"]) == y0
+        p.fmu.doStep(0.0, 2.5e-4)                                 # Python: a new output
+        p.fmu.doStep(2.5e-4, 2.5e-4)                              # native
+        assert p.value("native_steps") == 1 and p.get(["x"])[0] > 0.0
 
 
 def test_a_layout_of_another_version_turns_the_fast_path_off(fmu_dir, tmp_path):
@@ -530,18 +535,20 @@ def test_a_layout_of_another_version_turns_the_fast_path_off(fmu_dir, tmp_path):
     warning and every call goes to Python, with the same values."""
     member = "resources/avis_plant_core/fmu/slave.py"
     dst = rewrite_fmu(fmu_dir / "AvisPlant.fmu", tmp_path / "AvisPlant.fmu", member,
-                      lambda b: b.replace(b"GATEWAY_LAYOUT_VERSION = 1",
-                                          b"GATEWAY_LAYOUT_VERSION = 2"))
+                      lambda b: b.replace(b"GATEWAY_LAYOUT_VERSION = 2",
+                                          b"GATEWAY_LAYOUT_VERSION = 3"))
     # a process of its own: in this one, the FMU's modules are loaded already
     code = f"""
 from cosim.run.fmi import FmuInstance, fmi2Error
 inst = FmuInstance({str(dst)!r}, "v2", {{}})
-assert any("is not version 1 with 8-byte values and indices; the fast path is off" in m
+assert any("is not version 2 with 8-byte values and indices; the fast path is off" in m
            for m in inst.messages(1)), inst.messages(0)
 inst.initialize()
 inst.fmu.setReal(inst.vr(["f_x1"]), [12.5])
 assert inst.get(["f_x1"]) == [12.5]
-inst.fmu.doStep(0.0, 2.5e-4)
+for k in range(3):
+    inst.fmu.doStep(k * 2.5e-4, 2.5e-4)
+assert inst.value("native_steps") == 0          # no native steps either
 inst.close()
 print("ok")
 """

@@ -23,7 +23,8 @@ op            fields                      effect
 ``LOAD``      dst, v, n                   ``W[dst:dst+n] = V[v:v+n]``
 ``STORE``     v, src, n                   ``V[v:v+n] = W[src:src+n]``
 ``GEMV``      dst, mat, src, rows, cols   ``W[dst:dst+rows] = M @ W[src:src+cols]``,
-                                          ``M`` row-major at ``W[mat]``
+                                          ``M`` row-major at ``W[mat]``, every row
+                                          summed left to right (``ordered_matvec``)
 ``ADD``       dst, a, b, n                ``W[dst:] = W[a:] + W[b:]`` (n elements)
 ``SUB``       dst, a, b, n                ``W[dst:] = W[a:] - W[b:]``
 ``SCALE``     dst, src, n, s              ``W[dst:] = W[s] * W[src:]``
@@ -39,6 +40,8 @@ binary checks every field against the array sizes before it runs anything.
 from __future__ import annotations
 
 import numpy as np
+
+from ..core.linalg import ordered_matvec
 
 __all__ = ["NativeBlock", "run_program", "OPS", "OP_WIDTH", "HEADER", "TIME", "STEP",
            "CODE_VERSION", "CODE_HEADER", "MAX_OPS"]
@@ -155,7 +158,7 @@ def run_program(code: np.ndarray, block: np.ndarray, values: np.ndarray) -> None
         elif op == OPS["STORE"]:
             V[a:a + c] = W[b:b + c]
         elif op == OPS["GEMV"]:
-            W[a:a + d] = W[b:b + d * e].reshape(d, e) @ W[c:c + e]
+            W[a:a + d] = ordered_matvec(W[b:b + d * e].reshape(d, e), W[c:c + e])
         elif op == OPS["ADD"]:
             W[a:a + d] = W[b:b + d] + W[c:c + d]
         elif op == OPS["SUB"]:

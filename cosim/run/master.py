@@ -12,8 +12,7 @@ from .exchange import ALGORITHMS, Events, build_plan, input_groups
 from .fmi import STATUS_NAMES, FmuInstance, extracted, fmi2Discard, fmi2Warning
 from .pacing import Pacer, Recorder
 from .start_values import resolve_start_values
-from .system import (MasterError, SystemSpec, _inputs, _outputs, connections, feedthrough,
-                     step_order)
+from .system import MasterError, SystemSpec, _inputs, _outputs, connections, feedthrough, step_order
 
 __all__ = ["Master", "MasterError", "Result", "Session", "simulate", "connections",
            "step_order"]
