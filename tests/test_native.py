@@ -8,8 +8,16 @@ from cosim.core.ground import STEP_TIME_TOL, Steps
 from cosim.core.linalg import matvec, ordered_matvec
 from cosim.core.model import AvisModel
 from cosim.core.plant import Plant
-from cosim.fmu.native import (CODE_HEADER, MAX_OPS, OP_WIDTH, OPS, STEP, TIME, NativeBlock,
-                              run_program)
+from cosim.fmu.native import (
+    CODE_HEADER,
+    MAX_OPS,
+    OP_WIDTH,
+    OPS,
+    STEP,
+    TIME,
+    NativeBlock,
+    run_program,
+)
 
 # --- the fixed summation order --------------------------------------------------------
 
