@@ -403,3 +403,56 @@ def test_a_diverging_loop_fails_at_the_same_step_natively(fmu_dir):
     a, b = errors
     assert (a.step, a.function, a.instance, str(a)) == (b.step, b.function, b.instance, str(b))
     _assert_same_run(a.result, b.result)
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+@pytest.mark.parametrize("old, new", [
+    # a store past the end of the value array
+    (b'nb.op("STORE", self.sl_o.start, self.w_y, self.NY)',
+     b'nb.op("STORE", self.sl_o.start + 10**6, self.w_y, self.NY)'),
+    # a product that writes over its own input
+    (b'nb.op("GEMV", self.w_zn, self.w_phigu, zu, NZ, NZ + NU)',
+     b'nb.op("GEMV", zu + 1, self.w_phigu, zu, NZ, NZ + NU)'),
+    # an unknown operation
+    (b'nb.op("COPY", st, self.w_zn, NZ)', b'nb._ops.append([42, st, self.w_zn, NZ])'),
+])
+def test_the_binary_refuses_a_malformed_program_and_runs_in_python(fmu_dir, tmp_path, old,
+                                                                   new):
+    """Every field is checked before anything runs: the instance warns once and goes on
+    in Python, with the numbers of an FMU whose native steps are off."""
+    import subprocess
+    import sys
+
+    from .reference import rewrite_fmu
+
+    def edit(text):
+        assert text.count(old) == 1
+        return text.replace(old, new)
+    bad = rewrite_fmu(fmu_dir / "AvisPlant.fmu", tmp_path / "AvisPlant.fmu",
+                      "resources/avis_plant_core/shell.py", edit)
+    # a process of its own: in this one, the FMU's modules are loaded already
+    code = f"""
+import numpy as np
+from cosim.run.fmi import FmuInstance
+ys = []
+for path, native in (({str(bad)!r}, True), ({str(fmu_dir / "AvisPlant.fmu")!r}, False)):
+    inst = FmuInstance(path, "p", {{"native_step": native}}).initialize()
+    ins = [v.valueReference for v in inst.md.modelVariables if v.causality == "input"]
+    outs = [v.valueReference for v in inst.md.modelVariables if v.causality == "output"]
+    rows = []
+    for k in range(20):
+        inst.fmu.setReal(ins, [float(k % 3)] * len(ins))
+        inst.fmu.doStep(k * 2.5e-4, 2.5e-4)
+        rows.append(inst.fmu.getReal(outs))
+    assert inst.value("native_steps") == 0
+    warn = [m for m in inst.messages(1) if "native step program is malformed" in m]
+    assert len(warn) == (1 if native else 0), inst.messages(0)
+    ys.append(np.array(rows))
+    inst.close()
+assert np.array_equal(ys[0], ys[1])
+print("ok")
+"""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr[-2000:]

@@ -17,10 +17,11 @@
  *
  * Fast path. A slave publishes, in the String variable with value reference 0,
  * the addresses of its value array, its value-reference to index map, its mask
- * of Real inputs (with the inputs the outputs depend on) and its "outputs stale" flag. fmi2SetReal of finite Real inputs
- * and fmi2GetReal of fresh values are then served from that memory without
- * entering Python; every other call (a non-finite value, a parameter, stale
- * outputs, state, steps) goes to Python. The addresses are read again after
+ * of Real inputs (marking those an output depends on) and its "outputs stale"
+ * flag. fmi2SetReal of finite Real inputs and fmi2GetReal of fresh values are then
+ * served from that memory without entering Python; every other call (a non-finite
+ * value, a parameter, stale outputs, state, steps) goes to Python. An input that no
+ * output depends on leaves the outputs fresh. The addresses are read again after
  * fmi2Reset, which replaces the Python object.
  *
  * Native steps. A slave whose next step is purely linear also publishes a step
@@ -583,7 +584,9 @@ static PyObject *vr_list(const fmi2ValueReference vr[], size_t n)
 
 /* The layout string of fmu/slave.py (GATEWAY_LAYOUT_VERSION there): version, the
  * addresses of values, index, fast-input mask, the VR count, the flags, then the
- * element sizes and the number of flag slots, all checked before the fast path is on. */
+ * element sizes and the number of flag slots, all checked before the fast path is on;
+ * then the number of values, the native block and the code array, each with its
+ * size (cosim/fmu/native.py). */
 #define LAYOUT_VERSION 2
 #define FLAG_STALE 0      /* outputs must be computed in Python before a read */
 #define FLAG_ERRORS 1     /* the slave's count of refusals so far */
