@@ -124,8 +124,10 @@ def floor_per_step(fmu_dir, n, high_level=False, native=True):
 
         eb, lb = buffers(early), buffers(late)
 
+        take = vals.take
+
         def fill(b):
-            np.take(vals, b[4], out=b[3])
+            take(b[4], out=b[3])
 
         t = time.perf_counter()
         for k in range(n):

@@ -1,8 +1,8 @@
 """Benchmark of batch runs: runs per second on 1 and 2 dask workers, threads, serial.
 
-Run: ``python benchmarks/bench_sweep.py [--fmus DIR] [--runs 64]``. All cases run
-the same short runs (paper-steps to 0.5 s at the default step) in one process, so the
-ratios are measured in the same run:
+Run: ``python benchmarks/bench_sweep.py [--fmus DIR] [--runs 64] [--stop 0.5]``. All
+cases run the same runs (paper-steps to ``--stop`` s at the default step) in one
+process, so the ratios are measured in the same run:
 
 * serial: the runs in this process, one after the other (``run_chunk``), the
   baseline of a plain loop over fmpy;
@@ -29,16 +29,16 @@ from cosim.apps.sweep import SweepSpec, expand_runs, run_chunk  # noqa: E402
 from cosim.core.parameters import CONTROLLER_STEP  # noqa: E402
 
 
-def _sweep(n, native=True):
+def _sweep(n, native=True, stop=0.5):
     start = {} if native else {f"{i}.native_step": False
                                for i in ("ground", "plant", "controller")}
     return SweepSpec("paper-steps", ["noninteracting"],
                      sample={"plant.m": ("uniform", 250.0, 350.0)}, runs=n, seed=0,
-                     scenario_kwargs={"stop": 0.5}, start=start)
+                     scenario_kwargs={"stop": stop}, start=start)
 
 
-def serial(fmus, n, chunk, native=True):
-    sweep = _sweep(n, native)
+def serial(fmus, n, chunk, stop, native=True):
+    sweep = _sweep(n, native, stop)
     runs = expand_runs(sweep)
     t = time.perf_counter()
     for i in range(0, n, chunk):
@@ -47,7 +47,7 @@ def serial(fmus, n, chunk, native=True):
     return n / (time.perf_counter() - t)
 
 
-def dask_rate(fmus, n, chunk, workers, threads):
+def dask_rate(fmus, n, chunk, stop, workers, threads):
     from dask.distributed import Client, LocalCluster, wait
     processes = threads == 1
     cluster = LocalCluster(n_workers=workers if processes else 1,
@@ -57,7 +57,7 @@ def dask_rate(fmus, n, chunk, workers, threads):
     try:
         blobs = {p.name: p.read_bytes() for p in Path(fmus).glob("*.fmu")}
         [fut] = client.scatter([blobs], broadcast=True)
-        sweep = _sweep(n)
+        sweep = _sweep(n, stop=stop)
         runs = expand_runs(sweep)
         wait([client.submit(run_chunk, runs[:1], sweep, fut, None, pure=False)
               for _ in range(max(workers, threads))])                          # warm up
@@ -79,16 +79,20 @@ def main(argv=None):
                    help="folder with the four FMUs (default build/fmus; built if missing)")
     p.add_argument("--runs", type=int, default=64, help="runs per case (default 64)")
     p.add_argument("--chunk", type=int, default=4, help="runs per task (default 4)")
+    p.add_argument("--stop", type=float, default=0.5,
+                   help="length of each run [s] (default 0.5; each run also pays a fixed "
+                        "cost: reset, start values, initialisation)")
     a = p.parse_args(argv)
     if not (a.fmus / "AvisPlant.fmu").exists():
         from cosim.fmu.build import build_all
         build_all(a.fmus)
-    r = {"serial loop in this process": serial(a.fmus, a.runs, a.chunk),
-         "serial, every step in Python": serial(a.fmus, a.runs, a.chunk, native=False),
-         "dask, 1 worker process": dask_rate(a.fmus, a.runs, a.chunk, 1, 1),
-         "dask, 2 worker processes": dask_rate(a.fmus, a.runs, a.chunk, 2, 1),
-         "dask, 1 process x 2 threads": dask_rate(a.fmus, a.runs, a.chunk, 1, 2)}
-    print(f"{a.runs} runs of paper-steps to 0.5 s at h = {CONTROLLER_STEP:g} s, {a.chunk} runs "
+    n, c, T = a.runs, a.chunk, a.stop
+    r = {"serial loop in this process": serial(a.fmus, n, c, T),
+         "serial, every step in Python": serial(a.fmus, n, c, T, native=False),
+         "dask, 1 worker process": dask_rate(a.fmus, n, c, T, 1, 1),
+         "dask, 2 worker processes": dask_rate(a.fmus, n, c, T, 2, 1),
+         "dask, 1 process x 2 threads": dask_rate(a.fmus, n, c, T, 1, 2)}
+    print(f"{n} runs of paper-steps to {T:g} s at h = {CONTROLLER_STEP:g} s, {c} runs "
           "per task")
     for k, v in r.items():
         print(f"  {k:32s} {v:7.2f} runs/s")

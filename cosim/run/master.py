@@ -265,7 +265,7 @@ class Master:
         buf, rec_idx, every = rec.buf, rec.idx, rec.every
         events = Events(events, slots, h)
         chunk = max(1, n_steps // 100)
-        take = np.take
+        take = vals.take                # the bound method: np.take adds a Python wrapper
         ndarray = np.ndarray
         worst_ok = fmi2Warning          # a status above it ends the run
         at = self._at = [None, 0, t0]   # where the loop is, for a failure's message
@@ -281,7 +281,7 @@ class Master:
                 for fn, comp, vr, n, cbuf, src, dst, slot, fname in ops:
                     if src is not None:
                         if src.__class__ is ndarray:
-                            take(vals, src, out=dst)
+                            take(src, out=dst)
                         else:                 # delayed or combined inputs
                             src.push(vals, k)
                     st = fn(comp, vr, n, cbuf)
@@ -290,7 +290,7 @@ class Master:
             if k % every == 0:
                 row = buf[j]
                 row[0] = t
-                take(vals, rec_idx, out=row[1:])
+                take(rec_idx, out=row[1:])
                 j += 1
                 rec.rows = j
             if k == n_steps:
