@@ -165,6 +165,8 @@ class AvisController(_slave.ArraySlave):
             return False
         nb, NX, NXV, na, ns = self.native, self.NX, self.NXV, _par.N_ACT, _par.N_SENS
         xv, v, f = self.w_xv, self.w_state, self.w_state + NQ
+        # any step the Python step would take: h only scales the integration
+        nb.accept(h, np.inf, self.max_step * (1.0 + 1e-9) if self.max_step > 0.0 else np.inf)
         nb.put(self.w_k, law.stacked_gain())
         nb.put(self.w_rp, law.R_pinv)
         nb.op("LOAD", xv, self.sl_x.start, NX)
@@ -173,7 +175,7 @@ class AvisController(_slave.ArraySlave):
         nb.op("LOAD", self.w_r, self.sl_r.start, NQ)
         nb.op("GEMV", self.w_ry, self.w_rp, xv, NQ, ns)
         nb.op("SUB", self.w_e, self.w_r, self.w_ry, NQ)
-        nb.op("SCALE", self.w_he, self.w_e, NQ, _native.STEP)
+        nb.op("SCALE", self.w_he, self.w_e, NQ, _native.H)
         nb.op("ADD", v, v, self.w_he, NQ)
         nb.op("COPY", f, self.w_fn, na)
         nb.op("STORE", self.sl_f.start, f, na)

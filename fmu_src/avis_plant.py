@@ -188,13 +188,16 @@ class AvisPlant(_slave.ArraySlave):
             return False
         nb, NZ, NU, NQ = self.native, self.NZ, self.NU, _par.N_DOF
         zu, st, na = self.w_zu, self.w_state, _par.N_ACT
-        nb.put(self.w_phigu, pl.stepper.disc(h).PhiGu)
+        d = pl.stepper.disc(h)
+        # the steps whose map is this one: the discretiser's own test (the last map first)
+        nb.accept(d.h, pl.stepper.disc.rtol)
+        nb.put(self.w_phigu, d.PhiGu)
         nb.put(self.w_c, pl.C)
         nb.op("COPY", zu, st, NZ)
         nb.op("LOAD", zu + NZ, self.sl_f.start, NU)
         nb.op("GEMV", self.w_zn, self.w_phigu, zu, NZ, NZ + NU)
         nb.op("COPY", st, self.w_zn, NZ)
-        nb.op("SCALE", self.w_hv, zu + NZ + na + NQ, NQ, _native.STEP)      # h v_b
+        nb.op("SCALE", self.w_hv, zu + NZ + na + NQ, NQ, _native.H)      # h v_b
         nb.op("ADD", st + NZ, zu + NZ + na, self.w_hv, NQ)
         nb.op("GEMV", self.w_y, self.w_c, st, self.NY, _disc.STATE_SIZE)
         nb.op("STORE", self.sl_o.start, self.w_y, self.NY)

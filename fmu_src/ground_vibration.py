@@ -2,6 +2,7 @@
 
 import importlib
 
+import numpy as np
 from pythonfmu import Fmi2Causality, Fmi2Variability
 
 # the FMU's own copy of the core (this file is <module>_core/shell.py there), or cosim
@@ -126,6 +127,7 @@ class GroundVibration(_slave.ArraySlave):
             return False
         thr, rows = table
         nb = self.native
+        nb.accept(h, np.inf)                # the outputs depend on the time alone
         nb.put(self.w_thr, thr)
         nb.put(self.w_rows, rows)
         nb.op("TABLE", self.w_y, self.w_thr, thr.size, self.w_rows, self.NY)

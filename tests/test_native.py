@@ -16,8 +16,10 @@ from cosim.fmu.native import (
     STEP,
     TIME,
     NativeBlock,
+    accepts,
     run_program,
 )
+from cosim.fmu.native import H as SLOT_H
 
 # --- the fixed summation order --------------------------------------------------------
 
@@ -55,7 +57,7 @@ def test_run_program_semantics_of_every_operation():
     V = np.arange(10.0) + 0.5
     a, b, m, y, t, tab = (nb.alloc(n) for n in (3, 3, 6, 2, 3, 2 + 3 * 2))
     W[a:a + 3] = [1.0, 2.0, 3.0]
-    W[TIME] = 2.0
+    W[TIME], W[SLOT_H] = 2.0, 0.25          # as the C binary sets them before running
     nb.begin(0.25)
     nb.put(m, [[1.0, 2.0, 3.0], [-1.0, 0.5, 4.0]])
     nb.put(tab, [1.0, 3.0, 10.0, 11.0, 20.0, 21.0, 30.0, 31.0])  # thresholds 1, 3; rows
@@ -63,7 +65,7 @@ def test_run_program_semantics_of_every_operation():
     nb.op("GEMV", y, m, a, 2, 3)                 # y = M a
     nb.op("ADD", t, a, b, 3)
     nb.op("SUB", a, a, b, 3)                     # in place
-    nb.op("SCALE", b, b, 3, STEP)                # b *= h
+    nb.op("SCALE", b, b, 3, SLOT_H)              # b *= h
     nb.op("COPY", t + 1, y, 2)
     nb.op("TABLE", y, tab, 2, tab + 2, 2)        # t = 2: one threshold passed, row 1
     nb.op("STORE", 0, t, 3)
@@ -94,7 +96,7 @@ def test_table_lookup_counts_thresholds_at_or_below_the_time():
 def test_native_block_refuses_what_does_not_fit():
     nb = NativeBlock(4)
     nb.alloc(3)
-    with pytest.raises(ValueError, match=r"native block of 6 doubles is full: 5 used, 2 more"):
+    with pytest.raises(ValueError, match=r"native block of 9 doubles is full: 8 used, 2 more"):
         nb.alloc(2)
     nb.begin(1.0)
     with pytest.raises(ValueError, match="COPY: 6 fields, at most 5"):
@@ -111,6 +113,33 @@ def test_native_block_refuses_what_does_not_fit():
     with pytest.raises(ValueError, match="code version 7, expected 1"):
         run_program(bad, nb.block, np.zeros(1))
     assert set(OPS.values()) == set(range(1, 9)) and OP_WIDTH == 6
+
+
+def test_the_header_accepts_the_steps_the_python_step_would_take():
+    nb = NativeBlock(8)
+    nb.begin(0.5)
+    nb.commit()
+    assert accepts(nb.block, 0.5) and not accepts(nb.block, np.nextafter(0.5, 1.0))
+    nb.begin(0.5)
+    nb.accept(0.5, 1e-9)                 # the plant: its discretiser's tolerance
+    nb.commit()
+    assert accepts(nb.block, 0.5 * (1 + 0.9e-9)) and not accepts(nb.block, 0.5 * (1 + 3e-9))
+    nb.begin(0.5)
+    nb.accept(0.5, np.inf, 0.75)         # the controller: any step up to max_step
+    nb.commit()
+    assert accepts(nb.block, 1e-6) and accepts(nb.block, 0.75)
+    assert not accepts(nb.block, 0.76)
+    for h in (0.0, -0.5, np.inf, np.nan):
+        assert not accepts(nb.block, h)
+    nb.clear()
+    nb.begin(0.5)                        # half-built: no step is accepted
+    assert not accepts(nb.block, 0.5)
+    # the discretiser tries the last map first with the same test
+    from cosim.core.discretize import PlantDiscretizer
+    disc = PlantDiscretizer(AvisModel())
+    a, b = disc(1e-3), disc(1e-3 * (1 + 1.5e-9))
+    assert b is not a                    # outside the tolerance: a map of its own
+    assert disc(1e-3 * (1 + 0.7e-9)) is b    # within both: the last one used, as in C
 
 
 def test_a_withdrawn_program_is_empty_and_a_new_one_is_invisible_until_committed():
@@ -369,14 +398,14 @@ def test_every_check_still_holds_while_a_program_is_published(fmu_dir):
         for k in range(4):
             c.fmu.doStep(k * H, H)
         assert c.value("native_steps") == 3
-        # another step size goes to Python, which publishes the program for it
+        # the law's program takes any step up to max_step: h only scales the integration
         for k in range(3):
             c.fmu.doStep(4 * H + k * 1e-4, 1e-4)
-        assert c.value("native_steps") == 5
+        assert c.value("native_steps") == 6
         # a tuned gain withdraws the program: the next step is Python's
         c.set("G[1,1]", 1.0)
         c.fmu.doStep(4 * H + 3e-4, 1e-4)
-        assert c.value("native_steps") == 5
+        assert c.value("native_steps") == 6
         with pytest.raises(FMICallException):
             c.set("native_steps", 3)
         assert "native_steps is a diagnostic" in c.messages()[-1]
@@ -384,6 +413,14 @@ def test_every_check_still_holds_while_a_program_is_published(fmu_dir):
         with pytest.raises(FMICallException):
             c.fmu.doStep(4 * H + 4e-4, 1e-4)
         assert "terminated" in c.messages()[-1]
+    with _open(fmu_dir, "AvisPlant") as p:
+        for k in range(3):
+            p.fmu.doStep(k * H, H)
+        # the plant's map is for one step size: another goes to Python, which publishes
+        # the program for it
+        for k in range(3):
+            p.fmu.doStep(3 * H + k * 1e-4, 1e-4)
+        assert p.value("native_steps") == 2 + 2
 
 
 @pytest.mark.integration
@@ -456,3 +493,33 @@ print("ok")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                        timeout=300)
     assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr[-2000:]
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_jittered_steps_run_natively_with_the_same_numbers(fmu_dir):
+    """Hosts that accumulate time and step by differences of times (fmusim) pass step
+    sizes that differ in the last bits: still native, still bit for bit."""
+    times = [0.0]
+    for _ in range(400):
+        times.append(times[-1] + H)            # accumulated, as such hosts do
+    steps = np.diff(times)
+    assert len(set(steps.tolist())) > 1         # the jitter is there
+    ys, counts = [], []
+    for native in (True, False):
+        rng = np.random.default_rng(11)
+        with _open(fmu_dir, "AvisPlant", native) as p, \
+                _open(fmu_dir, "NoninteractingController", native) as c:
+            ins, outs = _plant_io(p)
+            cin, cout = _plant_io(c)
+            rows = []
+            for t, h in zip(times[:-1], steps, strict=True):
+                p.fmu.setReal(ins, rng.standard_normal(len(ins)).tolist())
+                c.fmu.setReal(cin, (1e-3 * rng.standard_normal(len(cin))).tolist())
+                p.fmu.doStep(t, float(h))
+                c.fmu.doStep(t, float(h))
+                rows.append(p.fmu.getReal(outs) + c.fmu.getReal(cout))
+            counts.append((p.value("native_steps"), c.value("native_steps")))
+            ys.append(np.array(rows))
+    np.testing.assert_array_equal(ys[0], ys[1])
+    assert counts == [(399, 399), (0, 0)]

@@ -72,8 +72,8 @@ class PlantDiscretizer:
     of the augmented system ``[z, f, q_b, v_b]``, so it is exact for that input.
 
     Results are cached per step size. A request within ``rtol`` of a cached
-    step reuses it: importers compute steps as differences of times, which
-    jitter in the last digits.
+    step reuses it, the last one used first: importers compute steps as
+    differences of times, which jitter in the last digits.
 
     Parameters
     ----------
@@ -100,6 +100,9 @@ class PlantDiscretizer:
         h = float(h)
         if not np.isfinite(h) or h <= 0.0:
             raise ParameterError(f"step size h must be positive and finite, got {h!r}")
+        # the last map first: the FMUs' C binary decides with this same test on it
+        if last is not None and abs(h - last.h) <= self.rtol * last.h:
+            return last
         for key, value in self._cache.items():
             if abs(h - key) <= self.rtol * key:
                 self._cache.move_to_end(key)

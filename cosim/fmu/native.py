@@ -8,10 +8,14 @@ the slave keeps it valid; the slave drops it as soon as anything happens that
 the program does not cover (a parameter set, a state restored, an error).
 
 The block starts with a header of :data:`HEADER` doubles: the instance's time
-(slot :data:`TIME`) and the step size the program was built for (slot
-:data:`STEP`). The C binary runs the program only for a ``doStep`` at the
-instance's time with exactly that step size; it writes ``t + h`` into
-:data:`TIME` first, so a program may read the new time.
+(slot :data:`TIME`), the step size the program was built for (:data:`STEP`), the
+relative tolerance around it (:data:`STEP_RTOL`), the largest step it allows
+(:data:`STEP_MAX`) and the size of the step being run (:data:`H`). The C binary runs
+the program only for a ``doStep`` at the instance's time (as the slave checks it)
+with a positive finite step ``h`` such that ``|h - STEP| <= STEP_RTOL * STEP`` and
+``h <= STEP_MAX``, the same floating-point test the slave's Python makes; it writes
+``h`` into :data:`H` and ``t + h`` into :data:`TIME` first, so a program may read
+both.
 
 Operations (one row of :data:`OP_WIDTH` int64 in the code array; ``W`` is the
 block, ``V`` the value array, offsets are element indices):
@@ -43,8 +47,8 @@ import numpy as np
 
 from ..core.linalg import ordered_matvec
 
-__all__ = ["NativeBlock", "run_program", "OPS", "OP_WIDTH", "HEADER", "TIME", "STEP",
-           "CODE_VERSION", "CODE_HEADER", "MAX_OPS"]
+__all__ = ["NativeBlock", "run_program", "accepts", "OPS", "OP_WIDTH", "HEADER", "TIME", "STEP",
+           "STEP_RTOL", "STEP_MAX", "H", "CODE_VERSION", "CODE_HEADER", "MAX_OPS"]
 
 #: Version of the program format (checked by the C binary).
 CODE_VERSION = 1
@@ -54,9 +58,11 @@ CODE_HEADER = 2
 OP_WIDTH = 6
 #: Operations a program may hold.
 MAX_OPS = 32
-#: Header of the native block: the instance's time and the program's step size.
-HEADER = 2
-TIME, STEP = 0, 1
+#: Header of the native block: the instance's time, the steps the program accepts
+#: (its step size, the relative tolerance around it, the largest step) and the size of
+#: the step being run.
+HEADER = 5
+TIME, STEP, STEP_RTOL, STEP_MAX, H = 0, 1, 2, 3, 4
 #: Opcodes, as in the C binary.
 OPS = {"COPY": 1, "LOAD": 2, "STORE": 3, "GEMV": 4, "ADD": 5, "SUB": 6, "SCALE": 7,
        "TABLE": 8}
@@ -98,11 +104,17 @@ class NativeBlock:
 
     # --- building a program -----------------------------------------------------------
     def begin(self, h: float) -> None:
-        """Start a program for steps of size ``h``; it is not visible until committed."""
+        """Start a program for steps of exactly ``h`` (see :meth:`accept`); it is not
+        visible until committed."""
         self.code[1] = 0
         self.block[STEP] = 0.0
         self._ops = []
-        self._h = float(h)
+        self._accept = (float(h), 0.0, np.inf)
+
+    def accept(self, step: float, rtol: float = 0.0, h_max: float = np.inf) -> None:
+        """The steps ``h`` the program is valid for: ``|h - step| <= rtol * step`` and
+        ``h <= h_max`` (``rtol = inf``: any step up to ``h_max``)."""
+        self._accept = (float(step), float(rtol), float(h_max))
 
     def put(self, off: int, values) -> None:
         """Write ``values`` (a matrix is written row-major) at ``off``."""
@@ -124,7 +136,8 @@ class NativeBlock:
         for i, o in enumerate(ops):
             rows[i, :len(o)] = o
         self.code[CODE_HEADER:CODE_HEADER + rows.size] = rows.reshape(-1)
-        self.block[STEP] = self._h
+        self.block[STEP_RTOL], self.block[STEP_MAX] = self._accept[1:]
+        self.block[STEP] = self._accept[0]
         self.code[1] = len(ops)
         self._ops = None
 
@@ -133,8 +146,25 @@ class NativeBlock:
         self.code[1] = 0
 
 
+def accepts(block: np.ndarray, h: float) -> bool:
+    """Whether the committed program's header accepts a step of ``h`` (as the C binary
+    decides it).
+
+    Parameters
+    ----------
+    block : numpy.ndarray
+        The native block.
+    h : float
+        The step size.
+    """
+    step, rtol, h_max = (float(x) for x in block[STEP:STEP_MAX + 1])
+    return (step > 0.0 and 0.0 < h <= h_max and np.isfinite(h)
+            and abs(h - step) <= rtol * step)
+
+
 def run_program(code: np.ndarray, block: np.ndarray, values: np.ndarray) -> None:
-    """Run a committed program once, as the C binary does after setting the time.
+    """Run a committed program once, as the C binary does after setting the time and
+    the step size (:data:`TIME`, :data:`H`).
 
     Parameters
     ----------

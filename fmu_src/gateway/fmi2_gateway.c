@@ -602,9 +602,14 @@ static PyObject *vr_list(const fmi2ValueReference vr[], size_t n)
 #define CODE_VERSION 1
 #define CODE_HEADER 2      /* version, number of operations */
 #define OP_WIDTH 6         /* opcode and five fields */
-#define NATIVE_HEADER 2    /* block[0]: the instance's time; block[1]: the program's step */
+/* the block's header: the instance's time; the steps the program accepts (its step, the
+ * relative tolerance around it, the largest step); the size of the step being run */
+#define NATIVE_HEADER 5
 #define NATIVE_TIME 0
 #define NATIVE_STEP 1
+#define NATIVE_STEP_RTOL 2
+#define NATIVE_STEP_MAX 3
+#define NATIVE_H 4
 /* a communication point this close to the instance's time is that time (TIME_RTOL of
  * fmu/slave.py, which refuses any other) */
 #define TIME_RTOL 1e-9
@@ -629,40 +634,47 @@ static int elementwise(long long dst, long long src, long long n)
     return src == dst || apart(dst, n, src, n);
 }
 
+/* A destination in the block: past the header, which only this library writes. */
+static int dst_ok(long long off, long long n, size_t size)
+{
+    return off >= NATIVE_HEADER && in_range(off, n, size);
+}
+
 static int op_ok(const long long *o, size_t nw, size_t nv)
 {
     long long a = o[1], b = o[2], c = o[3], d = o[4], e = o[5];
     switch (o[0]) {
     case OP_COPY:
-        return in_range(a, c, nw) && in_range(b, c, nw);
+        return dst_ok(a, c, nw) && in_range(b, c, nw);
     case OP_LOAD:
-        return in_range(a, c, nw) && in_range(b, c, nv);
+        return dst_ok(a, c, nw) && in_range(b, c, nv);
     case OP_STORE:
         return in_range(a, c, nv) && in_range(b, c, nw);
     case OP_GEMV:
         return d >= 0 && e >= 0 && d <= (long long)nw && e <= (long long)nw &&
-               in_range(b, d * e, nw) && in_range(c, e, nw) && in_range(a, d, nw) &&
+               in_range(b, d * e, nw) && in_range(c, e, nw) && dst_ok(a, d, nw) &&
                apart(a, d, b, d * e) && apart(a, d, c, e);
     case OP_ADD:
     case OP_SUB:
-        return in_range(a, d, nw) && in_range(b, d, nw) && in_range(c, d, nw) &&
+        return dst_ok(a, d, nw) && in_range(b, d, nw) && in_range(c, d, nw) &&
                elementwise(a, b, d) && elementwise(a, c, d);
     case OP_SCALE:
-        return in_range(a, c, nw) && in_range(b, c, nw) && in_range(d, 1, nw) &&
+        return dst_ok(a, c, nw) && in_range(b, c, nw) && in_range(d, 1, nw) &&
                elementwise(a, b, c) && apart(a, c, d, 1);
     case OP_TABLE:
         return c >= 0 && e >= 0 && c < (long long)nw && e <= (long long)nw &&
-               in_range(b, c, nw) && in_range(d, (c + 1) * e, nw) && in_range(a, e, nw) &&
-               apart(a, e, b, c) && apart(a, e, d, (c + 1) * e) && apart(a, e, NATIVE_TIME, 1);
+               in_range(b, c, nw) && in_range(d, (c + 1) * e, nw) && dst_ok(a, e, nw) &&
+               apart(a, e, b, c) && apart(a, e, d, (c + 1) * e);
     default:
         return 0;
     }
 }
 
-/* Run the published program for a step to t_new: 1 when it ran, 0 when the program is
- * malformed (nothing changed). Outputs that are not finite leave the outputs stale and
- * withdraw the program, so that Python sees them and fails the instance, as it would. */
-static int run_native(Instance *g, double t_new)
+/* Run the published program for a step of h to t_new: 1 when it ran, 0 when the program
+ * is malformed (nothing changed). Outputs that are not finite leave the outputs stale
+ * and withdraw the program, so that Python sees them and fails the instance, as it
+ * would. */
+static int run_native(Instance *g, double h, double t_new)
 {
     const long long *code = g->code, *o;
     double *W = g->block, *V = g->values;
@@ -674,6 +686,7 @@ static int run_native(Instance *g, double t_new)
         return 0;
     for (i = 0; i < nops; i++)
         if (!op_ok(code + CODE_HEADER + i * OP_WIDTH, nw, nv)) return 0;
+    W[NATIVE_H] = h;
     W[NATIVE_TIME] = t_new;
     for (i = 0; i < nops; i++) {
         long long a, b, c, d, e;
@@ -1393,13 +1406,16 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
     Instance *g = G;
     fmi2Status st;
     (void)noSetPrior;
-    /* the published linear step, at the instance's time with the program's step size */
+    /* the published linear step, at the instance's time, for a step it accepts: the
+     * tests of the slave's Python, in the same floating-point operations */
     if (g != NULL && g->values != NULL && g->block != NULL && !g->pending && !g->broken &&
-        !g->native_refused && g->flags[FLAG_NATIVE] == 1 && h == g->block[NATIVE_STEP] &&
-        isfinite(t)) {
-        double now = g->block[NATIVE_TIME];
-        if (fabs(t - now) <= TIME_RTOL * (fabs(now) > h ? fabs(now) : h)) {
-            if (run_native(g, t + h)) {
+        !g->native_refused && g->flags[FLAG_NATIVE] == 1 && isfinite(t) && isfinite(h) &&
+        h > 0.0) {
+        const double *W = g->block;
+        double now = W[NATIVE_TIME], step = W[NATIVE_STEP];
+        if (fabs(t - now) <= TIME_RTOL * (fabs(now) > h ? fabs(now) : h) && step > 0.0 &&
+            fabs(h - step) <= W[NATIVE_STEP_RTOL] * step && h <= W[NATIVE_STEP_MAX]) {
+            if (run_native(g, h, t + h)) {
                 g->last_time = t + h;
                 return fmi2OK;
             }
