@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import ParameterError
 from .gains import check_shape
-from .linalg import matvec
+from .linalg import matvec, state_buffer
 from .model import AvisModel
 from .parameters import N_ACT, N_CHANNELS, N_DOF, N_SENS
 
@@ -61,12 +60,7 @@ class SampledController:
         self.set_gains(F, G, Kff)
         self.ground_feedforward = bool(ground_feedforward)
         self.force_limit = float(force_limit)
-        if state is None:
-            state = np.zeros(STATE_SIZE)
-        elif not (isinstance(state, np.ndarray) and state.shape == (STATE_SIZE,)
-                  and state.dtype == np.float64 and state.flags.c_contiguous):
-            raise ParameterError(f"state must be a contiguous float64 array of shape "
-                                 f"({STATE_SIZE},), got {getattr(state, 'shape', state)!r}")
+        state = state_buffer(state, STATE_SIZE)
         self.state = state
         self._v, self._f = state[:N_DOF], state[N_DOF:]
         self.saturated = False

@@ -9,7 +9,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from .errors import ParameterError
-from .linalg import matvec
+from .linalg import matvec, state_buffer
 from .model import AvisModel
 from .parameters import N_ACT, N_DOF
 
@@ -169,12 +169,7 @@ class PlantStepper:
         self.disc = PlantDiscretizer(model) if discretizer is None else discretizer
         self.Lw = self.disc.Lw
         self.R = np.array(model.R)
-        if state is None:
-            state = np.zeros(STATE_SIZE)
-        elif not (isinstance(state, np.ndarray) and state.shape == (STATE_SIZE,)
-                  and state.dtype == np.float64 and state.flags.c_contiguous):
-            raise ParameterError(f"state must be a contiguous float64 array of shape "
-                                 f"({STATE_SIZE},), got {getattr(state, 'shape', state)!r}")
+        state = state_buffer(state, STATE_SIZE)
         # [z; q_b,end] in one buffer, updated in place: a caller may hold its address
         self.state = state
         self._z = state[:2 * N_DOF]

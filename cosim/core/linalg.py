@@ -1,4 +1,4 @@
-"""Matrix-vector products summed in a fixed order, the order the FMUs' C binary uses."""
+"""What the numerical core shares with the FMUs' C binary: a summation order, state buffers."""
 
 from __future__ import annotations
 
@@ -6,7 +6,9 @@ import operator
 
 import numpy as np
 
-__all__ = ["ordered_matvec", "matvec"]
+from .errors import ParameterError
+
+__all__ = ["ordered_matvec", "matvec", "state_buffer"]
 
 
 def ordered_matvec(M: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -40,3 +42,25 @@ def matvec(ordered: bool):
         Whether the summation order must be the fixed one.
     """
     return ordered_matvec if ordered else operator.matmul
+
+
+def state_buffer(state, size: int) -> np.ndarray:
+    """``state`` checked as a buffer the core may update in place, or new zeros if None.
+
+    The FMUs keep a core's state in memory their C binary reads and writes, so the core
+    must write into the buffer it was given, never rebind it.
+
+    Parameters
+    ----------
+    state : numpy.ndarray or None
+        A C-contiguous float64 array of shape ``(size,)``.
+    size : int
+        Its length.
+    """
+    if state is None:
+        return np.zeros(size)
+    if not (isinstance(state, np.ndarray) and state.shape == (size,)
+            and state.dtype == np.float64 and state.flags.c_contiguous):
+        raise ParameterError(f"state must be a contiguous float64 array of shape ({size},), "
+                             f"got {getattr(state, 'shape', state)!r}")
+    return state

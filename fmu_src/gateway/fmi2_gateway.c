@@ -27,8 +27,9 @@
  * Native steps. A slave whose next step is purely linear also publishes a step
  * program (cosim/fmu/native.py): a few vector operations over its value array and
  * its native block, which holds its state, its step maps and its time. fmi2DoStep
- * at the instance's time with exactly the program's step size runs the program
- * here, without Python; any other step goes to Python, which withdraws the program
+ * at the instance's time with a step the program accepts (the slave's own tests, in
+ * the same floating-point operations) runs the program here, without Python; any
+ * other step goes to Python, which withdraws the program
  * whenever something it does not cover happens and publishes it again after a
  * step of its own. Every field of a program is checked against the array sizes
  * before it runs; a malformed program is refused with a warning, once, and the
