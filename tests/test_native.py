@@ -235,12 +235,13 @@ def _run(fmu_dir, native, **kw):
 
 
 def _assert_same_run(a, b):
-    """Bit for bit: the issue's bound (1e-15 of each output's peak) with nothing to spare."""
+    """Bit for bit (signs of zero included): 1e-15 of each output's peak, nothing to spare."""
     np.testing.assert_array_equal(a.time, b.time)
     names = a.data.dtype.names
     assert names == b.data.dtype.names and len(names) > 1
     for n in names[1:]:
-        np.testing.assert_array_equal(a[n], b[n], err_msg=n)
+        np.testing.assert_array_equal(a[n], b[n], err_msg=n)     # says where, if not
+        assert a[n].tobytes() == b[n].tobytes(), n
 
 
 @pytest.mark.integration
@@ -367,6 +368,7 @@ def test_random_inputs_and_state_restore_agree_bit_for_bit(fmu_dir, name):
         blob = a.fmu.serializeFMUstate(state)
         ya2, yb2 = _drive(a, u[100:], 100), _drive(b, u[100:], 100)
         np.testing.assert_array_equal(np.vstack([ya1, ya2]), np.vstack([yb1, yb2]))
+        assert np.vstack([ya1, ya2]).tobytes() == np.vstack([yb1, yb2]).tobytes()
         assert a.value("native_steps") == 299 and b.value("native_steps") == 0
         for restore in (state, a.fmu.deSerializeFMUstate(blob)):
             a.fmu.setFMUstate(restore)
@@ -445,9 +447,9 @@ def test_a_diverging_loop_fails_at_the_same_step_natively(fmu_dir):
 @pytest.mark.integration
 @pytest.mark.slow
 @pytest.mark.parametrize("old, new", [
-    # a store past the end of the value array
+    # a store past the end of the value array (after the stores of the outputs)
     (b'nb.op("STORE", self.sl_o.start, self.w_y, self.NY)',
-     b'nb.op("STORE", self.sl_o.start + 10**6, self.w_y, self.NY)'),
+     b'nb.op("STORE", self.sl_o.start, self.w_y, self.NY); nb.op("STORE", 10**6, 0, 1)'),
     # a product that writes over its own input
     (b'nb.op("GEMV", self.w_zn, self.w_phigu, zu, NZ, NZ + NU)',
      b'nb.op("GEMV", zu + 1, self.w_phigu, zu, NZ, NZ + NU)'),
@@ -522,4 +524,94 @@ def test_jittered_steps_run_natively_with_the_same_numbers(fmu_dir):
             counts.append((p.value("native_steps"), c.value("native_steps")))
             ys.append(np.array(rows))
     np.testing.assert_array_equal(ys[0], ys[1])
+    assert ys[0].tobytes() == ys[1].tobytes()
     assert counts == [(399, 399), (0, 0)]
+
+
+# --- the slaves' own programs against their Python steps, in this process -----------------
+
+
+def _shell(module, cls):
+    import importlib.util
+    from pathlib import Path
+    path = Path(__file__).resolve().parents[1] / "fmu_src" / f"{module}.py"
+    spec = importlib.util.spec_from_file_location(f"native_test_{module}", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    slave = getattr(mod, cls)(instance_name="s")
+    slave.vr_of = {v.name: vr for vr, v in slave.vars.items()}
+    return slave
+
+
+def _start(slave, **values):
+    slave.setup_experiment(0.0)
+    slave.enter_initialization_mode()
+    for name, value in values.items():
+        slave.set_real([slave.vr_of[name]], [value])
+    slave.exit_initialization_mode()
+
+
+@pytest.mark.parametrize("module, cls, h", [("avis_plant", "AvisPlant", H),
+                                            ("avis_controller", "AvisController", H),
+                                            ("ground_vibration", "GroundVibration", 0.25)])
+def test_each_slaves_program_is_its_python_step(module, cls, h, designed):
+    """The program a slave publishes, run by the numpy interpreter on copies of its memory,
+    gives the slave's next Python step bit for bit: state, outputs and time. (In this
+    process there is no C binary: every step of the slave itself runs in Python.)"""
+    from cosim.fmu.slave import FLAG_NATIVE
+    s = _shell(module, cls)
+    start = {}
+    if cls == "AvisController":
+        g = designed["noninteracting"]
+        start = {f"{k}[{i + 1},{j + 1}]": float(M[i, j]) for k, M in
+                 (("F", g.F), ("G", g.G), ("Kff", g.Kff))
+                 for i in range(M.shape[0]) for j in range(M.shape[1])}
+    _start(s, **start)
+    ins = [vr for vr, v in s.vars.items() if v.causality.name == "input"]
+    out_vr = next(vr for vr, v in s.vars.items() if v.causality.name == "output")
+    outs = slice(s._out_slice.start, s._out_slice.stop)
+    rng = np.random.default_rng(5)
+    t = 0.0
+    for k in range(40):
+        u = rng.standard_normal(len(ins)) * (1e-3 if cls == "AvisController" else 1.0)
+        if ins:
+            s.set_real(ins, u.tolist())
+        if k:      # the program published after the last step, on copies
+            assert s._flags[FLAG_NATIVE] == 1 and accepts(s.native.block, h)
+            vals, blk = s.real.copy(), s.native.block.copy()
+            blk[SLOT_H], blk[TIME] = h, t + h
+            run_program(s.native.code.copy(), blk, vals)
+        assert s.do_step(t, h)
+        t = t + h
+        s.get_real([out_vr])                     # a read: the outputs are fresh now
+        if k:
+            assert vals[outs].tobytes() == s.real[outs].tobytes(), k
+            assert blk[TIME] == s.native.block[TIME] == t, k
+            state = (s.plant.stepper.state if cls == "AvisPlant" else
+                     s.law.state if cls == "AvisController" else None)
+            if state is not None:    # the core's state, which lives in the block
+                assert state.base is s.native.block
+                assert blk[s.w_state:s.w_state + state.size].tobytes() == state.tobytes(), k
+    assert np.abs(s.real[outs]).max() > 0.0
+
+
+def test_a_program_that_leaves_an_output_unstored_is_not_published():
+    """The binary takes every output as fresh after a program: a partial one is refused,
+    with a warning, and the steps stay in Python."""
+    from cosim.fmu.slave import FLAG_NATIVE
+    s = _shell("avis_plant", "AvisPlant")
+    full = s.native_program
+
+    def partial(h):
+        ok = full(h)
+        s.native._ops = [o for o in s.native._ops if o[0] != OPS["STORE"]]
+        s.native.op("STORE", s.sl_o.start, s.w_y, s.NY - 1)     # one output short
+        return ok
+    s.native_program = partial
+    _start(s)
+    assert s.do_step(0.0, H)
+    assert s._flags[FLAG_NATIVE] == 0 and s.native.code[1] == 0
+    assert any("does not store every output" in m.msg for m in s._get_log_queue())
+    s.native_program = full
+    assert s.do_step(H, H)
+    assert s._flags[FLAG_NATIVE] == 1

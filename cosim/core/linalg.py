@@ -24,10 +24,12 @@ def ordered_matvec(M: np.ndarray, x: np.ndarray) -> np.ndarray:
     Parameters
     ----------
     M : numpy.ndarray, shape (m, n)
-        The matrix, ``n >= 1``.
+        The matrix (``n = 0`` gives zeros, as the C loop does).
     x : numpy.ndarray, shape (n,)
         The vector.
     """
+    if M.shape[1] == 0:
+        return np.zeros(M.shape[0])
     p = M * x
     np.add.accumulate(p, axis=1, out=p)
     return p[:, -1].copy()

@@ -37,7 +37,9 @@ op            fields                      effect
 ============  ==========================  =============================================
 
 The code array starts with ``[CODE_VERSION, number of operations]``. The C
-binary checks every field against the array sizes before it runs anything.
+binary checks every field against the array sizes before it runs anything, and
+marks the slave's outputs fresh after the program: a program stores every output
+(the slave publishes no other).
 :func:`run_program` is the same semantics in numpy, for tests.
 """
 
@@ -144,6 +146,14 @@ class NativeBlock:
     def clear(self) -> None:
         """Withdraw the program."""
         self.code[1] = 0
+
+    def stores(self) -> set[int]:
+        """Indices of the value array that the program being built writes (STORE)."""
+        out = set()
+        for o in self._ops or []:
+            if o[0] == OPS["STORE"]:
+                out.update(range(o[1], o[1] + o[3]))
+        return out
 
 
 def accepts(block: np.ndarray, h: float) -> bool:

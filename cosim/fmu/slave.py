@@ -216,7 +216,7 @@ class ArraySlave(Fmi2Slave):
             self.add_other("boolean", "native_step", "native_step", _C.parameter,
                            "run purely linear steps in the FMU's C binary, without "
                            "Python (false: every step in Python, for debugging; the "
-                           "results agree to rounding)")
+                           "results are the same, bit for bit)")
             var = Integer("native_steps", causality=_C.local, variability=_V.discrete,
                           initial=Fmi2Initial.calculated,
                           description="diagnostics: number of steps the C binary ran "
@@ -281,11 +281,17 @@ class ArraySlave(Fmi2Slave):
         self._native_off()
         if self.native_words and self.native_step and self.error_message is None:
             self.native.begin(h)
-            if self.native_program(h):
+            if not self.native_program(h):
+                self.native.clear()
+            elif not set(range(self._out_slice.start, self._out_slice.stop)) <= \
+                    self.native.stores():
+                # the binary takes the outputs as fresh after a program: all or nothing
+                self.native.clear()
+                self.log("native step program withdrawn: it does not store every output; "
+                         "every step runs in Python", Fmi2Status.warning)
+            else:
                 self.native.commit()
                 self._flags[FLAG_NATIVE] = 1
-            else:
-                self.native.clear()
 
     @property
     def _stale(self) -> bool:

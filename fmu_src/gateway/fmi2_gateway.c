@@ -560,6 +560,8 @@ static PyObject *call(Instance *g, PyObject *target, const char *method, PyObjec
         log_exception(g, fmi);
         g->broken = 1;
         g->values = NULL;     /* the slave may be half-updated: no fast path either */
+        g->block = NULL;
+        g->code = NULL;
     }
     return r;
 }
@@ -651,8 +653,9 @@ static int op_ok(const long long *o, size_t nw, size_t nv)
         return dst_ok(a, c, nw) && in_range(b, c, nv);
     case OP_STORE:
         return in_range(a, c, nv) && in_range(b, c, nw);
-    case OP_GEMV:
+    case OP_GEMV:     /* rows d, columns e: d * e fits, since it is at most nw */
         return d >= 0 && e >= 0 && d <= (long long)nw && e <= (long long)nw &&
+               (e == 0 || d <= (long long)nw / e) &&
                in_range(b, d * e, nw) && in_range(c, e, nw) && dst_ok(a, d, nw) &&
                apart(a, d, b, d * e) && apart(a, d, c, e);
     case OP_ADD:
@@ -662,8 +665,9 @@ static int op_ok(const long long *o, size_t nw, size_t nv)
     case OP_SCALE:
         return dst_ok(a, c, nw) && in_range(b, c, nw) && in_range(d, 1, nw) &&
                elementwise(a, b, c) && apart(a, c, d, 1);
-    case OP_TABLE:
+    case OP_TABLE:    /* c thresholds, c + 1 rows of e: (c + 1) * e fits, as above */
         return c >= 0 && e >= 0 && c < (long long)nw && e <= (long long)nw &&
+               (e == 0 || c + 1 <= (long long)nw / e) &&
                in_range(b, c, nw) && in_range(d, (c + 1) * e, nw) && dst_ok(a, e, nw) &&
                apart(a, e, b, c) && apart(a, e, d, (c + 1) * e);
     default:
@@ -672,9 +676,11 @@ static int op_ok(const long long *o, size_t nw, size_t nv)
 }
 
 /* Run the published program for a step of h to t_new: 1 when it ran, 0 when the program
- * is malformed (nothing changed). Outputs that are not finite leave the outputs stale
- * and withdraw the program, so that Python sees them and fails the instance, as it
- * would. */
+ * is malformed (nothing changed). A program stores every output (the slave publishes
+ * none that does not), so the outputs are fresh after it. Outputs that are not finite
+ * leave the outputs stale and withdraw the program, so that Python sees them at the
+ * next read and fails the instance, as it does after a step of its own (a source,
+ * which checks its outputs within the step, publishes tables of finite values only). */
 static int run_native(Instance *g, double h, double t_new)
 {
     const long long *code = g->code, *o;
@@ -794,10 +800,13 @@ static void handshake(Instance *g)
 static int create_slave(Instance *g)
 {
     PyObject *kwargs = py.PyDict_New(), *empty = py.PyTuple_New(0), *v;
+    /* the slave's memory goes with it: no pointer into it outlives it */
+    g->values = NULL;
+    g->block = NULL;
+    g->code = NULL;
     DECREF(g->slave);
     DECREF(g->queue);
     g->slave = g->queue = NULL;
-    g->values = NULL;
     g->broken = g->pending = 0;
     v = py.PyUnicode_FromString(g->name);
     py.PyDict_SetItemString(kwargs, "instance_name", v);
