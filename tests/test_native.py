@@ -446,36 +446,50 @@ def test_a_diverging_loop_fails_at_the_same_step_natively(fmu_dir):
 
 @pytest.mark.integration
 @pytest.mark.slow
-@pytest.mark.parametrize("old, new", [
+@pytest.mark.parametrize("name, old, new", [
     # a store past the end of the value array (after the stores of the outputs)
-    (b'nb.op("STORE", self.sl_o.start, self.w_y, self.NY)',
+    ("AvisPlant", b'nb.op("STORE", self.sl_o.start, self.w_y, self.NY)',
      b'nb.op("STORE", self.sl_o.start, self.w_y, self.NY); nb.op("STORE", 10**6, 0, 1)'),
     # a product that writes over its own input
-    (b'nb.op("GEMV", self.w_zn, self.w_phigu, zu, NZ, NZ + NU)',
+    ("AvisPlant", b'nb.op("GEMV", self.w_zn, self.w_phigu, zu, NZ, NZ + NU)',
      b'nb.op("GEMV", zu + 1, self.w_phigu, zu, NZ, NZ + NU)'),
+    # a product whose size overflows
+    ("AvisPlant", b'nb.op("GEMV", self.w_zn, self.w_phigu, zu, NZ, NZ + NU)',
+     b'nb.op("GEMV", self.w_zn, self.w_phigu, zu, 2**40, 2**40)'),
+    # a negative offset
+    ("AvisPlant", b'nb.op("COPY", zu, st, NZ)', b'nb.op("COPY", zu, -1, NZ)'),
+    # a write into the header (the step size the binary accepts)
+    ("AvisPlant", b'nb.op("COPY", st, self.w_zn, NZ)', b'nb.op("COPY", 1, self.w_zn, NZ)'),
     # an unknown operation
-    (b'nb.op("COPY", st, self.w_zn, NZ)', b'nb._ops.append([42, st, self.w_zn, NZ])'),
+    ("AvisPlant", b'nb.op("COPY", st, self.w_zn, NZ)',
+     b'nb._ops.append([42, st, self.w_zn, NZ])'),
+    # a table whose rows run past the block
+    ("GroundVibration", b'nb.op("TABLE", self.w_y, self.w_thr, thr.size, self.w_rows, self.NY)',
+     b'nb.op("TABLE", self.w_y, self.w_thr, thr.size + 1, self.w_rows, 10**6)'),
 ])
-def test_the_binary_refuses_a_malformed_program_and_runs_in_python(fmu_dir, tmp_path, old,
-                                                                   new):
+def test_the_binary_refuses_a_malformed_program_and_runs_in_python(fmu_dir, tmp_path, name,
+                                                                   old, new):
     """Every field is checked before anything runs: the instance warns once and goes on
     in Python, with the numbers of an FMU whose native steps are off."""
     import subprocess
     import sys
+
+    from cosim.fmu.build import FMU_NAMES
 
     from .reference import rewrite_fmu
 
     def edit(text):
         assert text.count(old) == 1
         return text.replace(old, new)
-    bad = rewrite_fmu(fmu_dir / "AvisPlant.fmu", tmp_path / "AvisPlant.fmu",
-                      "resources/avis_plant_core/shell.py", edit)
+    good = fmu_dir / f"{name}.fmu"
+    bad = rewrite_fmu(good, tmp_path / f"{name}.fmu",
+                      f"resources/{FMU_NAMES[name][1]}_core/shell.py", edit)
     # a process of its own: in this one, the FMU's modules are loaded already
     code = f"""
 import numpy as np
 from cosim.run.fmi import FmuInstance
 ys = []
-for path, native in (({str(bad)!r}, True), ({str(fmu_dir / "AvisPlant.fmu")!r}, False)):
+for path, native in (({str(bad)!r}, True), ({str(good)!r}, False)):
     inst = FmuInstance(path, "p", {{"native_step": native}}).initialize()
     ins = [v.valueReference for v in inst.md.modelVariables if v.causality == "input"]
     outs = [v.valueReference for v in inst.md.modelVariables if v.causality == "output"]
