@@ -36,6 +36,18 @@ def _db(H):
         return 20 * np.log10(np.maximum(np.abs(H), 1e-300))
 
 
+def _finish_grid(fig, handles, labels, title, path):
+    """One legend above a grid of axes, the title, and the file; returns its path."""
+    fig.legend(handles, labels, loc="upper center", ncol=len(labels), fontsize=10,
+               bbox_to_anchor=(0.5, 0.985))
+    fig.suptitle(title, y=0.998, fontsize=12)
+    fig.tight_layout(rect=(0, 0, 1, 0.965))
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def bode_grid(freqs_hz, responses: dict, path, title: str, input_names, floor_db=-150.0,
               top_db=30.0):
     """6x6 grid of Bode magnitudes; ``responses[name]`` has shape ``(nf, 6, 6)``.
@@ -77,14 +89,7 @@ def bode_grid(freqs_hz, responses: dict, path, title: str, input_names, floor_db
                 ax.set_xlabel("frequency [Hz]")
             ax.tick_params(labelsize=7)
     handles, labels = axes[0, 0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="upper center", ncol=len(labels), fontsize=10,
-               bbox_to_anchor=(0.5, 0.985))
-    fig.suptitle(title, y=0.998, fontsize=12)
-    fig.tight_layout(rect=(0, 0, 1, 0.965))
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _finish_grid(fig, handles, labels, title, path)
 
 
 def step_figure(t, ground, responses: dict, path, title: str, zoom=("its", "noninteracting"),
@@ -144,14 +149,7 @@ def step_figure(t, ground, responses: dict, path, title: str, zoom=("its", "noni
             if lab not in labels:
                 handles.append(h)
                 labels.append(lab)
-    fig.legend(handles, labels, loc="upper center", ncol=len(labels), fontsize=10,
-               bbox_to_anchor=(0.5, 0.985))
-    fig.suptitle(title, y=0.998, fontsize=12)
-    fig.tight_layout(rect=(0, 0, 1, 0.965))
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _finish_grid(fig, handles, labels, title, path)
 
 
 def time_response(result, path, title: str, instance: str = "plant"):
