@@ -553,6 +553,7 @@ def _shell(module, cls):
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     slave = getattr(mod, cls)(instance_name="s")
+    slave.get_string([0])      # as the C binary does: the layout read, programs have a reader
     slave.vr_of = {v.name: vr for vr, v in slave.vars.items()}
     return slave
 
@@ -629,3 +630,23 @@ def test_a_program_that_leaves_an_output_unstored_is_not_published():
     s.native_program = full
     assert s.do_step(H, H)
     assert s._flags[FLAG_NATIVE] == 1
+
+
+def test_no_program_is_built_without_the_binary_to_run_it():
+    """Under pythonfmu's binary (or in a process of its own) nobody reads the layout: the
+    Python steps do not pay for building programs."""
+    import importlib.util
+    from pathlib import Path
+
+    from cosim.fmu.slave import FLAG_NATIVE
+    path = Path(__file__).resolve().parents[1] / "fmu_src" / "avis_plant.py"
+    spec = importlib.util.spec_from_file_location("native_test_unread", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    s = mod.AvisPlant(instance_name="s")
+    _start(s)
+    assert s.do_step(0.0, H)
+    assert s._flags[FLAG_NATIVE] == 0 and s.native.code[1] == 0
+    s.get_string([0])                    # the binary's handshake
+    assert s.do_step(H, H)
+    assert s._flags[FLAG_NATIVE] == 1 and s.native.code[1] > 0

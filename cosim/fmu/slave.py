@@ -135,6 +135,7 @@ class ArraySlave(Fmi2Slave):
         # flags[0]: outputs stale. Shared with the gateway's C fast path (see _gateway).
         self._flags = np.array([1, 0, 0, 0], dtype=np.int64)
         self.native_step = bool(self.native_words)
+        self._native_reader = False     # the C binary read the layout: programs have a reader
         self._real_list: list[float] = []
         self._ridx_list: list[int] = []          # per value reference: index in _real or -1
         self._names: list[str] = []
@@ -250,6 +251,7 @@ class ArraySlave(Fmi2Slave):
         outs = [self._ridx[v.value_reference] for v in self.vars.values()
                 if v.causality == _C.output and self._ridx[v.value_reference] >= 0]
         self._out_slice = slice(min(outs), max(outs) + 1) if outs else slice(0, 0)
+        self._out_set = set(range(self._out_slice.start, self._out_slice.stop))
 
     @property
     def _time(self) -> float:
@@ -279,12 +281,13 @@ class ArraySlave(Fmi2Slave):
     def _native_publish(self, h: float) -> None:
         """Publish the native program for steps of ``h``, if the slave has one now."""
         self._native_off()
-        if self.native_words and self.native_step and self.error_message is None:
+        # without the project's binary (pythonfmu's, or in-process) nobody runs a program
+        if (self.native_words and self.native_step and self._native_reader
+                and self.error_message is None):
             self.native.begin(h)
             if not self.native_program(h):
                 self.native.clear()
-            elif not set(range(self._out_slice.start, self._out_slice.stop)) <= \
-                    self.native.stores():
+            elif not self._out_set <= self.native.stores():
                 # the binary takes the outputs as fresh after a program: all or nothing
                 self.native.clear()
                 self.log("native step program withdrawn: it does not store every output; "
@@ -312,6 +315,7 @@ class ArraySlave(Fmi2Slave):
         a parameter, stale outputs, a step the program does not cover) comes here.
         """
         nb = self.native
+        self._native_reader = True
         return (f"AVISGW{GATEWAY_LAYOUT_VERSION} {self.real.ctypes.data:#x} "
                 f"{self._ridx.ctypes.data:#x} {self._fast_in.ctypes.data:#x} "
                 f"{self._ridx.size} {self._flags.ctypes.data:#x} "
