@@ -1,6 +1,7 @@
 """GroundVibration: ground (bottom-plate) motion source as a co-simulation FMU (thin FMI shell)."""
 
 import importlib
+import os
 
 import numpy as np
 from pythonfmu import Fmi2Causality, Fmi2Variability
@@ -105,11 +106,21 @@ class GroundVibration(_slave.ArraySlave):
                 rise_time=r[self.p_rise], amplitude=r[self.p_amp], frequency=r[self.p_freq],
                 phase=r[self.p_ph], chirp_f0=r[self.p_f0], chirp_f1=r[self.p_f1],
                 chirp_duration=r[self.p_T], vc_class=self.vc_class,
-                horizontal_fraction=r[self.p_hf], seed=self.seed, table_file=self.table_file)
+                horizontal_fraction=r[self.p_hf], seed=self.seed, table_file=self._table_path())
         except _err.ParameterError as exc:
             return f"parameters rejected ({self.mode} mode): {exc}"
         self._signal_key = key
         return None
+
+    def _table_path(self) -> str:
+        # a relative path names a file in the FMU's resources (an SSP export's copy carries
+        # its table there), else the importer's working folder
+        path = self.table_file
+        if path and not os.path.isabs(path) and self.resources is not None:
+            inside = os.path.join(str(self.resources), path)
+            if os.path.exists(inside):
+                return inside
+        return path
 
     def update_outputs(self):
         q, dq = self.signal(self._time)

@@ -122,3 +122,20 @@ def test_bad_mode_and_parameters():
         VCFloor("VC-H")
     with pytest.raises(ParameterError, match=r"frequency must be >= 0"):
         Sine(np.ones(6), -np.ones(6))
+
+
+def test_table_rate_is_right_continuous_within_the_step_tolerance(tmp_path):
+    """The rate jumps at a knot; a master's t_k + h lands on it give or take the last bits,
+    so a knot within STEP_TIME_TOL counts as reached (as an ideal step does): every master
+    hands the plant the segment that follows, the first knot included."""
+    from cosim.core.ground import STEP_TIME_TOL
+    p = tmp_path / "m.csv"
+    p.write_text("time,x_b\n0,0\n0.26,0.26\n0.52,0\n")
+    tab = Table(p)
+    for t in (0.0, 0.0 - 0.5 * STEP_TIME_TOL):
+        np.testing.assert_allclose(tab(t)[1][0], 1.0, rtol=1e-15)
+    for t in (0.26 - 0.5 * STEP_TIME_TOL, 0.26, 0.26 + 1e-12):
+        np.testing.assert_allclose(tab(t)[1][0], -1.0, rtol=1e-15)
+        np.testing.assert_allclose(tab(t)[0][0], 0.26 - (t - 0.26), rtol=1e-12)
+    assert tab(0.26 - 2 * STEP_TIME_TOL)[1][0] == 1.0          # outside the tolerance
+    assert tab(0.52 - 0.5 * STEP_TIME_TOL)[1][0] == 0.0        # the end is held

@@ -254,8 +254,9 @@ class Table(GroundSignal):
 
     Pose columns are interpolated linearly and their rate is the slope of the
     segment (the exact derivative of the interpolant, right-continuous at the
-    knots). A rate column without its pose column is interpolated linearly
-    and its pose is the exact integral. Outside the table the ends are held.
+    knots, a knot counting as reached within ``STEP_TIME_TOL``). A rate column without
+    its pose column is interpolated linearly and its pose is the exact integral. Outside
+    the table the ends are held.
 
     Parameters
     ----------
@@ -316,12 +317,14 @@ class Table(GroundSignal):
     def __call__(self, t):
         t = float(t)
         tk = self.t
-        if t <= tk[0] or t >= tk[-1]:
-            k = 0 if t <= tk[0] else tk.size - 1
+        # a knot within STEP_TIME_TOL counts as reached, as an ideal step does: masters
+        # compute t_k + h in floating point, and the rate jumps at a knot
+        if t < tk[0] - STEP_TIME_TOL or t >= tk[-1] - STEP_TIME_TOL:
+            k = 0 if t < tk[0] else tk.size - 1
             q = self.q[k].copy()
             dq = np.where(self.rate_only, self.vel[k], 0.0)
             return q, dq
-        j = int(np.searchsorted(tk, t, side="right")) - 1
+        j = int(np.searchsorted(tk, t + STEP_TIME_TOL, side="right")) - 1
         tau = t - tk[j]
         h = tk[j + 1] - tk[j]
         q = self.q[j] + self.slope[j] * tau

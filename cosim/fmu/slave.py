@@ -252,6 +252,35 @@ class ArraySlave(Fmi2Slave):
                 if v.causality == _C.output and self._ridx[v.value_reference] >= 0]
         self._out_slice = slice(min(outs), max(outs) + 1) if outs else slice(0, 0)
         self._out_set = set(range(self._out_slice.start, self._out_slice.stop))
+        self._apply_baked_start()
+
+    def _apply_baked_start(self) -> None:
+        """Apply the start values baked into ``resources/baked.json`` under ``"start"``
+        (an SSP export's copy of this FMU carries its scenario's there, for importers that
+        ignore parameter bindings), with the checks of the host's set calls."""
+        start = self.load_baked().get("start") or {}
+        if not isinstance(start, dict):
+            return self.fail(f"baked start values in resources are invalid: expected an "
+                             f"object of name: value, got {type(start).__name__}")
+        for name, value in start.items():
+            vr = self._names.index(name) if name in self._names else -1
+            if vr < 0 or name == GATEWAY_VARIABLE or not self._sett_init[vr]:
+                return self.fail(f"baked start value {name!r} is not a settable variable "
+                                 "of this FMU")
+            if name in self._other_attrs:
+                kind = type(self.vars[vr]).__name__
+                want = {"Integer": int, "Boolean": bool, "String": str}[kind]
+                if type(value) is not want:
+                    return self.fail(f"baked start value {name} = {value!r} is not "
+                                     f"{kind}")
+                self._set_other(name, self._other_attrs[name], kind.lower(), value)
+            elif isinstance(value, bool) or not isinstance(value, (int, float)):
+                return self.fail(f"baked start value {name} = {value!r} is not a number")
+            else:
+                self.set_real([vr], [float(value)])
+            if self.error_message is not None:
+                return None
+        return None
 
     @property
     def _time(self) -> float:
@@ -332,13 +361,14 @@ class ArraySlave(Fmi2Slave):
 
     # --- baked values ---------------------------------------------------------------
     def load_baked(self) -> dict:
-        """Values baked by ``build_fmus.py`` into ``resources/baked.json`` (``{}`` if none)."""
-        if self.resources is None:
-            return {}
-        path = Path(self.resources) / BAKED_FILE
-        if not path.exists():
-            return {}
-        return json.loads(path.read_text())
+        """Values baked by ``build_fmus.py`` into ``resources/baked.json`` (``{}`` if none);
+        read once per instance."""
+        baked = getattr(self, "_baked", None)
+        if baked is None:
+            path = None if self.resources is None else Path(self.resources) / BAKED_FILE
+            baked = json.loads(path.read_text()) if path is not None and path.exists() else {}
+            self._baked = baked
+        return baked
 
     # --- errors ---------------------------------------------------------------------
     def refuse(self, message: str) -> None:
