@@ -29,7 +29,8 @@ POSE = ("x", "y", "z", "phi_x", "phi_y", "phi_z")
 #: (scenario, controller, options): each scenario and each controller at least once.
 CASES = [("paper-steps", "paper-its", {}), ("positioning", "noninteracting", {}),
          ("sine", "its", {"freq": 2.0}), ("vc", "none", {}),
-         ("table", "paper-noninteracting", {}), ("paper-steps", "its", {"rise_time": 0.02})]
+         ("table", "paper-noninteracting", {}),
+         ("paper-steps", "its", {"rise_time": 0.02, "plant_start": {"m": 320.0, "Jzz": 50.0}})]
 IDS = [f"{s}-{c}" + ("-rise" if "rise_time" in o else "") for s, c, o in CASES]
 
 
