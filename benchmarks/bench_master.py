@@ -188,8 +188,8 @@ def main(argv=None):
     p.add_argument("--repeat", type=int, default=5, help="repeats; the best is reported")
     a = p.parse_args(argv)
     if not (a.fmus / "AvisPlant.fmu").exists():
-        from cosim.fmu.build import build_all
-        build_all(a.fmus)
+        from cosim.apps.fmus import build_fmus
+        build_fmus(a.fmus)          # the design first: build_all needs a gains file
     n = a.steps
     cases = {"master": lambda: master_per_step(a.fmus, n),
              "(a) floor, fmpy low-level calls": lambda: floor_per_step(a.fmus, n),

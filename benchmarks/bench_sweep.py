@@ -84,8 +84,8 @@ def main(argv=None):
                         "cost: reset, start values, initialisation)")
     a = p.parse_args(argv)
     if not (a.fmus / "AvisPlant.fmu").exists():
-        from cosim.fmu.build import build_all
-        build_all(a.fmus)
+        from cosim.apps.fmus import build_fmus
+        build_fmus(a.fmus)          # the design first: build_all needs a gains file
     n, c, T = a.runs, a.chunk, a.stop
     r = {"serial loop in this process": serial(a.fmus, n, c, T),
          "serial, every step in Python": serial(a.fmus, n, c, T, native=False),

@@ -1,6 +1,6 @@
 """6-DoF active vibration isolation table: model, noninteracting LMI control, FMI co-simulation."""
 
-from importlib import import_module
+from .core.lazy import lazy_attributes
 
 # Top-level names load their module on first use (PEP 562): a co-simulation, a dask
 # worker or an FMU host imports cosim.run.master without the LMI stack (cvxpy, slycot).
@@ -21,6 +21,9 @@ _LAZY = {
     "relative_degrees": "design.noninteracting",
     "AXES": "core.parameters", "AvisParameters": "core.parameters",
     "paper_its": "core.presets", "paper_noninteracting": "core.presets",
+    # the notebook route (docs/api.md): a scenario, a run, a table
+    "scenario": "apps.simulate", "simulate": "run.master", "run_scenario": "apps.simulate",
+    "ensure_fmus": "apps.fmus", "SweepSpec": "apps.sweep", "run_sweep": "apps.sweep",
 }
 
 __all__ = sorted(_LAZY)
@@ -32,16 +35,4 @@ __version__ = "0.1.0"
 SUBPACKAGES = ("core", "design", "fmu", "run", "apps")
 
 
-def __getattr__(name):
-    if name in SUBPACKAGES:
-        return import_module(f".{name}", __name__)
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module 'cosim' has no attribute {name!r}")
-    value = getattr(import_module(f".{module}", __name__), name)
-    globals()[name] = value                 # later lookups skip this function
-    return value
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_LAZY) | set(SUBPACKAGES))
+__getattr__, __dir__ = lazy_attributes(__name__, _LAZY, SUBPACKAGES)

@@ -9,13 +9,51 @@ import numpy as np
 from ..core.parameters import AXES, CONTROLLER_STEP
 from ..run.master import simulate
 from ..run.scenarios import scenario
+from .columns import attenuation_db
 
-__all__ = ["run_cosim_figures", "axis_step_summary", "residue_ratios", "write_summary"]
+__all__ = ["run_demo", "run_cosim_figures", "axis_step_summary", "residue_ratios",
+           "write_summary"]
 
 CONTROLLER_LABEL = {"none": "uncontrolled", "its": "its", "noninteracting": "noninteracting"}
 POSE_KEYS = [f"plant.{a}" for a in AXES]
 GROUND_KEYS = ["ground.x_b", "ground.y_b", "ground.z_b", "ground.phi_xb", "ground.phi_yb",
                "ground.phi_zb"]
+
+
+def run_demo(out_dir, spec=None) -> list[Path]:
+    """The main job: design and certify the gains, build the four FMUs into
+    ``out_dir/fmus`` from them, write the design figures, the co-simulated Fig. 4 and
+    the summary. Returns every file written.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        The output folder.
+    spec : DesignSpec, optional
+        The design's options (default: the defaults).
+    """
+    from ..run.progress import progress
+    from .fmus import build_fmus
+    from .workflow import run_design, run_figures
+
+    out = Path(out_dir)
+    with progress(total=5, desc="demo", unit="job") as bar:
+        bar.set_postfix_str("design")
+        sets = run_design(out, *([] if spec is None else [spec]))
+        bar.update()
+        bar.set_postfix_str("FMUs")
+        fmus = build_fmus(out / "fmus", out / "gains.json")
+        bar.update()
+        bar.set_postfix_str("figures")
+        paths = run_figures(out, sets)
+        bar.update()
+        bar.set_postfix_str("co-simulated Fig. 4")
+        paths += run_cosim_figures(out, out / "fmus")
+        bar.update()
+        bar.set_postfix_str("summary")
+        paths += write_summary(out, out / "fmus")
+        bar.update()
+    return [out / "gains.json", out / "design.md", *fmus, *paths]
 
 
 def _pose(res):
@@ -61,8 +99,9 @@ def axis_step_summary(fmu_dir, step=CONTROLLER_STEP, rise_time=0.0, controllers=
     """One co-simulation per axis and controller: a 0.01 ground step at t = 1 s, to 2 s.
 
     Per row: the controller, the stepped axis, the peak of that axis, its
-    attenuation ``20 log10(peak / 0.01)`` in dB, and the largest motion of any
-    other axis (cross-axis), with the axis that shows it.
+    attenuation ``20 log10(0.01 / peak)`` in dB (positive: the table moves less than
+    the ground, :func:`cosim.apps.columns.attenuation_db`), and the largest motion of
+    any other axis (cross-axis), with the axis that shows it.
 
     Parameters
     ----------
@@ -89,7 +128,7 @@ def axis_step_summary(fmu_dir, step=CONTROLLER_STEP, rise_time=0.0, controllers=
             k = others[int(np.argmax(peaks[others]))]
             rows.append({"controller": CONTROLLER_LABEL[ctrl], "step_axis": axis,
                          "own_peak": float(peaks[j]),
-                         "attenuation_dB": float(20 * np.log10(peaks[j] / 0.01)),
+                         "attenuation_dB": float(attenuation_db(0.01, peaks[j])),
                          "cross_axis": AXES[k], "cross_peak": float(peaks[k])})
     return rows
 
@@ -131,7 +170,8 @@ def write_summary(out_dir, fmu_dir, step=CONTROLLER_STEP) -> list[Path]:
     lines = ["# Co-simulation summary", "",
              f"Co-simulation of the FMUs at h = {step:g} s. One run per axis and "
              "controller: a ground step of 0.01 m or 0.01 rad along that axis at t = 1 s, "
-             "recorded to t = 2 s. Attenuation is 20 log10(peak of the stepped axis / 0.01); "
+             "recorded to t = 2 s. Attenuation is 20 log10(0.01 / peak of the stepped axis), "
+             "positive when the table moves less than the ground; "
              "cross-axis is the largest peak of any other axis (m or rad).", ""]
     csv_rows = []
     for rise in (0.0, 0.02):

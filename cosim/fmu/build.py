@@ -11,7 +11,7 @@ import tempfile
 from pathlib import Path
 
 from ..core.errors import CosimError
-from ..core.gains import GainSet, load_gains, save_gains
+from ..core.gains import GainSet, load_gains
 from ..core.parameters import AvisParameters
 from .slave import BAKED_FILE
 
@@ -32,8 +32,8 @@ def _fmu_src() -> Path:
 
 FMU_SRC = _fmu_src()
 #: Modules of ``cosim`` bundled into every FMU: numpy/scipy only, no cvxpy or plotting.
-CORE_MODULES = {"core": ("errors", "parameters", "linalg", "model", "discretize", "gains",
-                         "plant", "control_law", "ground", "faults"),
+CORE_MODULES = {"core": ("lazy", "errors", "parameters", "linalg", "model", "discretize",
+                         "gains", "plant", "control_law", "ground", "faults"),
                 "fmu": ("state", "native", "slave")}
 #: The four FMUs: model identifier -> (template script, module name)
 FMU_NAMES = {
@@ -65,11 +65,9 @@ SHELL_CLASSES = {"avis_plant.py": "AvisPlant", "ground_vibration.py": "GroundVib
 
 #: The bundle's __init__: ``core`` and ``fmu`` load as attributes, like cosim's.
 _LAZY_INIT = '''
-import importlib
+from .core.lazy import lazy_attributes
 
-
-def __getattr__(name):
-    return importlib.import_module(f"{__name__}.{name}")
+__getattr__, __dir__ = lazy_attributes(__name__)
 '''
 
 _ENTRY = '''"""{identifier}: pythonfmu's entry point; the slave is {module}_core.shell."""
@@ -203,7 +201,7 @@ def _controller_baked(g: GainSet, params: dict, feedforward: bool) -> dict:
             "max_step": float(g.certificate.get("max_step", 0.0))}
 
 
-def build_all(out_dir, gains_path=None, gateway: bool = True,
+def build_all(out_dir, gains_path, gateway: bool = True,
               only_missing: bool = False) -> list[Path]:
     """Build the four FMUs, validate them, and return their paths.
 
@@ -217,8 +215,9 @@ def build_all(out_dir, gains_path=None, gateway: bool = True,
     ----------
     out_dir : str or Path
         Folder of the FMUs (created if missing).
-    gains_path : str or Path, optional
-        A gains.json to bake; by default the design is run first.
+    gains_path : str or Path
+        The gains.json to bake (``cosim design``; designing when there is none is the
+        workflow's job: :func:`cosim.apps.fmus.build_fmus`).
     gateway : bool
         Put the project's linux64 binary in (default), not pythonfmu's.
     only_missing : bool
@@ -247,19 +246,14 @@ def _build_all(stage: Path, out_dir: Path, gains_path, gateway: bool) -> list[Pa
     from fmpy.validation import validate_fmu
 
     if gains_path is None:
-        from ..design.synthesis import design_all
-        sets, _ = design_all()
-        gains = {g.name: g for g in sets}
-        params = AvisParameters().to_dict()
-        save_gains(stage / "gains.json", sets, params)
-        gains_path = stage / "gains.json"
-    else:
-        gains = load_gains(gains_path)
-        entry = json.loads(Path(gains_path).read_text())
-        params = next(iter(entry.values()), {}).get("model", AvisParameters().to_dict())
-        params = AvisParameters.from_dict(params).to_dict()   # refused here, not in pythonfmu
-        # the FMU folder carries the gains it was built from
-        shutil.copy2(gains_path, stage / "gains.json")
+        raise FmuBuildError("build_all needs a gains.json (cosim design writes one; "
+                            "cosim.apps.fmus.build_fmus designs first when there is none)")
+    gains = load_gains(gains_path)
+    entry = json.loads(Path(gains_path).read_text())
+    params = next(iter(entry.values()), {}).get("model", AvisParameters().to_dict())
+    params = AvisParameters.from_dict(params).to_dict()   # refused here, not in pythonfmu
+    # the FMU folder carries the gains it was built from
+    shutil.copy2(gains_path, stage / "gains.json")
     for name, _ in BAKED_GAINS.values():
         if name not in gains:
             raise FmuBuildError(f"gain set {name!r} missing from {str(gains_path)!r}")

@@ -2,15 +2,20 @@
 
 from __future__ import annotations
 
+import os
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..core.errors import ParameterError
 from ..core.gains import GainSet
-from ..core.parameters import CONTROLLER_STEP, REFERENCES
+from ..core.parameters import AXES, CONTROLLER_STEP, REFERENCES
 from .metrics import metric_settings
+from .start_values import group_by_instance
 from .system import InputEvent, InstanceSpec, SystemSpec
 
-__all__ = ["SCENARIOS", "CONTROLLERS", "scenario", "controller_fmu", "gain_start_values"]
+__all__ = ["SCENARIOS", "CONTROLLERS", "scenario", "controller_fmu", "gain_start_values",
+           "CustomController", "find_fmus", "fmus_missing", "FMU_SEARCH", "INSTANCES",
+           "STEP_SIZE"]
 
 #: The scenarios, name -> what it runs (the command line's choices and help).
 SCENARIOS = {
@@ -32,10 +37,76 @@ CONTROLLERS = {
                   "the printed ITS gains (35), through start values, feedforward off"),
     "none": (None, None, "no controller: the plant and the source only"),
 }
-REF_NAMES = REFERENCES
 #: Size of the paper's ground steps and of the positioning steps [m or rad].
 STEP_SIZE = 0.01
-AXIS_INDEX = {"x": 0, "y": 1, "z": 2, "phi_x": 3, "phi_y": 4, "phi_z": 5}
+#: The instances of a scenario, the prefixes of its start values.
+INSTANCES = ("plant", "controller", "ground")
+#: The project's FMUs (model identifiers): the plant, the source and the controllers.
+PROJECT_FMUS = ("AvisPlant", "GroundVibration",
+                *dict.fromkeys(v[0] for v in CONTROLLERS.values() if v[0] is not None))
+#: Where the FMUs are looked for when no folder is named, in this order: the first
+#: folder that holds all of :data:`PROJECT_FMUS` (``$AVIS_FMUS`` is taken as named).
+FMU_SEARCH = ("build/fmus", "demo-output/fmus")
+
+
+@dataclass(frozen=True)
+class CustomController:
+    """A controller FMU from outside the registry, wired to the plant and the source.
+
+    ``connections`` are :attr:`SystemSpec.connections` overrides for the controller's
+    inputs and the plant's force inputs (gains included, for mapped units or a modal
+    controller); ``references`` maps our reference signals (``r_x`` ...) to the
+    controller's variable and scale, for the positioning steps.
+
+    Parameters
+    ----------
+    fmu : str
+        The controller FMU.
+    connections : dict
+        ``SystemSpec.connections`` of the controller's wiring.
+    references : dict
+        Our reference signal -> (controller variable, scale).
+    label : str
+        How results name it (default: the file name).
+    """
+
+    fmu: str
+    connections: dict = field(default_factory=dict)
+    references: dict = field(default_factory=dict)
+    label: str = ""
+
+
+def fmus_missing(folder, identifiers=PROJECT_FMUS) -> list[str]:
+    """The FMU files of ``identifiers`` that ``folder`` lacks (empty: complete).
+
+    Parameters
+    ----------
+    folder : str or Path
+        A folder of FMUs.
+    identifiers : iterable of str
+        Model identifiers (default: every FMU of the project).
+    """
+    return [f"{i}.fmu" for i in identifiers if not (Path(folder) / f"{i}.fmu").is_file()]
+
+
+def find_fmus(fmu_dir=None) -> Path | None:
+    """The folder of the FMUs: ``fmu_dir`` when given, else ``$AVIS_FMUS`` when set, else
+    the first complete folder of :data:`FMU_SEARCH` (relative to the current folder),
+    else ``None`` (nothing built yet; :func:`cosim.apps.fmus.ensure_fmus` builds them).
+
+    Parameters
+    ----------
+    fmu_dir : str or Path, optional
+        A folder named by the caller.
+    """
+    if fmu_dir is not None:
+        return Path(fmu_dir)
+    if os.environ.get("AVIS_FMUS"):
+        return Path(os.environ["AVIS_FMUS"])
+    for folder in FMU_SEARCH:
+        if not fmus_missing(folder):
+            return Path(folder)
+    return None
 
 
 def _number(value, default: float) -> float:
@@ -98,14 +169,14 @@ def controller_fmu(controller: str, fmu_dir, presets: dict | None = None):
     return fmu_dir / f"{identifier}.fmu", gain_start_values(g, feedforward=False)
 
 
-def scenario(name: str, fmu_dir, controller: str = "noninteracting",
+def scenario(name: str, fmu_dir=None, controller="noninteracting",
              step: float = CONTROLLER_STEP,
              stop: float | None = None, rise_time: float = 0.0, freq: float = 5.0,
              amplitude: float = 1e-4, axis: str = "z", vc_class: str = "VC-A",
              file: str | None = None, seed: int = 0, record=None,
              output_interval: float | None = None, plant_start: dict | None = None,
              controller_start: dict | None = None,
-             ground_start: dict | None = None) -> SystemSpec:
+             ground_start: dict | None = None, start: dict | None = None) -> SystemSpec:
     """Build the :class:`SystemSpec` of a scenario.
 
     ``paper-steps``: Fig. 4, ground steps of 0.01 m / 0.01 rad at t = 1..6 s
@@ -145,51 +216,100 @@ def scenario(name: str, fmu_dir, controller: str = "noninteracting",
         Recording interval [s], a multiple of ``step``.
     plant_start, controller_start, ground_start : dict, optional
         Start values of the instances.
+    start : dict, optional
+        Start values named ``instance.variable``.
     """
     if name not in SCENARIOS:
         raise ParameterError(f"scenario must be one of {list(SCENARIOS)}, got {name!r}")
-    if axis not in AXIS_INDEX:
-        raise ParameterError(f"axis must be one of {list(AXIS_INDEX)}, got {axis!r}")
-    fmu_dir = Path(fmu_dir)
+    if axis not in AXES:
+        raise ParameterError(f"axis must be one of {list(AXES)}, got {axis!r}")
+    custom = controller if isinstance(controller, CustomController) else None
+    if custom is None and controller not in CONTROLLERS:
+        raise ParameterError(f"controller must be one of {list(CONTROLLERS)} or a "
+                             f"CustomController, got {controller!r}")
+    fmu_dir = _fmu_folder(fmu_dir, custom)
+    named = group_by_instance(dict(start or {}), INSTANCES)
+    plant_start = {**(plant_start or {}), **named["plant"]}
+    controller_start = {**(controller_start or {}), **named["controller"]}
+    ground_start = {**(ground_start or {}), **named["ground"]}
+    if controller_start and controller == "none":
+        raise ParameterError(f"controller start values {sorted(controller_start)} given, "
+                             "but controller 'none' has no controller")
     src: dict = {}
     events = []
     if name == "paper-steps":
         src = {"mode": "steps", "rise_time": rise_time}
         stop = 7.0 if stop is None else stop
     elif name == "positioning":
-        if controller == "none":
-            raise ParameterError("the positioning scenario needs a controller "
-                                 "(--controller none has no reference input)")
         src = {"mode": "steps", **{f"step_amplitude[{i + 1}]": 0.0 for i in range(6)}}
-        events = [InputEvent(float(i + 1), f"controller.{REF_NAMES[i]}", STEP_SIZE)
-                  for i in range(6)]
+        events = _reference_steps(controller)
         stop = 7.0 if stop is None else stop
     elif name == "sine":
-        i = AXIS_INDEX[axis] + 1
+        i = AXES.index(axis) + 1
         src = {"mode": "sine", f"amplitude[{i}]": amplitude, f"frequency[{i}]": freq}
         stop = 3.0 if stop is None else stop
     elif name == "vc":
         src = {"mode": "vc", "vc_class": vc_class, "seed": seed}
         stop = 10.0 if stop is None else stop
     elif name == "table":
-        if not file:
+        if not file and "table_file" not in ground_start:
             raise ParameterError("the table scenario needs a file (--file motion.csv)")
-        src = {"mode": "table", "table_file": str(Path(file).resolve())}
+        src = {"mode": "table", "table_file": str(Path(file).resolve()) if file else ""}
         stop = 10.0 if stop is None else stop
-    src.update(ground_start or {})
+    src.update(ground_start)
+    if src.get("mode") == "table":
+        from ..core.ground import Table
+        Table(src.get("table_file", ""))     # read now: an unreadable table fails here
     instances = [InstanceSpec("ground", str(fmu_dir / "GroundVibration.fmu"), src),
-                 InstanceSpec("plant", str(fmu_dir / "AvisPlant.fmu"), dict(plant_start or {}))]
-    ctrl = controller_fmu(controller, fmu_dir)
-    if ctrl is not None:
-        start = dict(ctrl[1])
-        start.update(controller_start or {})
-        instances.append(InstanceSpec("controller", str(ctrl[0]), start))
+                 InstanceSpec("plant", str(fmu_dir / "AvisPlant.fmu"), dict(plant_start))]
+    connections = {}
+    if custom is not None:
+        instances.append(InstanceSpec("controller", str(custom.fmu), dict(controller_start)))
+        connections = dict(custom.connections)
+    else:
+        ctrl = controller_fmu(controller, fmu_dir)
+        if ctrl is not None:
+            instances.append(InstanceSpec("controller", str(ctrl[0]),
+                                          {**ctrl[1], **controller_start}))
     # judged against what the ground source is set to, start values included
-    i = AXIS_INDEX[axis] + 1
+    i = AXES.index(axis) + 1
     metrics = metric_settings(
         name, amplitude=_number(src.get(f"amplitude[{i}]"), amplitude), axis=axis,
         step_size=STEP_SIZE if name == "positioning"        # the reference steps
         else _number(src.get("step_amplitude[1]"), STEP_SIZE), window=[1.0, 2.0],
         settle=1.0)
     return SystemSpec(instances, step=step, stop=stop, events=events, record=record,
-                      output_interval=output_interval, metrics=metrics)
+                      output_interval=output_interval, metrics=metrics,
+                      connections=connections)
+
+
+def _fmu_folder(fmu_dir, custom) -> Path:
+    """The folder of the scenario's FMUs, checked to hold the ones it needs."""
+    folder = find_fmus(fmu_dir)
+    if folder is None:
+        raise ParameterError(
+            f"no folder of the project's FMUs found (looked in $AVIS_FMUS, "
+            f"{', '.join(FMU_SEARCH)}); name one (fmu_dir=...), or build them with "
+            "`cosim build` or cosim.ensure_fmus(), which cosim.scenario() calls")
+    need = PROJECT_FMUS if custom is None else PROJECT_FMUS[:2]
+    missing = fmus_missing(folder, need)
+    if missing:
+        raise ParameterError(f"the FMU folder {str(folder)!r} lacks {', '.join(missing)}; "
+                             "expected the folder `cosim build` or the demo writes")
+    return folder
+
+
+def _reference_steps(controller) -> list[InputEvent]:
+    """The positioning steps, r_x at 1 s ... r_phi_z at 6 s, to the controller's own
+    reference inputs and units."""
+    if controller == "none":
+        raise ParameterError("the positioning scenario needs a controller "
+                             "(--controller none has no reference input)")
+    refs = (controller.references if isinstance(controller, CustomController)
+            else {r: (r, 1.0) for r in REFERENCES})
+    if not refs:
+        raise ParameterError(f"the positioning scenario needs reference inputs; "
+                             f"{Path(controller.fmu).name} reads none of "
+                             f"{', '.join(REFERENCES)}")
+    return [InputEvent(float(i + 1), f"controller.{refs[r][0]}", STEP_SIZE * refs[r][1])
+            for i, r in enumerate(REFERENCES) if r in refs]

@@ -7,7 +7,8 @@ import math
 
 from ..core.errors import ParameterError
 
-__all__ = ["parse_assignments", "group_by_instance", "resolve_start_values", "coerce"]
+__all__ = ["parse_assignments", "group_by_instance", "resolve_start_values", "coerce",
+           "out_of_range"]
 
 #: Variables no user sets: the gateway's private handshake.
 _HIDDEN = ("_gateway_layout",)
@@ -110,12 +111,41 @@ def coerce(var, value):
     return str(value)
 
 
+def out_of_range(var, value) -> str | None:
+    """Why ``value`` is outside the ``min``/``max`` that ``var``'s model description
+    declares (``None``: inside, or nothing declared).
+
+    Parameters
+    ----------
+    var : fmpy ScalarVariable
+        The variable.
+    value : int or float
+        Its typed value.
+    """
+    if var.type not in ("Real", "Integer", "Enumeration") or isinstance(value, bool):
+        return None
+    for bound, bad in (("min", lambda b: value < b), ("max", lambda b: value > b)):
+        text = getattr(var, bound, None)
+        if text in (None, ""):
+            continue
+        try:
+            limit = float(text)
+        except (TypeError, ValueError):
+            continue
+        if bad(limit):
+            rel = ">=" if bound == "min" else "<="
+            return f"out of range; the FMU declares {bound} = {limit:g}, expected {rel} {limit:g}"
+    return None
+
+
 def resolve_start_values(spec, mds: dict) -> dict[str, dict]:
     """The start values of every instance of ``spec``, checked and typed.
 
     Every name must be a parameter or an input of its FMU (``mds``: model
-    descriptions by instance name), and every value must fit its type. All
-    problems are reported at once, unknown names with their closest matches.
+    descriptions by instance name), every value must fit its type and the
+    ``min``/``max`` the model description declares. All problems are reported at
+    once, unknown names with their closest matches. (Ranges an FMU checks itself,
+    such as the plant's ``m > 0``, are refused by the FMU at initialisation.)
 
     Parameters
     ----------
@@ -146,6 +176,10 @@ def resolve_start_values(spec, mds: dict) -> dict[str, dict]:
                 typed[name] = coerce(v, value)
             except (TypeError, ValueError) as exc:
                 problems.append(f"{full} = {value!r}: {exc}")
+                continue
+            why = out_of_range(v, typed[name])
+            if why is not None:
+                problems.append(f"{full} = {value!r}: {why}")
         out[inst.name] = typed
     if problems:
         raise ParameterError("start values refused: " + "; ".join(problems))

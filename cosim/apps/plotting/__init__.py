@@ -9,8 +9,8 @@ from .bench import (
            vc_chart,
 )
 from .design import bode_grid, step_figure
-from .runs import robustness_figure, time_response
+from .runs import robustness_figure, sweep_spread, time_response
 
 __all__ = ["STYLES", "bode_grid", "step_figure", "time_response", "robustness_figure",
            "interface_layout", "vc_chart", "transmissibility_chart", "bench_time_response",
-           "fault_bars"]
+           "fault_bars", "sweep_spread"]

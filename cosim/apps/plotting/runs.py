@@ -9,7 +9,7 @@ import numpy as np
 from ...core.parameters import AXES
 from ._common import _TEX, _UNIT, STYLES, plt
 
-__all__ = ["time_response", "robustness_figure"]
+__all__ = ["time_response", "robustness_figure", "sweep_spread"]
 
 
 def time_response(result, path, title: str, instance: str = "plant"):
@@ -69,3 +69,64 @@ def robustness_figure(rows, path):
     return path
 
 
+
+
+def sweep_spread(rows, cols, params: dict, path, title: str):
+    """The spread of every numeric metric of a sweep, one panel per metric: against the
+    varied parameter when one is varied, else the runs of each controller side by
+    side (with their median); failed runs are left out and counted in the title.
+
+    Parameters
+    ----------
+    rows : list of dict
+        The sweep's rows (runs.csv).
+    cols : list of str
+        Its columns.
+    params : dict
+        ``{parameter column: (unit, meaning)}``.
+    path : str or Path
+        The image.
+    title : str
+        The figure's title.
+    """
+    from ..columns import COLUMNS
+    metrics = [c for c in cols if c in COLUMNS and c != "vc_class"]
+    varied = [c for c in cols if c in params]
+    ok = [r for r in rows if r["status"] == "ok"]
+    ctrls = list(dict.fromkeys(r["controller"] for r in rows))
+    n = len(metrics)
+    ncol = min(4, n)
+    nrow = -(-n // ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(3.6 * ncol, 2.8 * nrow), squeeze=False)
+    for ax, m in zip(axes.flat, metrics, strict=False):
+        for j, c in enumerate(ctrls):
+            mine = [r for r in ok if r["controller"] == c]
+            y = np.array([float(r[m]) for r in mine])
+            label = Path(c).name
+            if len(varied) == 1:
+                x = np.array([float(r[varied[0]]) for r in mine])
+                order = np.argsort(x)
+                ax.plot(x[order], y[order], "o-", ms=3, lw=0.8, label=label)
+            else:
+                x = j + 0.15 * np.linspace(-1, 1, max(len(y), 1))[:len(y)]
+                ax.plot(x, y, "o", ms=3, alpha=0.7, label=label)
+                if len(y):
+                    ax.plot([j - 0.3, j + 0.3], [np.median(y)] * 2, "k-", lw=1.5)
+        if len(varied) == 1:
+            unit = params[varied[0]][0]
+            ax.set_xlabel(f"{varied[0]}" + (f" [{unit}]" if unit else ""))
+        else:
+            ax.set_xticks(range(len(ctrls)), [Path(c).name for c in ctrls], fontsize=7)
+        unit = COLUMNS[m][0]
+        ax.set_ylabel(m + (f" [{unit}]" if unit and unit != "1" else ""), fontsize=8)
+        ax.grid(True, lw=0.3)
+    for ax in list(axes.flat)[n:]:
+        ax.set_visible(False)
+    axes.flat[0].legend(fontsize=7)
+    failed = len(rows) - len(ok)
+    fig.suptitle(title + (f" ({failed} failed, not shown)" if failed else ""))
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

@@ -1,0 +1,131 @@
+"""Usage checks of the files and folders a job writes, done before anything runs."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+from ..core.errors import CosimError
+
+__all__ = ["UsageError", "can_create_in", "writable_file", "writable_dir", "fmu_folder_arg",
+           "write_text_atomic"]
+
+
+class UsageError(CosimError, ValueError):
+    """An option or argument has a value the job cannot use (the command line's exit 2)."""
+
+
+def can_create_in(folder: Path) -> bool:
+    """Whether a file can be created in ``folder``: tried, since permission bits and
+    ``os.access`` do not tell for root, read-only mounts or pseudo file systems.
+
+    Parameters
+    ----------
+    folder : Path
+        An existing folder.
+    """
+    try:
+        fd, name = tempfile.mkstemp(prefix=".avis-probe-", dir=folder)
+    except OSError:
+        return False
+    os.close(fd)
+    os.unlink(name)
+    return True
+
+
+def _can_open_for_writing(path: Path) -> bool:
+    try:
+        os.close(os.open(path, os.O_WRONLY | os.O_APPEND))   # changes nothing
+    except OSError:
+        return False
+    return True
+
+
+def _existing_ancestor(path: Path) -> Path:
+    probe = path
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    return probe
+
+
+def writable_file(path, option: str) -> Path:
+    """Refuse, before any run, an output file that cannot be written. Missing folders
+    on its path are fine (the writer creates them) if they can be created.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    option : str
+        The option that named it, for the message.
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise UsageError(f"{option} {str(path)!r} is a folder; expected a file name")
+    parent = path.parent if str(path.parent) else Path(".")
+    base = _existing_ancestor(parent)
+    if not base.is_dir():
+        raise UsageError(f"{option} {str(path)!r}: {str(base)!r} is a file, not a folder")
+    if not can_create_in(base) or (path.exists() and not _can_open_for_writing(path)):
+        raise UsageError(f"{option} {str(path)!r} cannot be written (permission denied)")
+    return path
+
+
+def writable_dir(path, option: str) -> Path:
+    """Refuse an output folder that exists as a file or cannot be written.
+
+    Parameters
+    ----------
+    path : str or Path
+        The folder.
+    option : str
+        The option that named it, for the message.
+    """
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"{option} {str(path)!r} is a file; expected a folder")
+    base = _existing_ancestor(path)
+    if not base.is_dir():
+        raise UsageError(f"{option} {str(path)!r}: {str(base)!r} is a file, not a folder")
+    if not can_create_in(base):
+        raise UsageError(f"{option} {str(path)!r} cannot be written (permission denied)")
+    return path
+
+
+def fmu_folder_arg(path, option: str = "--fmus") -> None:
+    """Refuse an FMU folder that is a file.
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        The folder (``None``: the default search).
+    option : str
+        The option that named it.
+    """
+    if path is not None and Path(path).exists() and not Path(path).is_dir():
+        raise UsageError(f"{option} {str(path)!r} is a file; expected the folder of the FMUs")
+
+
+def write_text_atomic(path, text: str) -> Path:
+    """Write ``text`` through a temporary file in the same folder and a rename, so that
+    a kill leaves the earlier file or the new one, never a part.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    text : str
+        Its content.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
