@@ -175,7 +175,7 @@ def _summary_md(summary, out: Path, sweep) -> str:
     worst = sorted({s["worst_run_id"] for s in summary if "worst_run_id" in s})
     if worst:
         lines += ["", "Run a row again, bit for bit, with its trajectory: "
-                  f"`cosim sweep --rerun {out} RUN_ID` (the worst runs: "
+                  "`cosim sweep --rerun DIR RUN_ID`, DIR this folder (the worst runs: "
                   f"{', '.join(map(str, worst))})."]
     return "\n".join(lines) + "\n"
 

@@ -159,19 +159,29 @@ def _blobs(fmu_dir, controllers: dict) -> tuple[dict, dict, str]:
 
 
 @contextmanager
-def _sigint_ignored():
-    """SIGINT ignored while worker processes start: they inherit it (an ignored signal
-    stays ignored across exec, and Python keeps it so), so Ctrl-C reaches the driver
-    alone, which stops them in order."""
+def _worker_start():
+    """How the LocalCluster's processes start: with SIGINT ignored, which they inherit
+    (an ignored signal stays ignored across exec, and Python keeps it so), so Ctrl-C
+    reaches the driver alone, which stops them in order; and with dask's log at
+    errors, so that the tasks cancelled then are not warned about (a lost worker is
+    still retried and recorded, see :func:`_run_on_dask`)."""
+    env = {"DASK_LOGGING__DISTRIBUTED": "error"}
+    saved = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
     try:
         old = signal.signal(signal.SIGINT, signal.SIG_IGN)
     except ValueError:            # not the main thread: nothing to change
-        yield
-        return
+        old = None
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, old)
+        if old is not None:
+            signal.signal(signal.SIGINT, old)
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def _quiet_dask():
@@ -281,7 +291,7 @@ def run_sweep(sweep, fmu_dir, out_dir, scheduler: str | None = None,
             from dask.distributed import Client, LocalCluster, as_completed
             if scheduler is None:
                 n = workers or os.cpu_count() or 1
-                with _sigint_ignored():
+                with _worker_start():
                     cluster = LocalCluster(n_workers=n, threads_per_worker=1,
                                            processes=processes, dashboard_address=None)
                 client = Client(cluster)

@@ -38,8 +38,8 @@ def main(argv=None) -> int:
     from . import commands
     try:
         return getattr(commands, args.command)(args, argv)
-    except KeyboardInterrupt:
-        print(f"interrupted: {args.command} stopped", file=sys.stderr)
+    except KeyboardInterrupt as exc:      # a sweep's says what is kept and how to go on
+        print(str(exc) or f"interrupted: {args.command} stopped", file=sys.stderr)
         return EXIT_INTERRUPTED
     except ValueError as exc:         # UsageError, ParameterError, BenchError: the input
         if not isinstance(exc, CosimError):
