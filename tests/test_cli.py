@@ -277,10 +277,11 @@ def _readonly(tmp_path):
     return d
 
 
-@pytest.mark.parametrize("case", ["missing", "readonly", "directory", "plot", "ssp", "fmus",
-                                  "huge"])
+@pytest.mark.parametrize("case", ["under_a_file", "readonly", "directory", "plot", "ssp",
+                                  "fmus", "huge"])
 def test_simulate_checks_its_paths_first(fmu_dir, tmp_path, capsys, case):
-    args = {"missing": ["--out", str(tmp_path / "no" / "r.csv")],
+    (tmp_path / "file.txt").write_text("x")
+    args = {"under_a_file": ["--out", str(tmp_path / "file.txt" / "a" / "r.csv")],
             "readonly": ["--out", str(_readonly(tmp_path) / "r.csv")],
             "directory": ["--out", str(tmp_path)],
             "plot": ["--out", str(tmp_path / "r.csv"), "--plot", str(tmp_path / "p.xyz")],
@@ -289,7 +290,7 @@ def test_simulate_checks_its_paths_first(fmu_dir, tmp_path, capsys, case):
             "huge": ["--out", str(tmp_path / "r.csv"), "--step", "1e-7"]}[case]
     if case != "fmus":
         args += ["--fmus", str(fmu_dir)]
-    expect = {"missing": r"--out .*: the folder .* does not exist",
+    expect = {"under_a_file": r"--out .*: '.*file.txt' is a file, not a folder",
               "readonly": r"--out .* cannot be written \(permission denied\)",
               "directory": r"--out .* is a folder; expected a file name",
               "plot": r"--plot .*: unknown image format '.xyz'",
@@ -301,6 +302,14 @@ def test_simulate_checks_its_paths_first(fmu_dir, tmp_path, capsys, case):
     assert main(["simulate", "paper-steps", *args]) == 2
     assert re.search(expect, capsys.readouterr().err)
     assert not (tmp_path / "r.csv").exists()
+
+
+def test_simulate_out_creates_its_folders(fmu_dir, tmp_path):
+    """``simulate --out a/b/r.csv`` creates a/b (and the metrics' folder too)."""
+    out = tmp_path / "a" / "b" / "r.csv"
+    assert main(["simulate", "paper-steps", "--stop", "0.01", "--fmus", str(fmu_dir),
+                 "--out", str(out), "--metrics", str(tmp_path / "m" / "m.json")]) == 0
+    assert len(out.read_text().splitlines()) == 41 and (tmp_path / "m" / "m.json").is_file()
 
 
 def test_sweep_and_bench_input_errors(fmu_dir, tmp_path, capsys):

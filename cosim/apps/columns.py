@@ -10,7 +10,7 @@ from ..core.parameters import AXES, POSE_UNITS
 from ..run.metrics import run_metrics
 
 __all__ = ["attenuation_db", "metric_columns", "row_metrics", "COLUMNS", "LEFT_OUT",
-           "column_doc", "json_safe"]
+           "json_safe"]
 
 
 def attenuation_db(reference, response):
@@ -38,11 +38,12 @@ _STEP_CROSS = ("largest peak of y, z, phi_x, phi_y, phi_z over the peak of x, in
 COLUMNS: dict[str, tuple[str, str, tuple]] = {}
 _ALL = ("paper-steps", "positioning", "sine", "vc", "table")
 for _a, _u in zip(AXES, POSE_UNITS, strict=True):
-    COLUMNS[f"peak_{_a}"] = (_u, f"largest |{_a}| of the top plate over the whole run", _ALL)
+    COLUMNS[f"peak_{_a}"] = (_u, f"largest absolute value of the top plate's {_a} over the "
+                                 "whole run", _ALL)
 for _a, _u in zip(AXES, POSE_UNITS, strict=True):
-    COLUMNS[f"rms_{_a}"] = (_u, f"RMS of {_a} of the top plate over the whole run", _ALL)
+    COLUMNS[f"rms_{_a}"] = (_u, f"RMS of the top plate's {_a} over the whole run", _ALL)
 COLUMNS["cross_axis_ratio"] = (
-    "1", "paper-steps: " + _STEP_CROSS + ". positioning: the same for the r_x reference "
+    "m/m, rad/m", "paper-steps: " + _STEP_CROSS + ". positioning: the same for the r_x reference "
     "step. sine: largest amplitude of any other axis over the excited axis's, after 1 s",
     ("paper-steps", "positioning", "sine"))
 COLUMNS["attenuation_dB"] = (
@@ -92,20 +93,6 @@ def row_metrics(result, settings) -> dict:
     if "attenuation_dB" in m:        # run_metrics gives 20 log10(table / ground)
         m["attenuation_dB"] = float(-m["attenuation_dB"])
     return {c: m[c] for c in metric_columns(settings["scenario"])}
-
-
-def column_doc(name: str, scenario: str) -> tuple[str, str]:
-    """``(unit, meaning)`` of a metric column for a run of ``scenario``.
-
-    Parameters
-    ----------
-    name : str
-        A key of :data:`COLUMNS`.
-    scenario : str
-        The scenario's name.
-    """
-    unit, meaning, _ = COLUMNS[name]
-    return unit, meaning
 
 
 def json_safe(metrics: dict) -> dict:

@@ -12,7 +12,7 @@ import numpy as np
 from .columns import COLUMNS, LEFT_OUT, metric_columns
 
 __all__ = ["table_columns", "read_done", "write_table", "write_outputs", "summarise",
-           "TABLE_COLUMNS", "WORST"]
+           "TABLE_COLUMNS", "WORST", "columns_markdown"]
 
 #: The columns every table has, before the parameters and after them.
 TABLE_COLUMNS = {
@@ -41,6 +41,23 @@ def table_columns(sweep) -> list[str]:
     """
     return (["run_id", "key", "controller"] + sorted(set(sweep.vary) | set(sweep.sample))
             + ["status", "error"] + metric_columns(sweep.scenario))
+
+
+def columns_markdown() -> str:
+    """The columns table of docs/sweeps.md: every column, its unit, the scenarios that
+    have it and its meaning (a test keeps the page equal to it)."""
+    lines = ["| column | unit | scenarios | meaning |", "|---|---|---|---|"]
+    for name, (unit, meaning) in TABLE_COLUMNS.items():
+        if name == "status":
+            lines.append("| `plant.m`, ... (each varied start value) | the FMU's unit | all | "
+                         "the start value as the FMU took it (an Integer shows the integer "
+                         "it took); the Parquet metadata carries the FMU's unit and "
+                         "description |")
+        lines.append(f"| `{name}` | {unit or '-'} | all | {meaning} |")
+    for name, (unit, meaning, where) in COLUMNS.items():
+        scen = "all" if len(where) == 5 else ", ".join(where)
+        lines.append(f"| `{name}` | {unit or '-'} | {scen} | {meaning} |")
+    return "\n".join(lines) + "\n"
 
 
 def read_done(path: Path) -> dict[str, dict]:

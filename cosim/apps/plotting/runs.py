@@ -118,7 +118,7 @@ def sweep_spread(rows, cols, params: dict, path, title: str):
         else:
             ax.set_xticks(range(len(ctrls)), [Path(c).name for c in ctrls], fontsize=7)
         unit = COLUMNS[m][0]
-        ax.set_ylabel(m + (f" [{unit}]" if unit and unit != "1" else ""), fontsize=8)
+        ax.set_ylabel(m + (f" [{unit}]" if unit else ""), fontsize=8)
         ax.grid(True, lw=0.3)
     for ax in list(axes.flat)[n:]:
         ax.set_visible(False)
