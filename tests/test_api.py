@@ -69,7 +69,7 @@ def test_scenario_takes_the_command_lines_forms(fmu_dir):
     assert inst["plant"] == {"m": "300"} and inst["ground"]["seed"] == "2"
     assert inst["ground"]["frequency[3]"] == 2.0
     from cosim.core.errors import ParameterError
-    from cosim.run.scenarios import scenario as build_only    # finds, never builds
+    from cosim.run.scenarios import scenario as build_only  # finds, never builds
     with pytest.raises(ParameterError, match=r"the FMU folder '.*nowhere' lacks AvisPlant.fmu, "
                                              r"GroundVibration.fmu"):
         build_only("sine", fmu_dir / "nowhere")

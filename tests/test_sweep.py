@@ -136,7 +136,8 @@ def test_vc_scenario_metrics(fmu_dir, tmp_path):
     ni, passive = rows
     assert ni["vc_class"] in ("VC-A", "VC-B", "VC-C", "VC-D", "VC-E", "VC-F", "VC-G")
     assert float(ni["vc_band_max"]) < float(passive["vc_band_max"])
-    assert float(ni["attenuation_dB"]) < 0
+    # the bench's sign: positive = the table moves less than the floor
+    assert float(ni["attenuation_dB"]) > 0 > float(passive["attenuation_dB"]) - 30
 
 
 def test_expand_and_parse():
@@ -212,13 +213,17 @@ def test_a_sweep_row_equals_a_direct_simulate(fmu_dir, tmp_path, name):
     [row] = _rows(tmp_path / "s" / "runs.csv")
     assert row["status"] == "ok", row["error"]
     assert row["plant.noise_seed"] == "2"          # read back from the FMU: an Integer
+    from cosim.apps.columns import metric_columns
+    assert list(direct["metrics"]) == metric_columns(name)     # the scenario's columns only
+    assert [c for c in row if c in direct["metrics"]] == metric_columns(name)
     for key, value in direct["metrics"].items():
         if isinstance(value, str):            # a class name, or "nan" where not defined
             assert row[key] == value, key
         else:   # the same run, to the last bit: CSV keeps repr() of every float
             assert float(row[key]) == value, key
-    if name in ("paper-steps", "positioning", "sine", "table"):
+    if name != "positioning":
         assert np.isfinite(direct["metrics"]["attenuation_dB"])
+    assert ("vc_class" in row) == (name == "vc")
 
 
 def test_sine_attenuation_is_relative_to_the_scenario_amplitude(fmu_dir, tmp_path):
@@ -231,9 +236,9 @@ def test_sine_attenuation_is_relative_to_the_scenario_amplitude(fmu_dir, tmp_pat
                      "--controller", "none", "--vary", "plant.m=288", "--scheduler", "serial",
                      "--fmus", str(fmu_dir), "--out", str(out)]) == 0
         got.append(float(_rows(out / "runs.csv")[0]["attenuation_dB"]))
-    # 5 Hz is above the passive table's 2.2 Hz mode: it already isolates, by about -10 dB
+    # 5 Hz is above the passive table's 2.2 Hz mode: it already isolates, by about 10 dB
     assert got[0] == pytest.approx(got[1], abs=1e-9)
-    assert -30 < got[0] < 0
+    assert 0 < got[0] < 30
 
 
 def test_killed_workers_do_not_abort_the_sweep(fmu_dir, tmp_path):
