@@ -9,7 +9,7 @@ import tempfile
 from pathlib import Path
 
 from ..run.scenarios import FMU_SEARCH, PROJECT_FMUS, find_fmus, fmus_missing
-from .paths import UsageError, can_create_in
+from .paths import UsageError, can_be_made
 
 __all__ = ["ensure_fmus", "build_fmus", "check_gains_file", "DEFAULT_FMUS", "FMU_RULE"]
 
@@ -64,10 +64,7 @@ def ensure_fmus(fmu_dir=None, controller_fmu=None, say=_say, gateway: bool = Tru
                          "project's plant, source and controller FMUs (leave it out to use "
                          "build/fmus or demo-output/fmus, or name an empty folder to build "
                          "them there)")
-    base = folder
-    while not base.exists() and base != base.parent:
-        base = base.parent
-    if not base.is_dir() or not can_create_in(base):
+    if not can_be_made(folder):
         raise UsageError(f"--fmus {str(folder)!r} lacks {', '.join(missing)} and cannot be "
                          "written to build them (permission denied); name a folder that "
                          "holds the FMUs, or one that can be written")

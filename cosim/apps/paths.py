@@ -8,8 +8,8 @@ from pathlib import Path
 
 from ..core.errors import CosimError
 
-__all__ = ["UsageError", "can_create_in", "writable_file", "writable_dir", "fmu_folder_arg",
-           "write_text_atomic"]
+__all__ = ["UsageError", "can_create_in", "can_be_made", "writable_file", "writable_dir",
+           "fmu_folder_arg", "write_text_atomic"]
 
 
 class UsageError(CosimError, ValueError):
@@ -42,11 +42,27 @@ def _can_open_for_writing(path: Path) -> bool:
     return True
 
 
-def _existing_ancestor(path: Path) -> Path:
+def _existing_ancestor(path: Path, option: str | None = None) -> Path:
+    """The nearest folder of ``path`` that exists (``path`` itself when it does);
+    with ``option``, a file found there instead is refused."""
     probe = path
     while not probe.exists() and probe != probe.parent:
         probe = probe.parent
+    if option is not None and not probe.is_dir():
+        raise UsageError(f"{option} {str(path)!r}: {str(probe)!r} is a file, not a folder")
     return probe
+
+
+def can_be_made(folder) -> bool:
+    """Whether ``folder`` exists or can be created, and a file can be created in it.
+
+    Parameters
+    ----------
+    folder : str or Path
+        A folder.
+    """
+    base = _existing_ancestor(Path(folder))
+    return base.is_dir() and can_create_in(base)
 
 
 def writable_file(path, option: str) -> Path:
@@ -63,10 +79,7 @@ def writable_file(path, option: str) -> Path:
     path = Path(path)
     if path.is_dir():
         raise UsageError(f"{option} {str(path)!r} is a folder; expected a file name")
-    parent = path.parent if str(path.parent) else Path(".")
-    base = _existing_ancestor(parent)
-    if not base.is_dir():
-        raise UsageError(f"{option} {str(path)!r}: {str(base)!r} is a file, not a folder")
+    base = _existing_ancestor(path.parent if str(path.parent) else Path("."), option)
     if not can_create_in(base) or (path.exists() and not _can_open_for_writing(path)):
         raise UsageError(f"{option} {str(path)!r} cannot be written (permission denied)")
     return path
@@ -85,10 +98,7 @@ def writable_dir(path, option: str) -> Path:
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise UsageError(f"{option} {str(path)!r} is a file; expected a folder")
-    base = _existing_ancestor(path)
-    if not base.is_dir():
-        raise UsageError(f"{option} {str(path)!r}: {str(base)!r} is a file, not a folder")
-    if not can_create_in(base):
+    if not can_create_in(_existing_ancestor(path, option)):
         raise UsageError(f"{option} {str(path)!r} cannot be written (permission denied)")
     return path
 

@@ -227,7 +227,7 @@ def scenario(name: str, fmu_dir=None, controller="noninteracting",
     if custom is None and controller not in CONTROLLERS:
         raise ParameterError(f"controller must be one of {list(CONTROLLERS)} or a "
                              f"CustomController, got {controller!r}")
-    fmu_dir = _fmu_folder(fmu_dir, custom)
+    fmu_dir = _fmu_folder(fmu_dir, custom, controller)
     named = group_by_instance(dict(start or {}), INSTANCES)
     plant_start = {**(plant_start or {}), **named["plant"]}
     controller_start = {**(controller_start or {}), **named["controller"]}
@@ -283,7 +283,7 @@ def scenario(name: str, fmu_dir=None, controller="noninteracting",
                       connections=connections)
 
 
-def _fmu_folder(fmu_dir, custom) -> Path:
+def _fmu_folder(fmu_dir, custom, controller) -> Path:
     """The folder of the scenario's FMUs, checked to hold the ones it needs."""
     folder = find_fmus(fmu_dir)
     if folder is None:
@@ -291,7 +291,9 @@ def _fmu_folder(fmu_dir, custom) -> Path:
             f"no folder of the project's FMUs found (looked in $AVIS_FMUS, "
             f"{', '.join(FMU_SEARCH)}); name one (fmu_dir=...), or build them with "
             "`cosim build` or cosim.ensure_fmus(), which cosim.scenario() calls")
-    need = PROJECT_FMUS if custom is None else PROJECT_FMUS[:2]
+    need = PROJECT_FMUS[:2]               # the source and the plant, and the controller's
+    if custom is None and CONTROLLERS[controller][0] is not None:
+        need += (CONTROLLERS[controller][0],)
     missing = fmus_missing(folder, need)
     if missing:
         raise ParameterError(f"the FMU folder {str(folder)!r} lacks {', '.join(missing)}; "
