@@ -309,7 +309,7 @@ def test_simulate_out_creates_its_folders(fmu_dir, tmp_path):
     out = tmp_path / "a" / "b" / "r.csv"
     assert main(["simulate", "paper-steps", "--stop", "0.01", "--fmus", str(fmu_dir),
                  "--out", str(out), "--metrics", str(tmp_path / "m" / "m.json")]) == 0
-    assert len(out.read_text().splitlines()) == 41 and (tmp_path / "m" / "m.json").is_file()
+    assert len(out.read_text().splitlines()) == 1 + 41 and (tmp_path / "m" / "m.json").is_file()
 
 
 def test_sweep_and_bench_input_errors(fmu_dir, tmp_path, capsys):
