@@ -209,6 +209,10 @@ def sweep_job(options: dict, given: set, out, resume: bool = False, fmus=None,
         sweep = from_definition(doc)
         if fmus is None and doc.get("fmus"):
             fmus = doc["fmus"]
+    elif resume and not (out / "runs.csv").exists() and \
+            not given & (set(_FIELDS) | set(SCENARIO_OPTIONS)):
+        raise UsageError(f"--resume: {out} holds no sweep (no sweep.json) to resume; run the "
+                         "sweep without --resume to start it")
     else:
         sweep = sweep_from_options(options, given, say)
     if sweep.scenario == "table" and not sweep.scenario_kwargs.get("file"):

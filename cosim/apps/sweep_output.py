@@ -109,7 +109,8 @@ def _doc(name: str, params: dict) -> tuple[str, str]:
     if name in COLUMNS:
         return COLUMNS[name][:2]
     unit, meaning = params.get(name, ("", ""))
-    return unit, f"parameter (start value) {name}, as the FMU took it: {meaning}"
+    return unit, (f"parameter (start value) {name}, as the FMU took it"
+                  + (f": {meaning}" if meaning else ""))
 
 
 def _write_parquet(rows, cols, path, sweep, params):

@@ -320,26 +320,33 @@ def run_sweep(sweep, fmu_dir, out_dir, scheduler: str | None = None,
                 except BaseException:   # noqa: BLE001 - a second Ctrl-C while stopping
                     pass
     rows = sorted(read_done(csv_path).values(), key=lambda r: int(r["run_id"]))
-    write_outputs(out, sweep, cols, rows, docs or _docs(fmu_dir, sweep), plot)
+    write_outputs(out, sweep, cols, rows, docs or _docs(fmu_dir, sweep, controllers), plot)
     failed = sum(1 for r in rows if r["status"] != "ok")
     return rows, failed
 
 
-def _docs(fmu_dir, sweep) -> dict:
+def _docs(fmu_dir, sweep, controllers: dict) -> dict:
     """``{column: (unit, meaning)}`` of the parameter columns, from the model
-    descriptions of the project's FMUs (a controller FMU's own: its description)."""
+    descriptions: the project's FMUs, and for ``controller.*`` the sweep's controller
+    FMUs first (a foreign controller's own parameters)."""
     from ..run.fmi import extracted
-    files = {"plant": "AvisPlant.fmu", "ground": "GroundVibration.fmu",
-             "controller": "NoninteractingController.fmu"}
+    files = {"plant": ["AvisPlant.fmu"], "ground": ["GroundVibration.fmu"],
+             "controller": [c.fmu for c in controllers.values()
+                            if isinstance(c, ForeignController)]
+             + ["NoninteractingController.fmu", "ItsController.fmu"]}
     out = {}
     for name in list(sweep.vary) + list(sweep.sample):
         inst, _, var = name.partition(".")
-        try:
-            md = extracted(Path(fmu_dir) / files[inst])[0]
-            v = next(v for v in md.modelVariables if v.name == var)
-            out[name] = (v.unit or "", v.description or "")
-        except (OSError, StopIteration, KeyError):
-            out[name] = ("", "start value of the FMU's variable")
+        out[name] = ("", "start value of the FMU's variable")
+        for f in files.get(inst, []):
+            try:
+                md = extracted(Path(fmu_dir) / f)[0]
+            except Exception:   # noqa: BLE001 - an FMU that is not there: the next one
+                continue
+            v = next((v for v in md.modelVariables if v.name == var), None)
+            if v is not None:
+                out[name] = (v.unit or "", v.description or "")
+                break
     return out
 
 
