@@ -5,7 +5,9 @@ empty environment (no LD_PRELOAD, PYTHONHOME, PYTHONPATH or PATH), as a C or C++
 simulator started by a user would, and must exit 0.
 """
 
+import json
 import os
+import re
 import shutil
 import subprocess
 import xml.etree.ElementTree as ET
@@ -185,3 +187,106 @@ def test_linux64_binary_runs_on_glibc_2_17(unzipped, name):
     libs = sorted(line.split()[1] for line in needed.splitlines()
                   if line.strip().startswith("NEEDED"))
     assert not [lib for lib in libs if "python" in lib or "stdc++" in lib], libs
+
+
+@pytest.mark.parametrize("name", FMUS)
+def test_c_host_careless_calls_are_refused_and_the_instance_steps_on(host, unzipped, name):
+    """lastSuccessfulTime after a restore; NULL arrays, sizes and states; wrong types and
+    unknown value references; a state size of 2**62 and SIZE_MAX; a garbage *FMUstate on
+    entry; fmusim v0.0.39's fmi2FreeFMUstate with the state itself: each returns the
+    expected status, nothing crashes, and the instance steps on after each."""
+    d, guid, vrs = unzipped[name]
+    r = _run([host, "--abuse", d, name, guid, vrs.split(",")[0]])
+    assert r.returncode == 0, (r.returncode, r.stderr[-3000:])
+    assert r.stdout.strip() == f"ok abuse {name}"
+    log = r.stderr
+    assert "unexpected Python exception" not in log and "Traceback" not in log, log[-3000:]
+    for text in ("fmi2GetReal: the value-reference array is NULL",
+                 "fmi2SetString: the value array is NULL",
+                 "fmi2GetFMUstate: the FMUstate pointer is NULL",
+                 "fmi2SerializedFMUstateSize: the size pointer is NULL",
+                 "fmi2DeSerializeFMUstate: cannot take 4611686018427387904 bytes",
+                 "fmi2GetInteger: value reference 0 is the String variable '_gateway_layout'",
+                 "fmi2SetBoolean: value reference 99999 is not a variable of this FMU",
+                 "fmi2SetFMUstate: the state is not a live FMU state of this FMU"):
+        assert text in log, (text, log[-3000:])
+
+
+def _fake_python(tmp_path, home, name="fakepython"):
+    """A "python3" whose probe reports the real libpython with another home."""
+    import sys
+    import sysconfig
+    lib = Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("INSTSONAME")
+    path = subprocess.run([sys.executable, "-E", "-c", "import os, sys; print(os.pathsep."
+                           "join(p for p in sys.path if p))"], capture_output=True,
+                          text=True, check=True).stdout.strip()
+    fake = tmp_path / name
+    fake.write_text(f"#!/bin/sh\necho lib={lib}\necho home={home}\necho path={path}\n")
+    fake.chmod(0o755)
+    return fake
+
+
+def test_a_python_with_a_bogus_home_is_skipped_for_the_next(host, unzipped, tmp_path):
+    """$AVIS_FMU_PYTHON names a Python whose probe reports a prefix without a standard
+    library: it is skipped with a message and the recorded Python runs the FMU (with
+    PYTHONHOME set around Py_InitializeEx, the host died in Py_FatalError before)."""
+    fake = _fake_python(tmp_path, "/nonexistent/prefix")
+    r = _instantiate(host, unzipped, env={"AVIS_FMU_PYTHON": str(fake)})
+    assert r.returncode == 1 and r.stdout.strip() == "instantiated", (r.returncode,
+                                                                      r.stderr[-2000:])
+    assert re.search(rf"skipped \$AVIS_FMU_PYTHON {re.escape(str(fake))} \(its home "
+                     r"/nonexistent/prefix has no standard library", r.stderr), r.stderr
+    d, guid, vrs = unzipped["AvisPlant"]
+    r = _run([host, d, "AvisPlant", guid, 20, 2.5e-4, vrs], env={"AVIS_FMU_PYTHON": str(fake)})
+    assert r.returncode == 0 and r.stdout.startswith("ok AvisPlant"), r.stderr[-2000:]
+
+
+def test_a_python_that_fails_to_initialise_never_aborts_the_host(host, unzipped, tmp_path):
+    """A home that passes the landmark check (an os.py) but cannot start Python: the
+    initialisation reports its error, nothing aborts, and since the same libpython cannot
+    be initialised twice in a process, instantiation returns NULL with one message that
+    says so for each candidate."""
+    import sys
+    home = tmp_path / "home"
+    stdlib = home / "lib" / f"python{sys.version_info[0]}.{sys.version_info[1]}"
+    stdlib.mkdir(parents=True)
+    (stdlib / "os.py").write_text("")
+    fake = _fake_python(tmp_path, home)
+    r = _instantiate(host, unzipped, env={"AVIS_FMU_PYTHON": str(fake)})
+    assert r.returncode == 0 and r.stdout.strip() == "refused", (r.returncode,
+                                                                 r.stderr[-2000:])
+    assert "Python initialisation failed" in r.stderr, r.stderr[-2000:]
+    assert "cannot be initialised a second time in this process" in r.stderr, r.stderr
+
+
+def _baked_edit(change):
+    def edit(data):
+        baked = json.loads(data)
+        change(baked)
+        return json.dumps(baked).encode()
+    return edit
+
+
+@pytest.mark.parametrize("name, edit, match", [
+    ("AvisPlant", lambda b: b"{not json", r"resources/baked\.json is not valid JSON"),
+    ("AvisPlant", _baked_edit(lambda b: b["params"].update(m=-1)),
+     r"resources/baked\.json: .*'m' must be positive, got -1"),
+    ("NoninteractingController", _baked_edit(lambda b: b.update(max_step=-1)),
+     r"resources/baked\.json: max_step = -1\.0 is out of range; expected >= 0"),
+    ("ItsController", _baked_edit(lambda b: b.update(F=b["F"][:5])),
+     r"resources/baked\.json: F must have shape \(6, 12\), got \(5, 12\)"),
+], ids=["invalid JSON", "m = -1", "max_step = -1", "F of 5 rows"])
+def test_a_bad_baked_file_makes_instantiate_return_null(host, unzipped, tmp_path, name, edit,
+                                                       match):
+    """NULL from fmi2Instantiate, one message naming the file and the value, and no
+    claim that an instance exists (it said "refuses further calls until fmi2Reset")."""
+    src, guid, _ = unzipped[name]
+    d = tmp_path / name
+    shutil.copytree(src, d)
+    baked = d / "resources" / "baked.json"
+    baked.write_bytes(edit(baked.read_bytes()))
+    r = _run([host, "--instantiate", d, name, guid, 1, f"file://{d}/resources"])
+    assert r.returncode == 0 and r.stdout.strip() == "refused", (r.returncode, r.stderr)
+    assert re.search(match, r.stderr), r.stderr
+    assert "fmi2Reset" not in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert "no instance was created" in r.stderr, r.stderr

@@ -5,13 +5,16 @@
  *   fmi2_host --instantiate UNZIPDIR MODEL_IDENTIFIER GUID TYPE RESOURCE_URI
  *   fmi2_host --two DIR1 ID1 GUID1 DIR2 ID2 GUID2 STEPS H
  *   fmi2_host --parallel DIR1 ID1 GUID1 [DIR ID GUID ...]
+ *   fmi2_host --abuse UNZIPDIR MODEL_IDENTIFIER GUID REAL_VR
  *
  * The second form only instantiates, with the given fmi2Type (0 model exchange,
  * 1 co-simulation) and resource location, and exits 0 when fmi2Instantiate
  * returned NULL (refused), 1 when it returned an instance. The third loads two FMUs
  * into one process, two instances of each, steps all four, frees them and exits 0.
  * The fourth instantiates each FMU on a thread of its own, all at once, steps each
- * ten times and exits 0 when all succeeded.
+ * ten times and exits 0 when all succeeded. The fifth makes the calls a careless host
+ * makes (see abuse() below) and exits 0 when each is refused with fmi2Error, never
+ * crashes, and the instance steps on after each.
  *
  * Loads UNZIPDIR/binaries/linux64/MODEL_IDENTIFIER.so, instantiates, initialises and
  * takes STEPS steps of H; saves the FMU state (get and serialise), takes STEPS more
@@ -202,8 +205,187 @@ static int parallel(int argc, char **argv)
     return ok ? 0 : 50;
 }
 
+#define EXPECT(call, want, what)                                                    \
+    do {                                                                           \
+        fmi2Status st_ = (call);                                                   \
+        if (st_ != (want)) {                                                       \
+            fprintf(stderr, "host: %s returned status %d, expected %d\n", what,     \
+                    (int)st_, (int)(want));                                        \
+            exit(60);                                                              \
+        }                                                                          \
+        fprintf(stderr, "host: %s: status %d as expected\n", what, (int)st_);      \
+    } while (0)
+
+/* What a careless or buggy host does, each followed by a step that must succeed:
+ * lastSuccessfulTime after a restore, calls with NULL arrays and pointers, wrong types
+ * and unknown value references, a huge state size, fmusim v0.0.39's fmi2FreeFMUstate
+ * with the state itself instead of its address, and a garbage *FMUstate on entry. */
+static int abuse(int argc, char **argv)
+{
+    char path[4096], uri[4200];
+    fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
+    fmi2ValueReference real_vr, bad_vr = 99999, vr0 = 0, vrs[1];
+    fmi2Real r[1] = {0.0}, t;
+    fmi2Integer i[1] = {0};
+    fmi2Boolean b[1] = {fmi2False};
+    fmi2String s[1] = {"x"};
+    fmi2FMUstate st = NULL, other = NULL, garbage;
+    fmi2Byte small[16] = {0};
+    size_t size = 0;
+    double h = 2.5e-4;
+    long k;
+    void *lib;
+    fmi2Component c;
+    if (argc != 6) return 2;
+    real_vr = (fmi2ValueReference)strtoul(argv[5], NULL, 10);
+    snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", argv[2], argv[3]);
+    lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    if (lib == NULL) {
+        fprintf(stderr, "host: cannot load %s: %s\n", path, dlerror());
+        return 10;
+    }
+    fmi2InstantiateTYPE *instantiate = sym(lib, "fmi2Instantiate");
+    fmi2FreeInstanceTYPE *free_instance = sym(lib, "fmi2FreeInstance");
+    fmi2SetupExperimentTYPE *setup = sym(lib, "fmi2SetupExperiment");
+    fmi2EnterInitializationModeTYPE *enter = sym(lib, "fmi2EnterInitializationMode");
+    fmi2ExitInitializationModeTYPE *exit_init = sym(lib, "fmi2ExitInitializationMode");
+    fmi2DoStepTYPE *do_step = sym(lib, "fmi2DoStep");
+    fmi2GetRealTYPE *get_real = sym(lib, "fmi2GetReal");
+    fmi2SetRealTYPE *set_real = sym(lib, "fmi2SetReal");
+    fmi2GetIntegerTYPE *get_int = sym(lib, "fmi2GetInteger");
+    fmi2SetIntegerTYPE *set_int = sym(lib, "fmi2SetInteger");
+    fmi2GetBooleanTYPE *get_bool = sym(lib, "fmi2GetBoolean");
+    fmi2SetBooleanTYPE *set_bool = sym(lib, "fmi2SetBoolean");
+    fmi2GetStringTYPE *get_str = sym(lib, "fmi2GetString");
+    fmi2SetStringTYPE *set_str = sym(lib, "fmi2SetString");
+    fmi2GetRealStatusTYPE *real_status = sym(lib, "fmi2GetRealStatus");
+    fmi2GetFMUstateTYPE *get_state = sym(lib, "fmi2GetFMUstate");
+    fmi2SetFMUstateTYPE *set_state = sym(lib, "fmi2SetFMUstate");
+    fmi2FreeFMUstateTYPE *free_state = sym(lib, "fmi2FreeFMUstate");
+    fmi2SerializedFMUstateSizeTYPE *ser_size = sym(lib, "fmi2SerializedFMUstateSize");
+    fmi2SerializeFMUstateTYPE *serialize = sym(lib, "fmi2SerializeFMUstate");
+    fmi2DeSerializeFMUstateTYPE *deserialize = sym(lib, "fmi2DeSerializeFMUstate");
+    fmi2TerminateTYPE *terminate = sym(lib, "fmi2Terminate");
+
+    snprintf(uri, sizeof uri, "file://%s/resources", argv[2]);
+    c = instantiate("abuse", fmi2CoSimulation, argv[4], uri, &cb, fmi2False, fmi2False);
+    if (c == NULL) {
+        fprintf(stderr, "host: fmi2Instantiate returned NULL\n");
+        return 12;
+    }
+    CHECK(setup(c, fmi2False, 0.0, 0.0, fmi2False, 0.0), "fmi2SetupExperiment");
+    CHECK(enter(c), "fmi2EnterInitializationMode");
+    CHECK(exit_init(c), "fmi2ExitInitializationMode");
+    for (k = 0; k < 10; k++) CHECK(do_step(c, k * h, h, fmi2True), "fmi2DoStep");
+#define NOW ((double)k * h)
+#define STEP_ON(what)                                                               \
+    do {                                                                           \
+        CHECK(do_step(c, NOW, h, fmi2True), what);                                 \
+        k++;                                                                       \
+    } while (0)
+
+    /* lastSuccessfulTime follows a restore, and a step from there is accepted */
+    CHECK(get_state(c, &st), "fmi2GetFMUstate");
+    t = 0.0;
+    CHECK(real_status(c, fmi2LastSuccessfulTime, &t), "fmi2GetRealStatus");
+    if (t != 9 * h + h) {
+        fprintf(stderr, "host: lastSuccessfulTime %.17g after 10 steps\n", t);
+        return 61;
+    }
+    for (k = 10; k < 20; k++) CHECK(do_step(c, k * h, h, fmi2True), "fmi2DoStep");
+    CHECK(set_state(c, st), "fmi2SetFMUstate");
+    CHECK(real_status(c, fmi2LastSuccessfulTime, &t), "fmi2GetRealStatus after restore");
+    if (t != 9 * h + h) {
+        fprintf(stderr, "host: lastSuccessfulTime %.17g after the restore, expected %.17g\n",
+                t, 9 * h + h);
+        return 62;
+    }
+    k = 10;
+    STEP_ON("fmi2DoStep at the restored time");
+
+    /* NULL arrays and pointers */
+    vrs[0] = real_vr;
+    EXPECT(get_real(c, NULL, 1, r), fmi2Error, "fmi2GetReal(vr NULL)");
+    EXPECT(get_real(c, vrs, 1, NULL), fmi2Error, "fmi2GetReal(value NULL)");
+    EXPECT(set_real(c, NULL, 1, r), fmi2Error, "fmi2SetReal(vr NULL)");
+    EXPECT(set_real(c, vrs, 1, NULL), fmi2Error, "fmi2SetReal(value NULL)");
+    EXPECT(get_int(c, NULL, 1, i), fmi2Error, "fmi2GetInteger(vr NULL)");
+    EXPECT(get_int(c, vrs, 1, NULL), fmi2Error, "fmi2GetInteger(value NULL)");
+    EXPECT(set_int(c, NULL, 1, i), fmi2Error, "fmi2SetInteger(vr NULL)");
+    EXPECT(set_int(c, vrs, 1, NULL), fmi2Error, "fmi2SetInteger(value NULL)");
+    EXPECT(get_bool(c, NULL, 1, b), fmi2Error, "fmi2GetBoolean(vr NULL)");
+    EXPECT(get_bool(c, vrs, 1, NULL), fmi2Error, "fmi2GetBoolean(value NULL)");
+    EXPECT(set_bool(c, NULL, 1, b), fmi2Error, "fmi2SetBoolean(vr NULL)");
+    EXPECT(set_bool(c, vrs, 1, NULL), fmi2Error, "fmi2SetBoolean(value NULL)");
+    EXPECT(get_str(c, NULL, 1, s), fmi2Error, "fmi2GetString(vr NULL)");
+    EXPECT(get_str(c, vrs, 1, NULL), fmi2Error, "fmi2GetString(value NULL)");
+    EXPECT(set_str(c, NULL, 1, s), fmi2Error, "fmi2SetString(vr NULL)");
+    EXPECT(set_str(c, vrs, 1, NULL), fmi2Error, "fmi2SetString(value NULL)");
+    EXPECT(get_real(c, NULL, 0, NULL), fmi2OK, "fmi2GetReal of nothing");
+    EXPECT(get_state(c, NULL), fmi2Error, "fmi2GetFMUstate(NULL)");
+    EXPECT(set_state(c, NULL), fmi2Error, "fmi2SetFMUstate(NULL)");
+    EXPECT(ser_size(c, st, NULL), fmi2Error, "fmi2SerializedFMUstateSize(size NULL)");
+    EXPECT(ser_size(c, NULL, &size), fmi2Error, "fmi2SerializedFMUstateSize(state NULL)");
+    EXPECT(serialize(c, st, NULL, 100), fmi2Error, "fmi2SerializeFMUstate(buffer NULL)");
+    EXPECT(deserialize(c, NULL, 100, &other), fmi2Error, "fmi2DeSerializeFMUstate(bytes NULL)");
+    EXPECT(deserialize(c, small, sizeof small, NULL), fmi2Error,
+           "fmi2DeSerializeFMUstate(state NULL)");
+    EXPECT(real_status(c, fmi2LastSuccessfulTime, NULL), fmi2Error, "fmi2GetRealStatus(NULL)");
+    STEP_ON("fmi2DoStep after the NULL calls");
+
+    /* wrong types and unknown value references */
+    EXPECT(get_int(c, &vr0, 1, i), fmi2Error, "fmi2GetInteger of the String at vr 0");
+    STEP_ON("fmi2DoStep after fmi2GetInteger of a String");
+    EXPECT(get_str(c, &real_vr, 1, s), fmi2Error, "fmi2GetString of a Real");
+    STEP_ON("fmi2DoStep after fmi2GetString of a Real");
+    EXPECT(get_bool(c, &real_vr, 1, b), fmi2Error, "fmi2GetBoolean of a Real");
+    STEP_ON("fmi2DoStep after fmi2GetBoolean of a Real");
+    EXPECT(set_int(c, &real_vr, 1, i), fmi2Error, "fmi2SetInteger of a Real");
+    STEP_ON("fmi2DoStep after fmi2SetInteger of a Real");
+    EXPECT(get_int(c, &bad_vr, 1, i), fmi2Error, "fmi2GetInteger of an unknown vr");
+    EXPECT(set_int(c, &bad_vr, 1, i), fmi2Error, "fmi2SetInteger of an unknown vr");
+    EXPECT(get_bool(c, &bad_vr, 1, b), fmi2Error, "fmi2GetBoolean of an unknown vr");
+    EXPECT(set_bool(c, &bad_vr, 1, b), fmi2Error, "fmi2SetBoolean of an unknown vr");
+    EXPECT(get_str(c, &bad_vr, 1, s), fmi2Error, "fmi2GetString of an unknown vr");
+    EXPECT(set_str(c, &bad_vr, 1, s), fmi2Error, "fmi2SetString of an unknown vr");
+    EXPECT(get_real(c, &bad_vr, 1, r), fmi2Error, "fmi2GetReal of an unknown vr");
+    EXPECT(set_real(c, &bad_vr, 1, r), fmi2Error, "fmi2SetReal of an unknown vr");
+    STEP_ON("fmi2DoStep after the unknown value references");
+
+    /* a state size that no buffer has: refused before a byte is read */
+    EXPECT(deserialize(c, small, (size_t)1 << 62, &other), fmi2Error,
+           "fmi2DeSerializeFMUstate of 2**62 bytes");
+    EXPECT(deserialize(c, small, (size_t)-1, &other), fmi2Error,
+           "fmi2DeSerializeFMUstate of SIZE_MAX bytes");
+    STEP_ON("fmi2DoStep after the huge sizes");
+
+    /* a garbage *FMUstate on entry is not taken for a state to replace */
+    garbage = (fmi2FMUstate)small;
+    CHECK(get_state(c, &garbage), "fmi2GetFMUstate over garbage");
+    if (garbage == (fmi2FMUstate)small) return 63;
+    CHECK(ser_size(c, garbage, &size), "fmi2SerializedFMUstateSize");
+    CHECK(free_state(c, &garbage), "fmi2FreeFMUstate");
+
+    /* fmusim v0.0.39: the state itself where its address belongs */
+    CHECK(free_state(c, (fmi2FMUstate *)st), "fmi2FreeFMUstate(the state itself)");
+    EXPECT(set_state(c, st), fmi2Error, "fmi2SetFMUstate of the freed state");
+    EXPECT(ser_size(c, st, &size), fmi2Error, "fmi2SerializedFMUstateSize of the freed state");
+    STEP_ON("fmi2DoStep after the freed state");
+    CHECK(get_state(c, &other), "fmi2GetFMUstate again");
+    CHECK(free_state(c, &other), "fmi2FreeFMUstate");
+    if (other != NULL) return 64;
+    CHECK(free_state(c, &other), "fmi2FreeFMUstate of NULL");
+    STEP_ON("fmi2DoStep at the end");
+    CHECK(terminate(c), "fmi2Terminate");
+    free_instance(c);
+    dlclose(lib);
+    printf("ok abuse %s\n", argv[3]);
+    return 0;
+}
+
 int main(int argc, char **argv)
 {
+    if (argc > 1 && strcmp(argv[1], "--abuse") == 0) return abuse(argc, argv);
     if (argc > 1 && strcmp(argv[1], "--parallel") == 0) return parallel(argc, argv);
     if (argc > 1 && strcmp(argv[1], "--instantiate") == 0) return instantiate_only(argc, argv);
     if (argc > 1 && strcmp(argv[1], "--two") == 0) return two_fmus(argc, argv);
