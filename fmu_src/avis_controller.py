@@ -57,16 +57,15 @@ class AvisController(_slave.ArraySlave):
                                               nb.alloc(_par.N_ACT))
         self.w_r, self.w_ry, self.w_e, self.w_he = (nb.alloc(NQ) for _ in range(4))
         self.w_k, self.w_rp = nb.alloc(_par.N_ACT * self.NXV), nb.alloc(NQ * _par.N_SENS)
-        self.baked_error = None
         baked = self.load_baked()
-        p = _par.AvisParameters.from_dict(baked.get("params", {})).to_dict()
-        gains = {}
-        for key, shape in SHAPES.items():
-            try:
-                gains[key] = _law.check_shape(key, baked.get(key, np.zeros(shape)), shape)
-            except _err.ParameterError as exc:
-                self.baked_error = f"baked gains in resources are invalid: {exc}"
-                gains[key] = np.zeros(shape)
+        with self.baked_errors():
+            params = _par.AvisParameters.from_dict(baked.get("params", {}))
+            gains = {key: _law.check_shape(key, baked.get(key, np.zeros(shape)), shape)
+                     for key, shape in SHAPES.items()}
+            force_limit = float(baked.get("force_limit", 0.0))
+            max_step = float(baked.get("max_step", 0.0))
+            self.ground_feedforward = bool(baked.get("ground_feedforward", False))
+        p, shifts = params.to_dict(), params.sensor_shifts
         A = self.add_real
         self.i_d = [A(n, 0.0, C.input, "m", f"displacement sensor {n[2:]}")
                     for n in _par.SENSORS_D]
@@ -92,21 +91,19 @@ class AvisController(_slave.ArraySlave):
         self.p_K = [A(f"Kff[{i + 1},{j + 1}]", gains["Kff"][i, j], C.parameter,
                       ur(U_UNIT[i], X_UNIT[j]), "ground feedforward gain on [q_b; v_b]",
                       variability=tun) for i in range(NQ) for j in range(2 * NQ)]
-        self.p_flim = A("force_limit", baked.get("force_limit", 0.0), C.parameter, "N",
+        self.p_flim = A("force_limit", force_limit, C.parameter, "N",
                         "saturate each force command at this magnitude, with anti-windup "
                         "(0 = off)", variability=tun, lower=0)
-        self.p_hmax = A("max_step", baked.get("max_step", 0.0), C.parameter, "s",
+        self.p_hmax = A("max_step", max_step, C.parameter, "s",
                         "largest communication step at which the loop with these gains is "
                         "certified stable; a larger doStep is refused (0 = no limit)",
                         variability=tun, lower=0)
         self.p_geo = {n: A(n, p[n], C.parameter, "m",
                            "actuator/sensor lever arm, for Ba⁺ and R⁺ (as the plant)",
                            lower=0) for n in GEOMETRY}
-        shifts = _par.AvisParameters.from_dict(baked.get("params", {})).sensor_shifts
         self.p_shift = {n: A(n, shifts[n], C.parameter, "m",
                              "sensor offset from its actuator, for R⁺ (as the plant)")
                         for n in SHIFTS}
-        self.ground_feedforward = bool(baked.get("ground_feedforward", False))
         self.add_other("boolean", "ground_feedforward", "ground_feedforward", C.parameter,
                        "apply Kff (cross-axis ground-force cancellation)", variability=tun)
         self.finalize()
@@ -115,8 +112,11 @@ class AvisController(_slave.ArraySlave):
         self.sl_x = slice(self.i_d[0], self.i_vb[-1] + 1)     # [d; s; q_b; v_b] contiguous
         self.law = None
         self.max_step = 0.0
-        if self.baked_error is not None:
-            self.fail(self.baked_error)
+
+    def default_step(self):
+        # the controller step, or the certified limit of these gains if it is smaller
+        hmax = float(self.real[self.p_hmax])
+        return min(_par.CONTROLLER_STEP, hmax) if hmax > 0.0 else _par.CONTROLLER_STEP
 
     def apply_parameters(self):
         r = self.real
@@ -142,6 +142,8 @@ class AvisController(_slave.ArraySlave):
         self.law.ground_feedforward = bool(self.ground_feedforward)
         self.law.force_limit = float(r[self.p_flim])
         self.max_step = float(r[self.p_hmax])
+        if not self.max_step >= 0.0:      # refused at every entry; never "no limit"
+            return f"parameters rejected: max_step = {self.max_step!r}; expected >= 0"
         return None
 
     def update_outputs(self):

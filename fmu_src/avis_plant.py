@@ -62,7 +62,9 @@ class AvisPlant(_slave.ArraySlave):
         self.w_hv, self.w_y = nb.alloc(_par.N_DOF), nb.alloc(NY)
         self.w_phigu, self.w_c = nb.alloc(NZ * (NZ + NU)), nb.alloc(NY * _disc.STATE_SIZE)
         baked = self.load_baked()
-        p = _par.AvisParameters.from_dict(baked.get("params", {})).to_dict()
+        with self.baked_errors():
+            params = _par.AvisParameters.from_dict(baked.get("params", {}))
+        p, shifts = params.to_dict(), params.sensor_shifts
         A = self.add_real
         self.i_f = [A(n, 0.0, C.input, "N", f"force of actuator {n[2:]} along its axis")
                     for n in _par.ACTUATORS]
@@ -83,7 +85,6 @@ class AvisPlant(_slave.ArraySlave):
                       lower=0, lower_open=True) for n in ("Jxx", "Jyy", "Jzz")]
         self.p_geo = {n: A(n, p[n], C.parameter, "m", d, lower=0)
                       for n, d in GEOMETRY.items()}
-        shifts = _par.AvisParameters.from_dict(baked.get("params", {})).sensor_shifts
         self.p_shift = {n: A(n, shifts[n], C.parameter, "m",
                              f"{d}: sensor offset from its actuator (0 = at the actuator)")
                         for n, d in SHIFTS.items()}
@@ -176,7 +177,10 @@ class AvisPlant(_slave.ArraySlave):
         self.real[self.sl_o] = self.plant.outputs(self._time)
 
     def step(self, t, h):
-        self.plant.step(t, h, self.real[self.sl_f])       # [f; q_b; v_b], contiguous
+        try:
+            self.plant.step(t, h, self.real[self.sl_f])   # [f; q_b; v_b], contiguous
+        except _err.ParameterError as exc:                # a step map that overflows
+            return f"{self.step_context(t, h)}: {exc}"
         return None
 
     def native_program(self, h):

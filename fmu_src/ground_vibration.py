@@ -27,7 +27,6 @@ class GroundVibration(_slave.ArraySlave):
                    "chirp, VC-class floor vibration or a recorded table")
 
     outputs_before_step = False
-    eager_outputs = True
     # a table of ideal steps: thresholds, rows [q_b; dq_b] (one more than thresholds), out
     NT, NY = _par.N_DOF, 2 * _par.N_DOF
     native_words = NT + (NT + 1) * NY + NY

@@ -124,7 +124,15 @@ class PlantDiscretizer:
         S[:n, n:n + nf] = self.Bf
         S[:n, n + nf:n + nf + nq] = self.E
         S[n + nf:n + nf + nq, n + nf + nq:] = np.eye(nq)
-        T = expm(S * h)
+        with np.errstate(all="ignore"):
+            try:
+                T = expm(S * h)
+            except (ValueError, OverflowError, ArithmeticError, np.linalg.LinAlgError):
+                T = np.full_like(S, np.nan)
+        if not np.isfinite(T).all():
+            raise ParameterError(f"the exact discretisation over h = {h:.6g} s is not finite "
+                                 "(the matrix exponential overflows): the step size, or the "
+                                 "mass, inertias, stiffnesses or dampings, are out of range")
         blocks = [T[:n, :n], T[:n, n:n + nf], T[:n, n + nf:n + nf + nq], T[:n, n + nf + nq:],
                   np.ascontiguousarray(T[:n, n:]), np.ascontiguousarray(T[:n, :])]
         for b in blocks:

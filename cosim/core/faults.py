@@ -60,9 +60,15 @@ class SensorFaults:
             self.noise = self.values * self.rng.standard_normal(N_CHANNELS)
 
     def state(self) -> dict:
-        return {"held": self.held.copy(), "noise": self.noise.copy(),
-                "rng": self.rng.bit_generator.state}
+        """The held values, the noise and the generator: finite numbers only (a channel
+        not held yet is ``holding = False``, where :attr:`held` has NaN), so that an FMU
+        state can refuse every non-finite value."""
+        holding = ~np.isnan(self.held)
+        return {"held": np.where(holding, self.held, 0.0), "holding": holding,
+                "noise": self.noise.copy(), "rng": self.rng.bit_generator.state}
 
     def set_state(self, s: dict) -> None:
-        self.held, self.noise = s["held"], s["noise"]
+        """Restore what :meth:`state` returned."""
+        self.held = np.where(s["holding"], s["held"], np.nan)
+        self.noise = s["noise"]
         self.rng.bit_generator.state = s["rng"]

@@ -34,7 +34,8 @@ FMU_SRC = _fmu_src()
 #: Modules of ``cosim`` bundled into every FMU: numpy/scipy only, no cvxpy or plotting.
 CORE_MODULES = {"core": ("errors", "parameters", "linalg", "model", "discretize", "gains",
                          "plant", "control_law", "ground", "faults"),
-                "fmu": ("state", "native", "slave")}
+                "fmu": ("layout", "state", "native", "snapshot", "description", "access",
+                        "declare", "slave")}
 #: The four FMUs: model identifier -> (template script, module name)
 FMU_NAMES = {
     "AvisPlant": ("avis_plant.py", "avis_plant"),

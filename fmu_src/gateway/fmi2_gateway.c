@@ -57,6 +57,7 @@
 #include <string.h>
 #include <errno.h>
 #include <fcntl.h>
+#include <limits.h>
 #include <sys/file.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
@@ -66,9 +67,12 @@
 
 /* --- Python ------------------------------------------------------------------------ */
 
+/* Every message of this library names it "avis binary" (the FMU's binary). */
+#define WHO "avis binary"
+
 typedef int py_is_initialized_fn(void);
-typedef void py_initialize_ex_fn(int);
 typedef void *py_save_thread_fn(void);
+typedef const char *py_get_version_fn(void);
 
 static int python_running(void)
 {
@@ -77,14 +81,15 @@ static int python_running(void)
     return is_init != NULL && is_init();
 }
 
-/* What a candidate Python reports: its shared libpython, home and sys.path; the probe
- * fails (non-zero exit) unless numpy and scipy import. */
+/* What a candidate Python reports: its shared libpython, home, sys.path and platlibdir;
+ * the probe fails (non-zero exit) unless numpy and scipy import. */
 static const char PROBE[] =
     "import os, sys, sysconfig; import numpy, scipy; "
     "d = sysconfig.get_config_var(\"LIBDIR\") or \"\"; "
     "n = sysconfig.get_config_var(\"INSTSONAME\") or \"\"; "
     "print(\"lib=\" + os.path.join(d, n)); print(\"home=\" + sys.base_prefix); "
-    "print(\"path=\" + os.pathsep.join(p for p in sys.path if p))";
+    "print(\"path=\" + os.pathsep.join(p for p in sys.path if p)); "
+    "print(\"platlib=\" + getattr(sys, \"platlibdir\", \"lib\"))";
 
 static void chomp(char *line)
 {
@@ -101,7 +106,12 @@ static int fits(char *dst, size_t n, const char *src)
     return (size_t)snprintf(dst, n, "%s", src) < n;
 }
 
-static int probe(const char *exe, char *lib, char *home, char *path, char *why, size_t nw)
+typedef struct {
+    char lib[PY_LIB_MAX], home[PY_LIB_MAX], platlib[256];
+    char path[PY_PATH_MAX];
+} Candidate;
+
+static int probe(const char *exe, Candidate *py, char *why, size_t nw)
 {
     char *cmd, *line, last[256] = "";
     FILE *p;
@@ -127,23 +137,26 @@ static int probe(const char *exe, char *lib, char *home, char *path, char *why, 
         snprintf(why, nw, "cannot run it");
         return 0;
     }
-    lib[0] = home[0] = path[0] = '\0';
+    py->lib[0] = py->home[0] = py->path[0] = '\0';
+    snprintf(py->platlib, sizeof py->platlib, "lib");
     while (fgets(line, PY_PATH_MAX + 16, p) != NULL) {
         chomp(line);
-        if (strncmp(line, "lib=", 4) == 0) ok &= fits(lib, PY_LIB_MAX, line + 4);
-        else if (strncmp(line, "home=", 5) == 0) ok &= fits(home, PY_LIB_MAX, line + 5);
-        else if (strncmp(line, "path=", 5) == 0) ok &= fits(path, PY_PATH_MAX, line + 5);
+        if (strncmp(line, "lib=", 4) == 0) ok &= fits(py->lib, sizeof py->lib, line + 4);
+        else if (strncmp(line, "home=", 5) == 0) ok &= fits(py->home, sizeof py->home, line + 5);
+        else if (strncmp(line, "path=", 5) == 0) ok &= fits(py->path, sizeof py->path, line + 5);
+        else if (strncmp(line, "platlib=", 8) == 0)
+            ok &= fits(py->platlib, sizeof py->platlib, line + 8);
         else if (line[0] != '\0') snprintf(last, sizeof last, "%s", line);
     }
     free(line);
     rc = pclose(p);
     /* a host that ignores SIGCHLD reaps the child itself: judge by what was printed */
-    if (rc == -1 && lib[0] != '\0' && home[0] != '\0' && path[0] != '\0') rc = 0;
+    if (rc == -1 && py->lib[0] != '\0' && py->home[0] != '\0' && py->path[0] != '\0') rc = 0;
     if (!ok) {
-        snprintf(why, nw, "its library path, home or sys.path is too long");
+        snprintf(why, nw, "its library path, home, sys.path or platlibdir is too long");
         return 0;
     }
-    if (rc != 0 || lib[0] == '\0' || home[0] == '\0') {
+    if (rc != 0 || py->lib[0] == '\0' || py->home[0] == '\0') {
         if (rc != -1 && WIFEXITED(rc) && WEXITSTATUS(rc) == 127) snprintf(why, nw, "not found");
         else snprintf(why, nw, "%s", last[0] ? last : "probe failed");
         return 0;
@@ -151,51 +164,218 @@ static int probe(const char *exe, char *lib, char *home, char *path, char *why, 
     return 1;
 }
 
-/* Load libpython globally and initialise it with the candidate's home and sys.path;
- * release the GIL, which every call takes for itself. Never finalised. */
+/* The interpreter is started with the PyConfig API (PEP 587, Python 3.8+), never with
+ * environment variables set around it (not thread-safe against the host's threads).
+ * The binary is built without Python's headers, so it knows the offsets of the two
+ * PyConfig fields it sets, per version (from the headers of each, linux x86_64; the
+ * free-threaded 3.13 build has the same offsets); Python 3.14 and newer are configured
+ * by name (PyInitConfig, PEP 741). A PyStatus is returned by value, as in Python.h. */
+typedef struct {
+    int type;
+    const char *func;
+    const char *err_msg;
+    int exitcode;
+} py_status;
+
+typedef void py_config_init_fn(void *config);
+typedef py_status py_config_set_bytes_fn(void *config, wchar_t **field, const char *value);
+typedef py_status py_init_from_config_fn(const void *config);
+typedef void py_config_clear_fn(void *config);
+typedef int py_status_exception_fn(py_status status);
+typedef py_status py_pre_initialize_fn(const void *preconfig);
+typedef void *py_initconfig_create_fn(void);
+typedef void py_initconfig_free_fn(void *config);
+typedef int py_initconfig_set_str_fn(void *config, const char *name, const char *value);
+typedef int py_initconfig_set_int_fn(void *config, const char *name, long long value);
+typedef int py_initconfig_get_error_fn(void *config, const char **message);
+typedef int py_init_from_initconfig_fn(void *config);
+
+static const struct {
+    int minor;
+    size_t pythonpath_env, home;
+} PYCONFIG_LAYOUT[] = {{8, 232, 240}, {9, 232, 240}, {10, 248, 256}, {11, 272, 280},
+                       {12, 280, 288}, {13, 288, 296}};
+/* int fields at the same offset from 3.8 to 3.14: PyConfig.install_signal_handlers,
+ * PyPreConfig.coerce_c_locale */
+#define PYCONFIG_INSTALL_SIGNAL_HANDLERS 16
+#define PYPRECONFIG_COERCE_C_LOCALE 20
+#define PYCONFIG_BYTES 4096         /* more than any PyConfig (448 bytes in 3.13) */
+#define PYPRECONFIG_BYTES 256       /* more than any PyPreConfig (40 bytes) */
+
+/* libpythons whose initialisation failed in this process: one cannot be initialised
+ * again (its runtime is left half set up), so later candidates that share it are
+ * skipped. Only touched under start_lock. */
+#define MAX_FAILED 4
+static char failed_libs[MAX_FAILED][PY_LIB_MAX];
+static int n_failed = 0;
+
+static void *sym_of(void *h, const char *name) { return dlsym(h, name); }
+
+static int init_with_pyconfig(void *h, size_t off_path, size_t off_home, const Candidate *py,
+                              char *why, size_t nw)
+{
+    py_config_init_fn *init_cfg = (py_config_init_fn *)sym_of(h, "PyConfig_InitPythonConfig");
+    py_config_set_bytes_fn *set = (py_config_set_bytes_fn *)sym_of(h, "PyConfig_SetBytesString");
+    py_init_from_config_fn *init = (py_init_from_config_fn *)sym_of(h, "Py_InitializeFromConfig");
+    py_config_clear_fn *clear = (py_config_clear_fn *)sym_of(h, "PyConfig_Clear");
+    py_status_exception_fn *exc = (py_status_exception_fn *)sym_of(h, "PyStatus_Exception");
+    py_config_init_fn *init_pre = (py_config_init_fn *)sym_of(h, "PyPreConfig_InitPythonConfig");
+    py_pre_initialize_fn *pre_init = (py_pre_initialize_fn *)sym_of(h, "Py_PreInitialize");
+    unsigned char *cfg, *pre;
+    py_status st;
+    if (!init_cfg || !set || !init || !clear || !exc || !init_pre || !pre_init) {
+        snprintf(why, nw, "its libpython lacks the PyConfig API");
+        return 0;
+    }
+    cfg = (unsigned char *)calloc(1, PYCONFIG_BYTES);
+    pre = (unsigned char *)calloc(1, PYPRECONFIG_BYTES);
+    if (cfg == NULL || pre == NULL) {
+        free(cfg);
+        free(pre);
+        snprintf(why, nw, "out of memory");
+        return 0;
+    }
+    /* the Python configuration, but: no C locale coercion (it sets LC_CTYPE in the
+     * host's environment) and no signal handlers of Python's in the host */
+    init_pre(pre);
+    *(int *)(pre + PYPRECONFIG_COERCE_C_LOCALE) = 0;
+    st = pre_init(pre);
+    free(pre);
+    if (!exc(st)) {
+        init_cfg(cfg);
+        *(int *)(cfg + PYCONFIG_INSTALL_SIGNAL_HANDLERS) = 0;
+        st = set(cfg, (wchar_t **)(cfg + off_home), py->home);
+        if (!exc(st)) st = set(cfg, (wchar_t **)(cfg + off_path), py->path);
+        if (!exc(st)) st = init(cfg);
+        clear(cfg);
+    }
+    free(cfg);
+    if (exc(st)) {
+        snprintf(why, nw, "Python initialisation failed (%s%s%s)", st.func ? st.func : "",
+                 st.func ? ": " : "", st.err_msg ? st.err_msg : "no message");
+        return 0;
+    }
+    return 1;
+}
+
+static int init_with_initconfig(void *h, const Candidate *py, char *why, size_t nw)
+{
+    py_initconfig_create_fn *create = (py_initconfig_create_fn *)sym_of(h, "PyInitConfig_Create");
+    py_initconfig_free_fn *release = (py_initconfig_free_fn *)sym_of(h, "PyInitConfig_Free");
+    py_initconfig_set_str_fn *set_str =
+        (py_initconfig_set_str_fn *)sym_of(h, "PyInitConfig_SetStr");
+    py_initconfig_set_int_fn *set_int =
+        (py_initconfig_set_int_fn *)sym_of(h, "PyInitConfig_SetInt");
+    py_initconfig_get_error_fn *get_error =
+        (py_initconfig_get_error_fn *)sym_of(h, "PyInitConfig_GetError");
+    py_init_from_initconfig_fn *init =
+        (py_init_from_initconfig_fn *)sym_of(h, "Py_InitializeFromInitConfig");
+    const char *msg = NULL;
+    void *cfg;
+    int bad;
+    if (!create || !release || !set_str || !set_int || !get_error || !init) {
+        snprintf(why, nw, "its libpython lacks the PyInitConfig API");
+        return 0;
+    }
+    cfg = create();             /* isolated defaults: made like the Python configuration */
+    if (cfg == NULL) {
+        snprintf(why, nw, "out of memory");
+        return 0;
+    }
+    bad = set_int(cfg, "isolated", 0) || set_int(cfg, "use_environment", 1) ||
+          set_int(cfg, "install_signal_handlers", 0) || set_str(cfg, "home", py->home) ||
+          set_str(cfg, "pythonpath_env", py->path) || init(cfg);
+    if (bad) {
+        if (get_error(cfg, &msg) == 0 || msg == NULL) msg = "no message";
+        snprintf(why, nw, "Python initialisation failed (%s)", msg);
+    }
+    release(cfg);
+    return !bad;
+}
+
+/* Whether ``home`` has a standard library for Python 3.minor, as Python's own search
+ * checks it (its os.py, or the zipped library): a home without one would make the
+ * initialisation fail half-way, and such a libpython cannot be initialised again. */
+static int has_stdlib(const Candidate *py, int minor)
+{
+    char f[PY_LIB_MAX + 300];
+    snprintf(f, sizeof f, "%s/%s/python3.%d/os.py", py->home, py->platlib, minor);
+    if (access(f, R_OK) == 0) return 1;
+    snprintf(f, sizeof f, "%s/lib/python3.%d/os.py", py->home, minor);
+    if (access(f, R_OK) == 0) return 1;
+    snprintf(f, sizeof f, "%s/lib/python3%d.zip", py->home, minor);
+    return access(f, R_OK) == 0;
+}
+
+/* Load the candidate's libpython, initialise it with its home and sys.path and make it
+ * global (extension modules such as numpy's find the C API there); release the GIL,
+ * which every call takes for itself. Never finalised. A failure is explained in
+ * ``why`` and leaves nothing global behind: the next candidate can be tried. */
 static void *py_lib = NULL;   /* the libpython this library started, or NULL */
 
-static int start_python(const char *lib, const char *home, const char *path, char *why,
-                        size_t nw)
+static int start_python(const Candidate *py, char *why, size_t nw)
 {
-    void *h = dlopen(lib, RTLD_NOW | RTLD_GLOBAL);
+    char real[PATH_MAX];
+    void *h;
     py_is_initialized_fn *is_init;
-    py_initialize_ex_fn *init_ex;
     py_save_thread_fn *save_thread;
-    const char *names[2] = {"PYTHONHOME", "PYTHONPATH"};
-    const char *values[2] = {home, path};
-    char *old[2];
-    int i;
+    py_get_version_fn *version;
+    int i, major = 0, minor = 0, ok;
+    if (realpath(py->lib, real) == NULL) snprintf(real, sizeof real, "%s", py->lib);
+    for (i = 0; i < n_failed; i++)
+        if (strcmp(failed_libs[i], real) == 0) {
+            snprintf(why, nw, "its libpython %.900s failed to initialise before and cannot be "
+                     "initialised a second time in this process", real);
+            return 0;
+        }
+    h = dlopen(py->lib, RTLD_NOW | RTLD_LOCAL);
     if (h == NULL) {
-        snprintf(why, nw, "cannot load %s: %s", lib, dlerror());
+        snprintf(why, nw, "cannot load %.500s: %.400s", py->lib, dlerror());
         return 0;
     }
     is_init = (py_is_initialized_fn *)dlsym(h, "Py_IsInitialized");
-    init_ex = (py_initialize_ex_fn *)dlsym(h, "Py_InitializeEx");
     save_thread = (py_save_thread_fn *)dlsym(h, "PyEval_SaveThread");
-    if (is_init == NULL || init_ex == NULL || save_thread == NULL) {
-        snprintf(why, nw, "%s is not a libpython", lib);
+    version = (py_get_version_fn *)dlsym(h, "Py_GetVersion");
+    if (is_init == NULL || save_thread == NULL || version == NULL) {
+        snprintf(why, nw, "%.900s is not a libpython", py->lib);
+        return 0;
+    }
+    if (!is_init()) {
+        if (sscanf(version(), "%d.%d", &major, &minor) != 2 || major != 3 || minor < 8) {
+            snprintf(why, nw, "%.900s is Python %.20s; Python 3.8 or newer is needed", py->lib,
+                     version());
+            return 0;
+        }
+        if (!has_stdlib(py, minor)) {
+            snprintf(why, nw, "its home %.800s has no standard library (no %.60s/python3.%d/os.py)",
+                     py->home, py->platlib, minor);
+            return 0;
+        }
+        ok = -1;
+        for (i = 0; i < (int)(sizeof PYCONFIG_LAYOUT / sizeof PYCONFIG_LAYOUT[0]); i++)
+            if (PYCONFIG_LAYOUT[i].minor == minor)
+                ok = init_with_pyconfig(h, PYCONFIG_LAYOUT[i].pythonpath_env,
+                                        PYCONFIG_LAYOUT[i].home, py, why, nw);
+        if (ok == -1) {
+            if (dlsym(h, "PyInitConfig_Create") != NULL) {
+                ok = init_with_initconfig(h, py, why, nw);
+            } else {
+                snprintf(why, nw, "the binary knows no way to configure Python 3.%d", minor);
+                return 0;
+            }
+        }
+        if (!ok) {
+            if (n_failed < MAX_FAILED) snprintf(failed_libs[n_failed++], PY_LIB_MAX, "%s", real);
+            return 0;
+        }
+        save_thread();
+    }
+    /* running: make its symbols global for the extension modules it will load */
+    if (dlopen(py->lib, RTLD_NOW | RTLD_NOLOAD | RTLD_GLOBAL) == NULL) {
+        snprintf(why, nw, "cannot make %.500s global: %.400s", py->lib, dlerror());
         return 0;
     }
     py_lib = h;
-    if (is_init()) return 1;
-    /* the variables are read once, by the initialisation; the host's are restored */
-    for (i = 0; i < 2; i++) {
-        const char *v = getenv(names[i]);
-        old[i] = v ? strdup(v) : NULL;
-        setenv(names[i], values[i], 1);
-    }
-    init_ex(0);
-    for (i = 0; i < 2; i++) {
-        if (old[i]) setenv(names[i], old[i], 1);
-        else unsetenv(names[i]);
-        free(old[i]);
-    }
-    if (!is_init()) {
-        snprintf(why, nw, "%s did not initialise", lib);
-        return 0;
-    }
-    save_thread();
     return 1;
 }
 
@@ -209,7 +389,7 @@ static void read_first_line(const char *file, char *out, size_t n)
     chomp(out);
 }
 
-/* Python is one per process, but every FMU has a gateway of its own (its own statics):
+/* Python is one per process, but every FMU has a binary of its own (its own statics):
  * the FMUs of one process agree through a lock on a file named after the process. */
 static int lock_python(void)
 {
@@ -240,27 +420,31 @@ static void unlock_python(int fd, int started)
     close(fd);
 }
 
-static int ensure_python(const char *resources, char *err, size_t n)
+/* Start a Python unless one runs: the first candidate that probes and starts. On
+ * failure ``err`` says what was tried and why each failed; on success ``note`` says
+ * which candidates were skipped, and why ("" if none). */
+static int ensure_python(const char *resources, char *err, size_t n, char *note, size_t nn)
 {
-    char recorded[PY_LIB_MAX], file[4200], why[512];
-    char *lib, *home, *path, *tried;
+    char recorded[PY_LIB_MAX], file[4200], why[1024];
+    char *tried, *skipped;
+    Candidate *py;
     const char *env = getenv("AVIS_FMU_PYTHON");
     const char *cand[3], *label[3] = {"$AVIS_FMU_PYTHON", "the Python the FMU was built with",
                                       "python3 on PATH"};
     size_t ntried = 8192;
     int i, fd, started = 0;
+    note[0] = '\0';
     if (python_running()) return 1;
     fd = lock_python();
     if (python_running()) {          /* another FMU of this process started it meanwhile */
         unlock_python(fd, 0);
         return 1;
     }
-    lib = (char *)malloc(PY_LIB_MAX);
-    home = (char *)malloc(PY_LIB_MAX);
-    path = (char *)malloc(PY_PATH_MAX);
+    py = (Candidate *)malloc(sizeof *py);
     tried = (char *)calloc(1, ntried);
-    if (lib == NULL || home == NULL || path == NULL || tried == NULL) {
-        snprintf(err, n, "fmi2 gateway: out of memory");
+    skipped = (char *)calloc(1, ntried);
+    if (py == NULL || tried == NULL || skipped == NULL) {
+        snprintf(err, n, WHO ": out of memory");
         goto done;
     }
     snprintf(file, sizeof file, "%s/python.txt", resources);
@@ -269,33 +453,33 @@ static int ensure_python(const char *resources, char *err, size_t n)
     cand[1] = recorded[0] ? recorded : NULL;
     cand[2] = "python3";
     for (i = 0; i < 3; i++) {
-        size_t used = strlen(tried);
+        size_t used = strlen(tried), used_s = strlen(skipped);
         if (cand[i] == NULL) {
             snprintf(tried + used, ntried - used, "%s%s (%s)", used ? "; " : "",
                      label[i], i == 0 ? "unset" : "not recorded");
             continue;
         }
-        if (probe(cand[i], lib, home, path, why, sizeof why) &&
-            start_python(lib, home, path, why, sizeof why)) {
+        if (probe(cand[i], py, why, sizeof why) && start_python(py, why, sizeof why)) {
             started = 1;
+            if (skipped[0])
+                snprintf(note, nn, WHO ": skipped %s; started %s%s%s", skipped, label[i],
+                         i < 2 ? " " : "", i < 2 ? cand[i] : "");
             goto done;
         }
         snprintf(tried + used, ntried - used, "%s%s%s%s (%s)", used ? "; " : "",
                  label[i], i < 2 ? " " : "", i < 2 ? cand[i] : "", why);
+        snprintf(skipped + used_s, ntried - used_s, "%s%s%s%s (%s)", used_s ? "; " : "",
+                 label[i], i < 2 ? " " : "", i < 2 ? cand[i] : "", why);
     }
-    snprintf(err, n, "fmi2 gateway: found no Python 3 that imports numpy and scipy to run "
-                     "this FMU; tried %s. Set AVIS_FMU_PYTHON to such a python3 executable.",
-             tried);
+    snprintf(err, n, WHO ": found no Python 3 that imports numpy and scipy to run this FMU; "
+                     "tried %s. Set AVIS_FMU_PYTHON to such a python3 executable.", tried);
 done:
-    free(lib);
-    free(home);
-    free(path);
+    free(py);
     free(tried);
+    free(skipped);
     unlock_python(fd, started);
     return started;
 }
-
-/* --- arguments --------------------------------------------------------------------- */
 
 /* --- the Python C API, looked up at run time ------------------------------------- */
 
@@ -335,6 +519,7 @@ typedef long py_ssize;                /* Py_ssize_t on linux64 */
     X(int, PyDict_SetItemString, (PyObject *, const char *, PyObject *)) \
     X(int, PySequence_Contains, (PyObject *, PyObject *)) \
     X(PyObject *, PyErr_Occurred, (void)) \
+    X(int, PyErr_GivenExceptionMatches, (PyObject *, PyObject *)) \
     X(void, PyErr_Fetch, (PyObject **, PyObject **, PyObject **)) \
     X(void, PyErr_NormalizeException, (PyObject **, PyObject **, PyObject **)) \
     X(void, PyErr_Clear, (void))
@@ -344,6 +529,7 @@ static struct {
     PY_API(PY_DECLARE)
 #undef PY_DECLARE
     PyObject *None;
+    PyObject **ValueError;            /* &PyExc_ValueError */
     int ready;
 } py;
 
@@ -354,14 +540,15 @@ static int load_python_api(char *err, size_t n)
 #define PY_LOOKUP(ret, name, params)                                                   \
     py.name = (ret (*) params)dlsym(h, #name);                                        \
     if (py.name == NULL) {                                                            \
-        snprintf(err, n, "fmi2 binary: the running Python lacks %s", #name);          \
+        snprintf(err, n, WHO ": the running Python lacks %s", #name);                 \
         return 0;                                                                     \
     }
     PY_API(PY_LOOKUP)
 #undef PY_LOOKUP
     py.None = (PyObject *)dlsym(h, "_Py_NoneStruct");
-    if (py.None == NULL) {
-        snprintf(err, n, "fmi2 binary: the running Python lacks _Py_NoneStruct");
+    py.ValueError = (PyObject **)dlsym(h, "PyExc_ValueError");
+    if (py.None == NULL || py.ValueError == NULL) {
+        snprintf(err, n, WHO ": the running Python lacks _Py_NoneStruct or PyExc_ValueError");
         return 0;
     }
     py.ready = 1;
@@ -471,6 +658,11 @@ static void host_log(Instance *g, fmi2Status status, const char *category, const
                         msg ? msg : "");
 }
 
+static void log_error(Instance *g, const char *msg)
+{
+    host_log(g, fmi2Error, "logStatusError", msg);
+}
+
 /* Hand the slave's queued log messages to the host, and empty the queue. */
 static void flush_log(Instance *g)
 {
@@ -479,9 +671,9 @@ static void flush_log(Instance *g)
     n = py.PyList_Size(g->queue);
     for (i = 0; i < n; i++) {
         PyObject *m = py.PyList_GetItem(g->queue, i);     /* borrowed */
-        PyObject *msg = py.PyObject_GetAttrString(m, "msg");
-        PyObject *cat = py.PyObject_GetAttrString(m, "category");
-        PyObject *st = py.PyObject_GetAttrString(m, "status");
+        PyObject *msg = m ? py.PyObject_GetAttrString(m, "msg") : NULL;
+        PyObject *cat = m ? py.PyObject_GetAttrString(m, "category") : NULL;
+        PyObject *st = m ? py.PyObject_GetAttrString(m, "status") : NULL;
         PyObject *text = msg ? py.PyObject_Str(msg) : NULL;
         const char *t = text ? py.PyUnicode_AsUTF8(text) : NULL;
         const char *c = (cat && cat != py.None) ? py.PyUnicode_AsUTF8(cat) : NULL;
@@ -496,68 +688,95 @@ static void flush_log(Instance *g)
         DECREF(st);
     }
     if (n > 0) py.PyList_SetSlice(g->queue, 0, n, NULL);
+    if (py.PyErr_Occurred()) py.PyErr_Clear();
 }
 
-/* Log the pending Python exception (type, message and traceback) at fmi2Error. */
-static void log_exception(Instance *g, const char *call)
+/* The pending Python exception as text (a new string object, or NULL): its type, message
+ * and traceback; with ``short_values``, a ValueError by its message alone (a bad value,
+ * say in baked.json, not a bug). Clears the exception. */
+static PyObject *exception_text(int short_values)
 {
     PyObject *type = NULL, *value = NULL, *tb = NULL, *mod, *fmt, *args, *lines, *sep, *all;
-    char buf[8192];
-    const char *text = NULL;
+    all = NULL;
     py.PyErr_Fetch(&type, &value, &tb);
     py.PyErr_NormalizeException(&type, &value, &tb);
-    all = NULL;
-    mod = py.PyImport_ImportModule("traceback");
-    fmt = mod ? py.PyObject_GetAttrString(mod, "format_exception") : NULL;
-    if (fmt != NULL && type != NULL) {
-        args = py.PyTuple_New(3);
-        py.Py_IncRef(type);
-        py.PyTuple_SetItem(args, 0, type);
-        py.Py_IncRef(value ? value : py.None);
-        py.PyTuple_SetItem(args, 1, value ? value : py.None);
-        py.Py_IncRef(tb ? tb : py.None);
-        py.PyTuple_SetItem(args, 2, tb ? tb : py.None);
-        lines = py.PyObject_CallObject(fmt, args);
-        DECREF(args);
-        sep = lines ? py.PyUnicode_FromString("") : NULL;
-        if (sep != NULL) {
-            PyObject *join = py.PyObject_GetAttrString(sep, "join");
-            PyObject *a1 = py.PyTuple_New(1);
-            py.Py_IncRef(lines);
-            py.PyTuple_SetItem(a1, 0, lines);
-            all = join ? py.PyObject_CallObject(join, a1) : NULL;
-            DECREF(a1);
-            DECREF(join);
+    if (short_values && type != NULL && value != NULL &&
+        py.PyErr_GivenExceptionMatches(type, *py.ValueError)) {
+        all = py.PyObject_Str(value);
+    } else if (type != NULL) {
+        mod = py.PyImport_ImportModule("traceback");
+        fmt = mod ? py.PyObject_GetAttrString(mod, "format_exception") : NULL;
+        args = fmt ? py.PyTuple_New(3) : NULL;
+        if (args != NULL) {
+            py.Py_IncRef(type);
+            py.PyTuple_SetItem(args, 0, type);
+            py.Py_IncRef(value ? value : py.None);
+            py.PyTuple_SetItem(args, 1, value ? value : py.None);
+            py.Py_IncRef(tb ? tb : py.None);
+            py.PyTuple_SetItem(args, 2, tb ? tb : py.None);
+            lines = py.PyObject_CallObject(fmt, args);
+            DECREF(args);
+            sep = lines ? py.PyUnicode_FromString("") : NULL;
+            if (sep != NULL) {
+                PyObject *join = py.PyObject_GetAttrString(sep, "join");
+                PyObject *a1 = join ? py.PyTuple_New(1) : NULL;
+                if (a1 != NULL) {
+                    py.Py_IncRef(lines);
+                    py.PyTuple_SetItem(a1, 0, lines);
+                    all = py.PyObject_CallObject(join, a1);
+                }
+                DECREF(a1);
+                DECREF(join);
+            }
+            DECREF(sep);
+            DECREF(lines);
         }
-        DECREF(sep);
-        DECREF(lines);
-        text = all ? py.PyUnicode_AsUTF8(all) : NULL;
+        DECREF(fmt);
+        DECREF(mod);
     }
     if (py.PyErr_Occurred()) py.PyErr_Clear();
-    snprintf(buf, sizeof buf, "%s: unexpected Python exception (the instance refuses further "
-             "calls until fmi2Reset): %s", call, text ? text : "(no traceback)");
-    host_log(g, fmi2Error, "logStatusError", buf);
-    DECREF(all);
-    DECREF(fmt);
-    DECREF(mod);
     DECREF(type);
     DECREF(value);
     DECREF(tb);
+    return all;
 }
 
-/* Call slave.<method>(*args) (args: a new tuple, or NULL for none; stolen). Returns a
- * new reference, or NULL after logging the exception and marking the instance broken. */
+/* Log the pending Python exception at fmi2Error: "<call>: <what>: <the exception>". */
+static void log_exception(Instance *g, const char *call, const char *what, int short_values)
+{
+    PyObject *all = exception_text(short_values);
+    const char *text = all ? py.PyUnicode_AsUTF8(all) : NULL;
+    char buf[8192];
+    if (py.PyErr_Occurred()) py.PyErr_Clear();
+    snprintf(buf, sizeof buf, "%s: %s: %s", call, what, text ? text : "(no traceback)");
+    log_error(g, buf);
+    DECREF(all);
+}
+
+#define BROKEN "unexpected Python exception (the instance refuses further calls until " \
+               "fmi2Reset)"
+
+/* Call target.<method>(*args) (args: a new tuple, stolen; NULL when building it failed).
+ * Returns a new reference, or NULL: after logging the exception and marking the instance
+ * broken, or (args NULL) after logging that the arguments could not be built. */
 static PyObject *call(Instance *g, PyObject *target, const char *method, PyObject *args,
                       const char *fmi)
 {
-    PyObject *f = py.PyObject_GetAttrString(target, method), *r = NULL;
-    if (args == NULL) args = py.PyTuple_New(0);
-    if (f != NULL && args != NULL) r = py.PyObject_CallObject(f, args);
+    PyObject *f, *r = NULL;
+    char msg[256];
+    if (args == NULL) {
+        if (py.PyErr_Occurred()) py.PyErr_Clear();
+        snprintf(msg, sizeof msg, "%s: out of memory for the arguments of the call", fmi);
+        log_error(g, msg);
+        return NULL;
+    }
+    f = py.PyObject_GetAttrString(target, method);
+    if (f != NULL) r = py.PyObject_CallObject(f, args);
     DECREF(f);
     DECREF(args);
     flush_log(g);
     if (r == NULL) {
-        log_exception(g, fmi);
+        log_exception(g, fmi, BROKEN, 0);
         g->broken = 1;
         g->values = NULL;     /* the slave may be half-updated: no fast path either */
         g->block = NULL;
@@ -566,26 +785,125 @@ static PyObject *call(Instance *g, PyObject *target, const char *method, PyObjec
     return r;
 }
 
+/* A new tuple of the n items (references stolen), or NULL (every item released) when
+ * one of them is NULL or the tuple cannot be made. */
 static PyObject *tuple(int n, ...)
 {
     va_list ap;
-    int i;
-    PyObject *t = py.PyTuple_New(n);
+    int i, ok = 1;
+    PyObject *item[8], *t;
     va_start(ap, n);
-    for (i = 0; i < n; i++) py.PyTuple_SetItem(t, i, va_arg(ap, PyObject *));  /* steals */
+    for (i = 0; i < n && i < 8; i++) {
+        item[i] = va_arg(ap, PyObject *);
+        ok &= item[i] != NULL;
+    }
     va_end(ap);
+    t = ok ? py.PyTuple_New(n) : NULL;
+    for (i = 0; i < n && i < 8; i++) {
+        if (t != NULL) py.PyTuple_SetItem(t, i, item[i]);  /* steals */
+        else DECREF(item[i]);
+    }
     return t;
 }
 
 static PyObject *vr_list(const fmi2ValueReference vr[], size_t n)
 {
-    PyObject *l = py.PyList_New((py_ssize)n);
+    PyObject *l = n <= (size_t)LONG_MAX ? py.PyList_New((py_ssize)n) : NULL;
     size_t i;
-    for (i = 0; i < n; i++) py.PyList_SetItem(l, (py_ssize)i, py.PyLong_FromUnsignedLong(vr[i]));
+    for (i = 0; l != NULL && i < n; i++) {
+        PyObject *x = py.PyLong_FromUnsignedLong(vr[i]);
+        if (x == NULL) {
+            DECREF(l);
+            return NULL;
+        }
+        py.PyList_SetItem(l, (py_ssize)i, x);
+    }
     return l;
 }
 
-/* The layout string of fmu/slave.py (GATEWAY_LAYOUT_VERSION there): version, the
+/* Live FMU states of this FMU (its binary: every instance of it), so that a state
+ * handle can be told from anything else a host passes: a freed state, garbage, or the
+ * state itself where its address belongs. Touched under the GIL only. */
+static PyObject **live = NULL;
+static size_t n_live = 0, cap_live = 0;
+
+static long live_index(const void *s)
+{
+    size_t i;
+    if (s == NULL) return -1;
+    for (i = 0; i < n_live; i++)
+        if ((const void *)live[i] == s) return (long)i;
+    return -1;
+}
+
+static int live_add(PyObject *s)
+{
+    if (n_live == cap_live) {
+        size_t cap = cap_live ? 2 * cap_live : 16;
+        PyObject **grown = (PyObject **)realloc(live, cap * sizeof *grown);
+        if (grown == NULL) return 0;
+        live = grown;
+        cap_live = cap;
+    }
+    live[n_live++] = s;
+    return 1;
+}
+
+/* Forget live state i and release it. */
+static void live_release(long i)
+{
+    PyObject *s = live[i];
+    live[i] = live[--n_live];
+    DECREF(s);
+}
+
+/* Instances alive in this binary, so that a call that gets a freed one (fmi2FreeFMUstate
+ * after fmi2FreeInstance, which some hosts do) does not log through it. */
+static pthread_mutex_t instances_lock = PTHREAD_MUTEX_INITIALIZER;
+static Instance **instances = NULL;
+static size_t n_instances = 0, cap_instances = 0;
+
+static int instance_add(Instance *g)
+{
+    int ok = 1;
+    pthread_mutex_lock(&instances_lock);
+    if (n_instances == cap_instances) {
+        size_t cap = cap_instances ? 2 * cap_instances : 16;
+        Instance **grown = (Instance **)realloc(instances, cap * sizeof *grown);
+        if (grown == NULL) ok = 0;
+        else {
+            instances = grown;
+            cap_instances = cap;
+        }
+    }
+    if (ok) instances[n_instances++] = g;
+    pthread_mutex_unlock(&instances_lock);
+    return ok;
+}
+
+static void instance_remove(Instance *g)
+{
+    size_t i;
+    pthread_mutex_lock(&instances_lock);
+    for (i = 0; i < n_instances; i++)
+        if (instances[i] == g) {
+            instances[i] = instances[--n_instances];
+            break;
+        }
+    pthread_mutex_unlock(&instances_lock);
+}
+
+static int instance_alive(const void *c)
+{
+    size_t i;
+    int alive = 0;
+    pthread_mutex_lock(&instances_lock);
+    for (i = 0; i < n_instances && !alive; i++) alive = (const void *)instances[i] == c;
+    pthread_mutex_unlock(&instances_lock);
+    return alive;
+}
+
+/* The layout string of cosim/fmu/slave.py (GATEWAY_LAYOUT_VERSION of cosim/fmu/layout.py): version, the
  * addresses of values, index, fast-input mask, the VR count, the flags, then the
  * element sizes and the number of flag slots, all checked before the fast path is on;
  * then the number of values, the native block and the code array, each with its
@@ -596,7 +914,7 @@ static PyObject *vr_list(const fmi2ValueReference vr[], size_t n)
 #define FLAG_NATIVE 2     /* a step program is published */
 #define FLAG_NATIVE_STEPS 3   /* steps run here, counted for diagnostics */
 #define N_FLAGS 4
-/* bits of the fast-input mask (FAST_INPUT, FAST_STALES of fmu/slave.py) */
+/* bits of the fast-input mask (FAST_INPUT, FAST_STALES of cosim/fmu/layout.py) */
 #define FAST_INPUT 1      /* a Real input this library may set */
 #define FAST_STALES 2     /* an output depends on it: setting it makes the outputs stale */
 
@@ -675,12 +993,12 @@ static int op_ok(const long long *o, size_t nw, size_t nv)
     }
 }
 
-/* Run the published program for a step of h to t_new: 1 when it ran, 0 when the program
- * is malformed (nothing changed). A program stores every output (the slave publishes
- * none that does not), so the outputs are fresh after it. Outputs that are not finite
- * leave the outputs stale and withdraw the program, so that Python sees them at the
- * next read and fails the instance, as it does after a step of its own (a source,
- * which checks its outputs within the step, publishes tables of finite values only). */
+/* Run the published program for a step of h to t_new: 1 when it ran and every output it
+ * stored is finite, 2 when it ran and an output is not finite, 0 when the program is
+ * malformed (nothing changed). A program stores every output (the slave publishes none
+ * that does not), so the outputs are fresh after it. Outputs that are not finite (a
+ * cheap isfinite over what it stores) leave the outputs stale and withdraw the program;
+ * the caller has Python fail the step, with the message of a step of its own. */
 static int run_native(Instance *g, double h, double t_new)
 {
     const long long *code = g->code, *o;
@@ -740,7 +1058,7 @@ static int run_native(Instance *g, double h, double t_new)
     g->flags[FLAG_STALE] = finite ? 0 : 1;
     if (!finite) g->flags[FLAG_NATIVE] = 0;
     g->flags[FLAG_NATIVE_STEPS]++;
-    return 1;
+    return finite ? 1 : 2;
 }
 
 static void handshake(Instance *g)
@@ -796,10 +1114,13 @@ static void handshake(Instance *g)
     DECREF(r);
 }
 
-/* Create the slave object (again, for fmi2Reset). */
-static int create_slave(Instance *g)
+/* Create the slave object (again, for fmi2Reset); ``fmi`` names the call. A slave that
+ * cannot be created is logged by its message (a ValueError: a bad baked value) or its
+ * traceback, with what it means for the instance. */
+static int create_slave(Instance *g, const char *fmi)
 {
     PyObject *kwargs = py.PyDict_New(), *empty = py.PyTuple_New(0), *v;
+    int instantiate = strcmp(fmi, "fmi2Instantiate") == 0;
     /* the slave's memory goes with it: no pointer into it outlives it */
     g->values = NULL;
     g->block = NULL;
@@ -808,23 +1129,28 @@ static int create_slave(Instance *g)
     DECREF(g->queue);
     g->slave = g->queue = NULL;
     g->broken = g->pending = 0;
-    v = py.PyUnicode_FromString(g->name);
-    py.PyDict_SetItemString(kwargs, "instance_name", v);
-    DECREF(v);
-    v = py.PyUnicode_FromString(g->resources);
-    py.PyDict_SetItemString(kwargs, "resources", v);
-    DECREF(v);
-    v = py.PyBool_FromLong(g->visible);
-    py.PyDict_SetItemString(kwargs, "visible", v);
-    DECREF(v);
-    g->slave = py.PyObject_Call(g->cls, empty, kwargs);
+    if (kwargs != NULL && empty != NULL) {
+        v = py.PyUnicode_FromString(g->name);
+        if (v != NULL) py.PyDict_SetItemString(kwargs, "instance_name", v);
+        DECREF(v);
+        v = py.PyUnicode_FromString(g->resources);
+        if (v != NULL) py.PyDict_SetItemString(kwargs, "resources", v);
+        DECREF(v);
+        v = py.PyBool_FromLong(g->visible);
+        if (v != NULL) py.PyDict_SetItemString(kwargs, "visible", v);
+        DECREF(v);
+        g->slave = py.PyObject_Call(g->cls, empty, kwargs);
+    }
     DECREF(empty);
     DECREF(kwargs);
     if (g->slave == NULL) {
-        log_exception(g, "fmi2Instantiate");
+        log_exception(g, fmi, instantiate ? "no instance was created, since the FMU's slave "
+                      "could not be created" : "the FMU's slave could not be created again, "
+                      "so the instance refuses every call but fmi2Reset and fmi2FreeInstance",
+                      1);
         return 0;
     }
-    g->queue = call(g, g->slave, "_get_log_queue", NULL, "fmi2Instantiate");
+    g->queue = call(g, g->slave, "_get_log_queue", tuple(0), fmi);
     if (g->queue == NULL) return 0;
     flush_log(g);
     handshake(g);
@@ -842,7 +1168,7 @@ static PyObject *find_class(Instance *g, char *err, size_t n)
     snprintf(file, sizeof file, "%s/slavemodule.txt", g->resources);
     read_first_line(file, module, sizeof module);
     if (!dladdr((void *)&find_class, &info) || info.dli_fname == NULL) {
-        snprintf(err, n, "fmi2 binary: cannot locate its own library");
+        snprintf(err, n, WHO ": cannot locate its own library");
         return NULL;
     }
     base = strrchr(info.dli_fname, '/');
@@ -858,16 +1184,30 @@ static PyObject *find_class(Instance *g, char *err, size_t n)
     DECREF(dir);
     DECREF(path);
     DECREF(sys);
+    if (py.PyErr_Occurred()) py.PyErr_Clear();
     mod = module[0] ? py.PyImport_ImportModule(module) : NULL;
     cls = mod ? py.PyObject_GetAttrString(mod, id) : NULL;
     DECREF(mod);
     if (cls == NULL) {
-        if (py.PyErr_Occurred()) log_exception(g, "fmi2Instantiate");
+        if (py.PyErr_Occurred())
+            log_exception(g, "fmi2Instantiate", "no instance was created, since the slave's "
+                          "module does not import", 0);
         snprintf(err, n, "fmi2Instantiate: cannot load the slave class %s from module '%s' "
                  "in %s", id, module, g->resources);
         return NULL;
     }
     return cls;
+}
+
+/* lastSuccessfulTime from the slave's own time: after fmi2SetupExperiment, fmi2Reset and
+ * a restored FMU state (the GIL held). */
+static void sync_time(Instance *g)
+{
+    PyObject *t = g->slave ? py.PyObject_GetAttrString(g->slave, "_time") : NULL;
+    double v = t ? py.PyFloat_AsDouble(t) : 0.0;
+    if (t != NULL && !py.PyErr_Occurred()) g->last_time = v;
+    if (py.PyErr_Occurred()) py.PyErr_Clear();
+    DECREF(t);
 }
 
 /* --- FMI functions ---------------------------------------------------------------- */
@@ -894,7 +1234,12 @@ static fmi2Status settle(Instance *g, fmi2Status s, long long errors_before)
     int gil_;                                                                         \
     long long errors_;                                                                \
     if ((g) == NULL) return fmi2Error;                                                \
-    if ((g)->slave == NULL) return fmi2Error;                                         \
+    if ((g)->slave == NULL) {                                                         \
+        host_log((g), fmi2Error, "logStatusError", fmi ": refused: the FMU's slave "   \
+                 "could not be created again by fmi2Reset; call fmi2Reset or "          \
+                 "fmi2FreeInstance");                                                 \
+        return fmi2Error;                                                             \
+    }                                                                                 \
     gil_ = py.PyGILState_Ensure();                                                    \
     (g)->worst = fmi2OK;                                                              \
     errors_ = ERRORS(g);                                                              \
@@ -911,12 +1256,31 @@ static fmi2Status settle(Instance *g, fmi2Status s, long long errors_before)
         return st_;                                                                   \
     } while (0)
 
+/* A pointer argument that is NULL: fmi2Error with a message naming it, as the Modelica
+ * Reference FMUs check them, never a dereference. No GIL needed (the host's logger). */
+static fmi2Status null_argument(Instance *g, const char *fmi, const char *what, size_t n)
+{
+    char msg[256];
+    if (n > 0) snprintf(msg, sizeof msg, "%s: the %s is NULL, with nvr = %zu", fmi, what, n);
+    else snprintf(msg, sizeof msg, "%s: the %s is NULL", fmi, what);
+    g->worst = fmi2OK;
+    log_error(g, msg);
+    return fmi2Error;
+}
+
+/* vr[] and value[] of a get or set call of n values: fmi2Error unless both are there. */
+#define ARRAYS(g, fmi, vr, v, n)                                                     \
+    if ((g) == NULL) return fmi2Error;                                                \
+    if ((n) > 0 && (vr) == NULL) return null_argument((g), fmi, "value-reference array", (n)); \
+    if ((n) > 0 && (v) == NULL) return null_argument((g), fmi, "value array", (n));
+
 /* A call whose result is only its status (None, or True/False). */
 static fmi2Status plain(Instance *g, const char *method, PyObject *args, const char *fmi)
 {
     PyObject *r = call(g, g->slave, method, args, fmi);
     int ok = r != NULL && (r == py.None || py.PyObject_IsTrue(r) == 1);
     DECREF(r);
+    if (py.PyErr_Occurred()) py.PyErr_Clear();
     if (r == NULL) return fmi2Error;
     return ok ? fmi2OK : fmi2Discard;
 }
@@ -924,11 +1288,13 @@ static fmi2Status plain(Instance *g, const char *method, PyObject *args, const c
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 const char *fmi2GetVersion(void) { return fmi2Version; }
 
-static void refuse(const fmi2CallbackFunctions *functions, fmi2String name, const char *msg)
+static void refuse(const fmi2CallbackFunctions *functions, fmi2String name, fmi2Status status,
+                   const char *msg)
 {
     if (functions->logger)
-        functions->logger(functions->componentEnvironment, name, fmi2Error, "logStatusError",
-                          "%s", msg);
+        functions->logger(functions->componentEnvironment, name, status,
+                          status == fmi2Warning ? "logStatusWarning" : "logStatusError", "%s",
+                          msg);
 }
 
 static pthread_mutex_t start_lock = PTHREAD_MUTEX_INITIALIZER;
@@ -937,7 +1303,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                               fmi2String resources, const fmi2CallbackFunctions *functions,
                               fmi2Boolean visible, fmi2Boolean loggingOn)
 {
-    char err[12000], dir[4096], own[256];
+    char err[12000], note[12000], dir[4096], own[256];
     Instance *g;
     int gil, ok;
     struct stat st;
@@ -946,21 +1312,21 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     if (fmuType != fmi2CoSimulation) {
         snprintf(err, sizeof err, "fmi2Instantiate: fmuType %d is not fmi2CoSimulation (%d); "
                  "this FMU supports co-simulation only", (int)fmuType, (int)fmi2CoSimulation);
-        refuse(functions, instanceName, err);
+        refuse(functions, instanceName, fmi2Error, err);
         return NULL;
     }
     if (!uri_to_dir(resources, dir, sizeof dir)) {
         snprintf(err, sizeof err, "fmi2Instantiate: fmuResourceLocation '%s' is not a file: "
                  "URI of an existing folder; expected the resources folder of the extracted "
                  "FMU", resources ? resources : "(null)");
-        refuse(functions, instanceName, err);
+        refuse(functions, instanceName, fmi2Error, err);
         return NULL;
     }
     snprintf(err, sizeof err, "%s/slavemodule.txt", dir);
     if (stat(err, &st) != 0) {
         snprintf(err, sizeof err, "fmi2Instantiate: fmuResourceLocation '%s' is not this "
                  "FMU's resources folder (it has no slavemodule.txt)", resources);
-        refuse(functions, instanceName, err);
+        refuse(functions, instanceName, fmi2Error, err);
         return NULL;
     }
     fmu_guid(dir, own, sizeof own);
@@ -968,22 +1334,24 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         snprintf(err, sizeof err, "fmi2Instantiate: cannot read the GUID of this FMU from "
                  "%s/guid.txt or %s/../modelDescription.xml; is this the FMU's resources "
                  "folder?", dir, dir);
-        refuse(functions, instanceName, err);
+        refuse(functions, instanceName, fmi2Error, err);
         return NULL;
     }
     if (guid == NULL || strcmp(guid, own) != 0) {
         snprintf(err, sizeof err, "fmi2Instantiate: GUID '%s' does not match this FMU's GUID "
                  "'%s'", guid ? guid : "(null)", own);
-        refuse(functions, instanceName, err);
+        refuse(functions, instanceName, fmi2Error, err);
         return NULL;
     }
     pthread_mutex_lock(&start_lock);
-    ok = ensure_python(dir, err, sizeof err) && load_python_api(err, sizeof err);
+    ok = ensure_python(dir, err, sizeof err, note, sizeof note) &&
+         load_python_api(err, sizeof err);
     pthread_mutex_unlock(&start_lock);
     if (!ok) {
-        refuse(functions, instanceName, err);
+        refuse(functions, instanceName, fmi2Error, err);
         return NULL;
     }
+    if (note[0]) refuse(functions, instanceName, fmi2Warning, note);
     g = (Instance *)calloc(1, sizeof *g);
     if (g == NULL) return NULL;
     g->outer = *functions;
@@ -992,16 +1360,24 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     g->visible = visible == fmi2True;
     g->host_logging = loggingOn == fmi2True;
     g->last_time = 0.0;
+    if (g->name == NULL || g->resources == NULL || !instance_add(g)) {
+        refuse(functions, instanceName, fmi2Error, "fmi2Instantiate: out of memory");
+        free(g->name);
+        free(g->resources);
+        free(g);
+        return NULL;
+    }
     gil = py.PyGILState_Ensure();
     err[0] = '\0';
     g->cls = find_class(g, err, sizeof err);
-    ok = g->cls != NULL && create_slave(g);
+    ok = g->cls != NULL && create_slave(g, "fmi2Instantiate");
     if (!ok) {
-        if (err[0]) host_log(g, fmi2Error, "logStatusError", err);
+        if (err[0]) log_error(g, err);
         DECREF(g->slave);
         DECREF(g->queue);
         DECREF(g->cls);
         py.PyGILState_Release(gil);
+        instance_remove(g);
         free(g->name);
         free(g->resources);
         free(g);
@@ -1015,6 +1391,7 @@ void fmi2FreeInstance(fmi2Component c)
 {
     int gil;
     if (c == NULL) return;
+    instance_remove(G);
     if (py.ready) {
         gil = py.PyGILState_Ensure();
         DECREF(G->strings);
@@ -1032,7 +1409,7 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n,
                                const fmi2String categories[])
 {
     (void)n;
-    (void)categories;
+    (void)categories;            /* not read: every category is logged */
     if (c == NULL) return fmi2Error;
     G->host_logging = on == fmi2True;
     return fmi2OK;
@@ -1043,15 +1420,17 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
                                fmi2Boolean stopTimeDefined, fmi2Real stopTime)
 {
     Instance *g = G;
+    fmi2Status st;
     ENTER(g, "fmi2SetupExperiment", 0)
     {
         PyObject *stop = stopTimeDefined ? py.PyFloat_FromDouble(stopTime) : py.None;
         PyObject *tol = toleranceDefined ? py.PyFloat_FromDouble(tolerance) : py.None;
         if (!stopTimeDefined) py.Py_IncRef(py.None);
         if (!toleranceDefined) py.Py_IncRef(py.None);
-        g->last_time = startTime;
-        LEAVE(g, plain(g, "setup_experiment", tuple(3, py.PyFloat_FromDouble(startTime),
-                                                     stop, tol), "fmi2SetupExperiment"));
+        st = plain(g, "setup_experiment", tuple(3, py.PyFloat_FromDouble(startTime), stop, tol),
+                   "fmi2SetupExperiment");
+        sync_time(g);
+        LEAVE(g, st);
     }
 }
 
@@ -1059,32 +1438,37 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c)
 {
     Instance *g = G;
     ENTER(g, "fmi2EnterInitializationMode", 0)
-    LEAVE(g, plain(g, "enter_initialization_mode", NULL, "fmi2EnterInitializationMode"));
+    LEAVE(g, plain(g, "enter_initialization_mode", tuple(0), "fmi2EnterInitializationMode"));
 }
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 {
     Instance *g = G;
     ENTER(g, "fmi2ExitInitializationMode", 0)
-    LEAVE(g, plain(g, "exit_initialization_mode", NULL, "fmi2ExitInitializationMode"));
+    LEAVE(g, plain(g, "exit_initialization_mode", tuple(0), "fmi2ExitInitializationMode"));
 }
 
 fmi2Status fmi2Terminate(fmi2Component c)
 {
     Instance *g = G;
     ENTER(g, "fmi2Terminate", 0)
-    LEAVE(g, plain(g, "terminate", NULL, "fmi2Terminate"));
+    LEAVE(g, plain(g, "terminate", tuple(0), "fmi2Terminate"));
 }
 
 fmi2Status fmi2Reset(fmi2Component c)
 {
     Instance *g = G;
-    int ok;
-    ENTER(g, "fmi2Reset", 1)
-    ok = create_slave(g);
+    int gil, ok;
+    fmi2Status st;
+    if (g == NULL) return fmi2Error;    /* also with no slave: Reset creates it again */
+    gil = py.PyGILState_Ensure();
+    g->worst = fmi2OK;
+    ok = create_slave(g, "fmi2Reset");
     g->last_time = 0.0;
-    errors_ = ERRORS(g);
-    LEAVE(g, ok ? fmi2OK : fmi2Error);
+    if (ok) sync_time(g);
+    st = settle(g, ok ? fmi2OK : fmi2Error, ERRORS(g));
+    py.PyGILState_Release(gil);
+    return st;
 }
 
 /* get_<kind>(vrs) -> list; NULL (after logging) if it is not a list of n values. */
@@ -1092,13 +1476,27 @@ static PyObject *get_values(Instance *g, const char *method, const fmi2ValueRefe
                             size_t n, const char *fmi)
 {
     PyObject *r = call(g, g->slave, method, tuple(1, vr_list(vr, n)), fmi);
+    char msg[256];
     if (r != NULL && (py_ssize)n != py.PyList_Size(r)) {
         if (py.PyErr_Occurred()) py.PyErr_Clear();
-        host_log(g, fmi2Error, "logStatusError", "the slave returned a wrong number of values");
+        snprintf(msg, sizeof msg, "%s: the slave returned a wrong number of values", fmi);
+        log_error(g, msg);
         DECREF(r);
         return NULL;
     }
     return r;
+}
+
+/* A value the slave returned that is not of the call's type: fmi2Error, not a guess. */
+static fmi2Status bad_value(Instance *g, const char *fmi, size_t i, fmi2ValueReference vr,
+                            const char *expected)
+{
+    char msg[256];
+    if (py.PyErr_Occurred()) py.PyErr_Clear();
+    snprintf(msg, sizeof msg, "%s: the value of value reference %u (item %zu) is not %s",
+             fmi, (unsigned)vr, i, expected);
+    log_error(g, msg);
+    return fmi2Error;
 }
 
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
@@ -1107,25 +1505,28 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
     Instance *g = G;
     PyObject *r;
     size_t i;
-    if (g != NULL && g->values != NULL && !g->pending && g->flags[FLAG_STALE] == 0) {
+    ARRAYS(g, "fmi2GetReal", vr, v, n)
+    if (g->values != NULL && !g->pending && g->flags[FLAG_STALE] == 0) {
         for (i = 0; i < n; i++)
-            if (vr[i] >= g->n_vr || g->index[vr[i]] < 0) break;
+            if (vr[i] >= g->n_vr || g->index[vr[i]] < 0 ||
+                (unsigned long long)g->index[vr[i]] >= g->n_values)
+                break;
         if (i == n) {
             for (i = 0; i < n; i++) v[i] = g->values[g->index[vr[i]]];
             return fmi2OK;
         }
     }
     {
+        fmi2Status st = fmi2OK;
         ENTER(g, "fmi2GetReal", 1)
         r = get_values(g, "get_real", vr, n, "fmi2GetReal");
         if (r == NULL) LEAVE(g, fmi2Error);
-        for (i = 0; i < n; i++) v[i] = py.PyFloat_AsDouble(py.PyList_GetItem(r, (py_ssize)i));
-        DECREF(r);
-        if (py.PyErr_Occurred()) {
-            log_exception(g, "fmi2GetReal");
-            LEAVE(g, fmi2Error);
+        for (i = 0; i < n && st == fmi2OK; i++) {
+            v[i] = py.PyFloat_AsDouble(py.PyList_GetItem(r, (py_ssize)i));
+            if (py.PyErr_Occurred()) st = bad_value(g, "fmi2GetReal", i, vr[i], "a number");
         }
-        LEAVE(g, fmi2OK);
+        DECREF(r);
+        LEAVE(g, st);
     }
 }
 
@@ -1135,16 +1536,21 @@ fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
     Instance *g = G;
     PyObject *r;
     size_t i;
-    ENTER(g, "fmi2GetInteger", 1)
-    r = get_values(g, "get_integer", vr, n, "fmi2GetInteger");
-    if (r == NULL) LEAVE(g, fmi2Error);
-    for (i = 0; i < n; i++) v[i] = (fmi2Integer)py.PyLong_AsLong(py.PyList_GetItem(r, (py_ssize)i));
-    DECREF(r);
-    if (py.PyErr_Occurred()) {
-        log_exception(g, "fmi2GetInteger");
-        LEAVE(g, fmi2Error);
+    fmi2Status st = fmi2OK;
+    ARRAYS(g, "fmi2GetInteger", vr, v, n)
+    {
+        ENTER(g, "fmi2GetInteger", 1)
+        r = get_values(g, "get_integer", vr, n, "fmi2GetInteger");
+        if (r == NULL) LEAVE(g, fmi2Error);
+        for (i = 0; i < n && st == fmi2OK; i++) {
+            long x = py.PyLong_AsLong(py.PyList_GetItem(r, (py_ssize)i));
+            if (py.PyErr_Occurred() || x < INT_MIN || x > INT_MAX)
+                st = bad_value(g, "fmi2GetInteger", i, vr[i], "an fmi2Integer (32 bits)");
+            else v[i] = (fmi2Integer)x;
+        }
+        DECREF(r);
+        LEAVE(g, st);
     }
-    LEAVE(g, fmi2OK);
 }
 
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n,
@@ -1153,13 +1559,20 @@ fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
     Instance *g = G;
     PyObject *r;
     size_t i;
-    ENTER(g, "fmi2GetBoolean", 1)
-    r = get_values(g, "get_boolean", vr, n, "fmi2GetBoolean");
-    if (r == NULL) LEAVE(g, fmi2Error);
-    for (i = 0; i < n; i++)
-        v[i] = py.PyObject_IsTrue(py.PyList_GetItem(r, (py_ssize)i)) == 1 ? fmi2True : fmi2False;
-    DECREF(r);
-    LEAVE(g, fmi2OK);
+    fmi2Status st = fmi2OK;
+    ARRAYS(g, "fmi2GetBoolean", vr, v, n)
+    {
+        ENTER(g, "fmi2GetBoolean", 1)
+        r = get_values(g, "get_boolean", vr, n, "fmi2GetBoolean");
+        if (r == NULL) LEAVE(g, fmi2Error);
+        for (i = 0; i < n && st == fmi2OK; i++) {
+            int x = py.PyObject_IsTrue(py.PyList_GetItem(r, (py_ssize)i));
+            if (x < 0) st = bad_value(g, "fmi2GetBoolean", i, vr[i], "a Boolean");
+            else v[i] = x ? fmi2True : fmi2False;
+        }
+        DECREF(r);
+        LEAVE(g, st);
+    }
 }
 
 fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n,
@@ -1168,17 +1581,21 @@ fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     Instance *g = G;
     PyObject *r;
     size_t i;
-    ENTER(g, "fmi2GetString", 1)
-    r = get_values(g, "get_string", vr, n, "fmi2GetString");
-    if (r == NULL) LEAVE(g, fmi2Error);
-    for (i = 0; i < n; i++) {
-        const char *s = py.PyUnicode_AsUTF8(py.PyList_GetItem(r, (py_ssize)i));
-        v[i] = s ? s : "";
+    fmi2Status st = fmi2OK;
+    ARRAYS(g, "fmi2GetString", vr, v, n)
+    {
+        ENTER(g, "fmi2GetString", 1)
+        r = get_values(g, "get_string", vr, n, "fmi2GetString");
+        if (r == NULL) LEAVE(g, fmi2Error);
+        for (i = 0; i < n && st == fmi2OK; i++) {
+            const char *x = py.PyUnicode_AsUTF8(py.PyList_GetItem(r, (py_ssize)i));
+            if (x == NULL) st = bad_value(g, "fmi2GetString", i, vr[i], "a UTF-8 string");
+            else v[i] = x;
+        }
+        DECREF(g->strings);      /* the strings stay valid until the next fmi2GetString */
+        g->strings = r;
+        LEAVE(g, st);
     }
-    if (py.PyErr_Occurred()) py.PyErr_Clear();
-    DECREF(g->strings);      /* the strings stay valid until the next fmi2GetString */
-    g->strings = r;
-    LEAVE(g, fmi2OK);
 }
 
 static fmi2Status set_values(Instance *g, const char *method, PyObject *values, size_t n,
@@ -1188,16 +1605,34 @@ static fmi2Status set_values(Instance *g, const char *method, PyObject *values, 
                                                                                 : fmi2OK;
 }
 
+/* A list of n Python values made by ``make`` from v[i] (NULL when one cannot be made). */
+#define VALUE_LIST(l, n, make)                                                        \
+    do {                                                                              \
+        size_t k_;                                                                    \
+        l = (n) <= (size_t)LONG_MAX ? py.PyList_New((py_ssize)(n)) : NULL;            \
+        for (k_ = 0; l != NULL && k_ < (n); k_++) {                                   \
+            PyObject *x_ = make;                                                      \
+            if (x_ == NULL) {                                                         \
+                DECREF(l);                                                            \
+                l = NULL;                                                             \
+            } else {                                                                  \
+                py.PyList_SetItem(l, (py_ssize)k_, x_);                               \
+            }                                                                         \
+        }                                                                             \
+    } while (0)
+
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                        const fmi2Real v[])
 {
     Instance *g = G;
     PyObject *l;
     size_t i;
-    if (g != NULL && g->values != NULL && !g->pending && !g->broken) {
+    ARRAYS(g, "fmi2SetReal", vr, v, n)
+    if (g->values != NULL && !g->pending && !g->broken) {
         unsigned char stales = 0;
         for (i = 0; i < n; i++) {    /* Real inputs with finite values only */
-            if (vr[i] >= g->n_vr || !(g->fast_in[vr[i]] & FAST_INPUT) || !isfinite(v[i]))
+            if (vr[i] >= g->n_vr || !(g->fast_in[vr[i]] & FAST_INPUT) || !isfinite(v[i]) ||
+                g->index[vr[i]] < 0 || (unsigned long long)g->index[vr[i]] >= g->n_values)
                 break;
             stales |= g->fast_in[vr[i]];
         }
@@ -1210,8 +1645,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
     }
     {
         ENTER(g, "fmi2SetReal", 0)
-        l = py.PyList_New((py_ssize)n);
-        for (i = 0; i < n; i++) py.PyList_SetItem(l, (py_ssize)i, py.PyFloat_FromDouble(v[i]));
+        VALUE_LIST(l, n, py.PyFloat_FromDouble(v[k_]));
         LEAVE(g, set_values(g, "set_real", l, n, vr, "fmi2SetReal"));
     }
 }
@@ -1221,11 +1655,12 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
 {
     Instance *g = G;
     PyObject *l;
-    size_t i;
-    ENTER(g, "fmi2SetInteger", 0)
-    l = py.PyList_New((py_ssize)n);
-    for (i = 0; i < n; i++) py.PyList_SetItem(l, (py_ssize)i, py.PyLong_FromLong(v[i]));
-    LEAVE(g, set_values(g, "set_integer", l, n, vr, "fmi2SetInteger"));
+    ARRAYS(g, "fmi2SetInteger", vr, v, n)
+    {
+        ENTER(g, "fmi2SetInteger", 0)
+        VALUE_LIST(l, n, py.PyLong_FromLong(v[k_]));
+        LEAVE(g, set_values(g, "set_integer", l, n, vr, "fmi2SetInteger"));
+    }
 }
 
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n,
@@ -1233,11 +1668,12 @@ fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
 {
     Instance *g = G;
     PyObject *l;
-    size_t i;
-    ENTER(g, "fmi2SetBoolean", 0)
-    l = py.PyList_New((py_ssize)n);
-    for (i = 0; i < n; i++) py.PyList_SetItem(l, (py_ssize)i, py.PyBool_FromLong(v[i] != 0));
-    LEAVE(g, set_values(g, "set_boolean", l, n, vr, "fmi2SetBoolean"));
+    ARRAYS(g, "fmi2SetBoolean", vr, v, n)
+    {
+        ENTER(g, "fmi2SetBoolean", 0)
+        VALUE_LIST(l, n, py.PyBool_FromLong(v[k_] != 0));
+        LEAVE(g, set_values(g, "set_boolean", l, n, vr, "fmi2SetBoolean"));
+    }
 }
 
 fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n,
@@ -1246,71 +1682,142 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     Instance *g = G;
     PyObject *l;
     size_t i;
-    ENTER(g, "fmi2SetString", 0)
-    l = py.PyList_New((py_ssize)n);
-    for (i = 0; i < n; i++) {
-        PyObject *s = py.PyUnicode_FromString(v[i] ? v[i] : "");
-        if (s == NULL) {         /* not UTF-8 */
-            if (py.PyErr_Occurred()) py.PyErr_Clear();
-            host_log(g, fmi2Error, "logStatusError", "fmi2SetString: a value is not UTF-8");
-            DECREF(l);
-            LEAVE(g, fmi2Error);
+    char msg[256];
+    ARRAYS(g, "fmi2SetString", vr, v, n)
+    for (i = 0; i < n; i++)
+        if (v[i] == NULL) {
+            snprintf(msg, sizeof msg, "fmi2SetString: value %zu (of value reference %u) is "
+                     "NULL; expected a string", i, (unsigned)vr[i]);
+            g->worst = fmi2OK;
+            log_error(g, msg);
+            return fmi2Error;
         }
-        py.PyList_SetItem(l, (py_ssize)i, s);
+    {
+        ENTER(g, "fmi2SetString", 0)
+        l = n <= (size_t)LONG_MAX ? py.PyList_New((py_ssize)n) : NULL;
+        for (i = 0; l != NULL && i < n; i++) {
+            PyObject *s = py.PyUnicode_FromString(v[i]);
+            if (s == NULL) {         /* not UTF-8 */
+                if (py.PyErr_Occurred()) py.PyErr_Clear();
+                snprintf(msg, sizeof msg, "fmi2SetString: value %zu (of value reference %u) "
+                         "is not UTF-8", i, (unsigned)vr[i]);
+                log_error(g, msg);
+                DECREF(l);
+                LEAVE(g, fmi2Error);
+            }
+            py.PyList_SetItem(l, (py_ssize)i, s);
+        }
+        LEAVE(g, set_values(g, "set_string", l, n, vr, "fmi2SetString"));
     }
-    LEAVE(g, set_values(g, "set_string", l, n, vr, "fmi2SetString"));
 }
 
-static fmi2Status set_values_state(Instance *g, PyObject *state)
+/* --- FMU states: Python objects of the slave's, live in this binary until freed ---- */
+
+/* A handle that is not a live state of this FMU: fmi2Error, and it is not touched. */
+static fmi2Status not_live(Instance *g, const char *fmi)
 {
-    fmi2Status st = plain(g, "_set_fmu_state", tuple(1, state), "fmi2SetFMUstate");
-    if (st != fmi2Error) g->broken = 0;     /* a good state heals an exception */
-    return st == fmi2Error ? fmi2Error : fmi2OK;
+    char msg[320];
+    snprintf(msg, sizeof msg, "%s: the state is not a live FMU state of this FMU (freed "
+             "already, or not from fmi2GetFMUstate or fmi2DeSerializeFMUstate)", fmi);
+    log_error(g, msg);
+    return fmi2Error;
 }
 
-/* States are the slave's state objects (a new reference each), owned by the host. */
+/* Return the new state r in *s, replacing a live state found there (FMI: the old state is
+ * replaced); anything else in *s is not a state of ours and is left alone. */
+static fmi2Status hand_out(Instance *g, PyObject *r, fmi2FMUstate *s, const char *fmi)
+{
+    long old = live_index(*s);
+    char msg[256];
+    if (!live_add(r)) {
+        snprintf(msg, sizeof msg, "%s: out of memory for the state", fmi);
+        log_error(g, msg);
+        DECREF(r);
+        return fmi2Error;
+    }
+    if (old >= 0) live_release(old);
+    *s = (fmi2FMUstate)r;
+    return fmi2OK;
+}
+
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s)
 {
     Instance *g = G;
     PyObject *r;
-    ENTER(g, "fmi2GetFMUstate", 0)
-    if (s == NULL) LEAVE(g, fmi2Error);
-    r = call(g, g->slave, "_get_fmu_state", NULL, "fmi2GetFMUstate");
-    if (r == NULL) LEAVE(g, fmi2Error);
-    if (*s != NULL) DECREF((PyObject *)*s);   /* FMI: the old state is replaced */
-    *s = (fmi2FMUstate)r;
-    LEAVE(g, fmi2OK);
+    if (g == NULL) return fmi2Error;
+    if (s == NULL) return null_argument(g, "fmi2GetFMUstate", "FMUstate pointer", 0);
+    {
+        ENTER(g, "fmi2GetFMUstate", 0)
+        r = call(g, g->slave, "_get_fmu_state", tuple(0), "fmi2GetFMUstate");
+        if (r == NULL) LEAVE(g, fmi2Error);
+        LEAVE(g, hand_out(g, r, s, "fmi2GetFMUstate"));
+    }
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s)
 {
     Instance *g = G;
-    ENTER(g, "fmi2SetFMUstate", 1)
-    if (s == NULL) {
-        host_log(g, fmi2Error, "logStatusError", "fmi2SetFMUstate: the state is NULL");
-        LEAVE(g, fmi2Error);
+    fmi2Status st;
+    if (g == NULL) return fmi2Error;
+    if (s == NULL) return null_argument(g, "fmi2SetFMUstate", "state", 0);
+    {
+        ENTER(g, "fmi2SetFMUstate", 1)
+        if (live_index(s) < 0) LEAVE(g, not_live(g, "fmi2SetFMUstate"));
+        py.Py_IncRef((PyObject *)s);               /* the tuple steals one reference */
+        st = plain(g, "_set_fmu_state", tuple(1, (PyObject *)s), "fmi2SetFMUstate");
+        if (st != fmi2Error) g->broken = 0;     /* a good state heals an exception */
+        sync_time(g);                            /* the restored time (or the kept one) */
+        LEAVE(g, st == fmi2Error ? fmi2Error : fmi2OK);
     }
-    py.Py_IncRef((PyObject *)s);               /* the tuple steals one reference */
-    LEAVE(g, set_values_state(g, (PyObject *)s));
 }
 
+/* fmusim v0.0.39 passes the state itself, not its address (FMIUtil.c): a live state
+ * handle in place of the pointer is freed as the host meant. Only after that test is
+ * the argument dereferenced. Never logs through a freed instance. */
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s)
 {
     int gil;
-    if (c == NULL || s == NULL) return fmi2Error;
-    if (*s == NULL) return fmi2OK;
+    long i;
+    fmi2Status st = fmi2OK;
+    const char *msg = NULL;
+    if (c == NULL) return fmi2Error;
+    if (s == NULL) {
+        if (instance_alive(c)) return null_argument(G, "fmi2FreeFMUstate", "FMUstate pointer", 0);
+        return fmi2Error;
+    }
+    if (!py.ready) return fmi2Error;
     gil = py.PyGILState_Ensure();
-    DECREF((PyObject *)*s);
+    if ((i = live_index(s)) >= 0) {
+        live_release(i);
+        msg = "fmi2FreeFMUstate: given the state itself instead of its address (a host "
+              "bug); freed that state";
+    } else if (*s != NULL) {
+        if ((i = live_index(*s)) >= 0) {
+            live_release(i);
+            *s = NULL;
+        } else {
+            st = fmi2Error;
+            msg = "fmi2FreeFMUstate: the state is not a live FMU state of this FMU (freed "
+                  "already, or not from fmi2GetFMUstate or fmi2DeSerializeFMUstate); it is "
+                  "left alone";
+        }
+    }
     py.PyGILState_Release(gil);
-    *s = NULL;
-    return fmi2OK;
+    if (msg != NULL && instance_alive(c))
+        host_log(G, st == fmi2OK ? fmi2OK : fmi2Error, st == fmi2OK ? "logAll" :
+                 "logStatusError", msg);
+    return st;
 }
 
-/* The serialised bytes of a state (a new bytes object), or NULL after logging. */
+/* The serialised bytes of a live state (a new bytes object), or NULL after logging. */
 static PyObject *state_bytes(Instance *g, fmi2FMUstate s, const char *fmi)
 {
     if (s == NULL) {
-        host_log(g, fmi2Error, "logStatusError", "the state is NULL");
+        null_argument(g, fmi, "state", 0);
+        return NULL;
+    }
+    if (live_index(s) < 0) {
+        not_live(g, fmi);
         return NULL;
     }
     py.Py_IncRef((PyObject *)s);
@@ -1323,15 +1830,20 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *s
     PyObject *b;
     char *data;
     py_ssize n;
-    ENTER(g, "fmi2SerializedFMUstateSize", 1)
-    b = state_bytes(g, s, "fmi2SerializedFMUstateSize");
-    if (b == NULL || py.PyBytes_AsStringAndSize(b, &data, &n) != 0) {
+    if (g == NULL) return fmi2Error;
+    if (size == NULL) return null_argument(g, "fmi2SerializedFMUstateSize", "size pointer", 0);
+    {
+        ENTER(g, "fmi2SerializedFMUstateSize", 1)
+        b = state_bytes(g, s, "fmi2SerializedFMUstateSize");
+        if (b == NULL || py.PyBytes_AsStringAndSize(b, &data, &n) != 0) {
+            if (py.PyErr_Occurred()) py.PyErr_Clear();
+            DECREF(b);
+            LEAVE(g, fmi2Error);
+        }
+        *size = (size_t)n;
         DECREF(b);
-        LEAVE(g, fmi2Error);
+        LEAVE(g, fmi2OK);
     }
-    *size = (size_t)n;
-    DECREF(b);
-    LEAVE(g, fmi2OK);
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte out[], size_t size)
@@ -1341,37 +1853,56 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte out[]
     char *data;
     py_ssize n;
     char msg[256];
-    ENTER(g, "fmi2SerializeFMUstate", 1)
-    b = state_bytes(g, s, "fmi2SerializeFMUstate");
-    if (b == NULL || py.PyBytes_AsStringAndSize(b, &data, &n) != 0) {
+    if (g == NULL) return fmi2Error;
+    if (out == NULL && size > 0) return null_argument(g, "fmi2SerializeFMUstate", "buffer", 0);
+    {
+        ENTER(g, "fmi2SerializeFMUstate", 1)
+        b = state_bytes(g, s, "fmi2SerializeFMUstate");
+        if (b == NULL || py.PyBytes_AsStringAndSize(b, &data, &n) != 0) {
+            if (py.PyErr_Occurred()) py.PyErr_Clear();
+            DECREF(b);
+            LEAVE(g, fmi2Error);
+        }
+        if ((size_t)n > size || (n > 0 && out == NULL)) {
+            snprintf(msg, sizeof msg, "fmi2SerializeFMUstate: a buffer of %zu bytes is too "
+                     "small for the state's %zu bytes", size, (size_t)n);
+            log_error(g, msg);
+            DECREF(b);
+            LEAVE(g, fmi2Error);
+        }
+        if (n > 0) memcpy(out, data, (size_t)n);
         DECREF(b);
-        LEAVE(g, fmi2Error);
+        LEAVE(g, fmi2OK);
     }
-    if ((size_t)n > size) {
-        snprintf(msg, sizeof msg, "fmi2SerializeFMUstate: a buffer of %zu bytes is too small "
-                 "for the state's %zu bytes", size, (size_t)n);
-        host_log(g, fmi2Error, "logStatusError", msg);
-        DECREF(b);
-        LEAVE(g, fmi2Error);
-    }
-    memcpy(out, data, (size_t)n);
-    DECREF(b);
-    LEAVE(g, fmi2OK);
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n,
                                    fmi2FMUstate *s)
 {
     Instance *g = G;
-    PyObject *r;
-    ENTER(g, "fmi2DeSerializeFMUstate", 1)
-    if (s == NULL || (b == NULL && n > 0)) LEAVE(g, fmi2Error);
-    r = call(g, g->slave, "_fmu_state_from_bytes",
-             tuple(1, py.PyBytes_FromStringAndSize(b, (py_ssize)n)), "fmi2DeSerializeFMUstate");
-    if (r == NULL) LEAVE(g, fmi2Error);
-    if (*s != NULL) DECREF((PyObject *)*s);
-    *s = (fmi2FMUstate)r;
-    LEAVE(g, fmi2OK);
+    PyObject *r, *bytes;
+    char msg[256];
+    if (g == NULL) return fmi2Error;
+    if (s == NULL) return null_argument(g, "fmi2DeSerializeFMUstate", "FMUstate pointer", 0);
+    if (b == NULL && n > 0) return null_argument(g, "fmi2DeSerializeFMUstate", "byte array", 0);
+    {
+        ENTER(g, "fmi2DeSerializeFMUstate", 1)
+        /* a size no bytes object can have is refused before a byte is read; so is one
+         * this process cannot allocate */
+        bytes = n <= (size_t)LONG_MAX ? py.PyBytes_FromStringAndSize(b ? (const char *)b : "",
+                                                                     (py_ssize)n) : NULL;
+        if (bytes == NULL) {
+            if (py.PyErr_Occurred()) py.PyErr_Clear();
+            snprintf(msg, sizeof msg, "fmi2DeSerializeFMUstate: cannot take %zu bytes of "
+                     "state (more than this process can hold)", n);
+            log_error(g, msg);
+            LEAVE(g, fmi2Error);
+        }
+        r = call(g, g->slave, "_fmu_state_from_bytes", tuple(1, bytes),
+                 "fmi2DeSerializeFMUstate");
+        if (r == NULL) LEAVE(g, fmi2Error);
+        LEAVE(g, hand_out(g, r, s, "fmi2DeSerializeFMUstate"));
+    }
 }
 
 static fmi2Status unsupported(fmi2Component c, const char *what)
@@ -1380,11 +1911,8 @@ static fmi2Status unsupported(fmi2Component c, const char *what)
     char msg[256];
     if (g == NULL) return fmi2Error;
     snprintf(msg, sizeof msg, "%s is not supported by this FMU", what);
-    if (py.ready) {
-        int gil = py.PyGILState_Ensure();
-        host_log(g, fmi2Error, "logStatusError", msg);
-        py.PyGILState_Release(gil);
-    }
+    g->worst = fmi2OK;
+    log_error(g, msg);
     return fmi2Error;
 }
 
@@ -1415,6 +1943,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
 {
     Instance *g = G;
     fmi2Status st;
+    int ran = 0;
     (void)noSetPrior;
     /* the published linear step, at the instance's time, for a step it accepts: the
      * tests of the slave's Python, in the same floating-point operations */
@@ -1425,20 +1954,27 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
         double now = W[NATIVE_TIME], step = W[NATIVE_STEP];
         if (fabs(t - now) <= TIME_RTOL * (fabs(now) > h ? fabs(now) : h) && step > 0.0 &&
             fabs(h - step) <= W[NATIVE_STEP_RTOL] * step && h <= W[NATIVE_STEP_MAX]) {
-            if (run_native(g, h, t + h)) {
+            ran = run_native(g, h, t + h);
+            if (ran == 1) {
                 g->last_time = t + h;
                 return fmi2OK;
             }
-            g->native_refused = 1;
-            host_log(g, fmi2Warning, "logStatusWarning", "fmi2DoStep: the slave's native "
-                     "step program is malformed; this instance runs every step in Python");
+            if (ran == 0) {
+                g->native_refused = 1;
+                host_log(g, fmi2Warning, "logStatusWarning", "fmi2DoStep: the slave's native "
+                         "step program is malformed; this instance runs every step in Python");
+            }
         }
     }
     {
     ENTER(g, "fmi2DoStep", 0)
-    st = plain(g, "do_step", tuple(2, py.PyFloat_FromDouble(t), py.PyFloat_FromDouble(h)),
-               "fmi2DoStep");
-    st = settle(g, st, errors_);
+    if (ran == 2)         /* it ran, and an output is not finite: fail this step */
+        st = plain(g, "_native_step_failed", tuple(2, py.PyFloat_FromDouble(t),
+                                                   py.PyFloat_FromDouble(h)), "fmi2DoStep");
+    else
+        st = plain(g, "do_step", tuple(2, py.PyFloat_FromDouble(t), py.PyFloat_FromDouble(h)),
+                   "fmi2DoStep");
+    st = settle(g, ran == 2 ? fmi2Error : st, errors_);
     if (st == fmi2OK || st == fmi2Warning) g->last_time = t + h;
     py.PyGILState_Release(gil_);
     return st;
@@ -1458,7 +1994,8 @@ fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind k, fmi2Status *v)
 
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real *v)
 {
-    if (c == NULL || v == NULL) return fmi2Error;
+    if (c == NULL) return fmi2Error;
+    if (v == NULL) return null_argument(G, "fmi2GetRealStatus", "value pointer", 0);
     if (k != fmi2LastSuccessfulTime) return fmi2Discard;
     *v = G->last_time;
     return fmi2OK;
@@ -1472,7 +2009,8 @@ fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind k, fmi2Int
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v)
 {
-    if (c == NULL || v == NULL) return fmi2Error;
+    if (c == NULL) return fmi2Error;
+    if (v == NULL) return null_argument(G, "fmi2GetBooleanStatus", "value pointer", 0);
     if (k != fmi2Terminated) return fmi2Discard;
     *v = fmi2False;                                    /* the FMU never asks to stop */
     return fmi2OK;
