@@ -118,6 +118,14 @@ class AvisController(_slave.ArraySlave):
         hmax = float(self.real[self.p_hmax])
         return min(_par.CONTROLLER_STEP, hmax) if hmax > 0.0 else _par.CONTROLLER_STEP
 
+    def default_stop_time(self, step):
+        # as many steps as fmpy's simulate_fmu takes at this step, not one more
+        n = _slave.MAX_DEFAULT_STEPS
+        stop = n * step
+        while stop / step > n:
+            stop = float(np.nextafter(stop, 0.0))
+        return stop
+
     def apply_parameters(self):
         r = self.real
         try:

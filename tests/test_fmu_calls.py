@@ -122,23 +122,29 @@ def test_last_successful_time_follows_a_restored_state(fmu_dir, name):
 
 @pytest.mark.parametrize("name", FMUS)
 def test_every_fmu_declares_a_default_experiment_that_runs(fmu_dir, name):
-    """startTime 0, stopTime 7 s (the Fig. 4 run) and the controller step (or the baked
-    max_step if smaller), so fmpy.simulate_fmu with no arguments runs each FMU."""
+    """startTime 0, stepSize the controller step (or the baked max_step if smaller), and
+    stopTime 7 s (the Fig. 4 run) or, for a controller, 1000 steps: fmpy.simulate_fmu
+    with no arguments doubles a stepSize that gives more than 1000 steps, which a
+    controller refuses above its max_step. So it runs each FMU, at that step (before,
+    there was no DefaultExperiment: fmpy's 2 ms steps were refused by the controllers)."""
     from fmpy import read_model_description, simulate_fmu
     path = str(fmu_dir / f"{name}.fmu")
     de = read_model_description(path).defaultExperiment
     assert de is not None
-    expected = H
+    step, stop = H, 7.0
     if "Controller" in name:
         with FmuInstance(fmu_dir / f"{name}.fmu", "x") as c:
             hmax = c.value("max_step")
-        expected = min(H, hmax) if hmax > 0.0 else H
-    assert (float(de.startTime), float(de.stopTime), float(de.stepSize)) == (0.0, 7.0,
-                                                                               expected)
+        assert hmax > 0.0
+        step = min(H, hmax)
+        stop = float(de.stopTime)
+        assert stop / step <= 1000 and stop == pytest.approx(1000 * step, rel=1e-15)
+    assert (float(de.startTime), float(de.stopTime), float(de.stepSize)) == (0.0, stop, step)
     res = simulate_fmu(path)
-    n = round(7.0 / expected)
-    assert len(res) == n + 1
-    assert res["time"][-1] == pytest.approx(7.0, rel=1e-12)
+    assert res["time"][-1] == pytest.approx(stop, rel=1e-12)
+    assert len(res) == (1001 if "Controller" in name else 876)   # 7 s: fmpy's 8 ms points
+    for col in res.dtype.names:
+        assert np.isfinite(res[col]).all(), col
     for col in res.dtype.names:
         assert np.isfinite(res[col]).all(), col
 
@@ -170,26 +176,38 @@ def test_a_plant_step_that_overflows_fails_in_that_step(fmu_dir, case, start, in
                 p.initialize()
             except FMICallException:
                 pytest.fail(f"initialisation refused: {p.messages(fmi2Error)}")
-            p.fmu.doStep(0.0, H)                        # a good step first
+            t = 0.0
+            if not start:                               # a good step first
+                p.fmu.doStep(0.0, H)
+                t = H
             for name, value in inputs.items():
                 p.set(name, value)
             with pytest.raises(FMICallException) as exc:
-                p.fmu.doStep(H, h)
+                p.fmu.doStep(t, h)
             assert exc.value.status == fmi2Error
             msg = " ".join(p.messages(fmi2Error))
-            assert re.search(r"doStep from t = 0\.00025 s: .+ (is|are) not finite", msg), msg
-            outputs = [v.valueReference for v in p.md.modelVariables
-                       if v.causality == "output"]
-            for _ in range(2):
-                with pytest.raises(FMICallException) as exc:
-                    p.fmu.getReal(outputs)
-                assert exc.value.status == fmi2Error
+            head = re.escape(f"doStep from t = {t:g} s (h = {h:g} s): ")
+            assert re.search(rf"^{head}.+ (is|are) not finite", msg), msg
+            _never_ok_with_nonfinite(p)
             with pytest.raises(FMICallException):
-                p.fmu.doStep(2 * H, H)                  # and it stays failed
+                p.fmu.doStep(t + h, H)                  # and it stays failed
         finally:
             p.close()
     runtime = [w for w in caught if issubclass(w.category, RuntimeWarning)]
     assert not runtime, [str(w.message) for w in runtime]
+
+
+def _never_ok_with_nonfinite(inst):
+    """Every output, read twice: fmi2Error, or fmi2OK with finite values (the outputs of
+    the last good point, when the failed step changed nothing)."""
+    outputs = [v.valueReference for v in inst.md.modelVariables if v.causality == "output"]
+    for _ in range(2):
+        try:
+            values = inst.fmu.getReal(outputs)
+        except FMICallException as exc:
+            assert exc.status == fmi2Error
+        else:
+            assert np.isfinite(values).all(), values
 
 
 def test_an_overflowing_native_step_fails_in_that_step_as_in_python(fmu_dir):
@@ -207,6 +225,7 @@ def test_an_overflowing_native_step_fails_in_that_step_as_in_python(fmu_dir):
             assert exc.value.status == fmi2Error
             assert p.value("native_steps") == (2 if native else 0)
             messages.append(p.messages(fmi2Error))
-            with pytest.raises(FMICallException):
-                p.fmu.getReal([_vr(p, "v_x")])
+            with pytest.raises(FMICallException):     # an inf among them: never OK
+                p.fmu.getReal([v.valueReference for v in p.md.modelVariables
+                               if v.causality == "output"])
     assert messages[0] == messages[1] and len(messages[0]) == 1, messages

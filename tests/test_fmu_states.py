@@ -44,7 +44,7 @@ CASES = [
     ("AvisPlant", "clock time null", lambda t, i: t["clock"].__setitem__(1, None),
      r"time None is not a finite number"),
     ("AvisPlant", "clock time 10**400", lambda t, i: t["clock"].__setitem__(1, 10 ** 400),
-     r"time 1000000000\d* is not a finite number"),
+     r"time 1000000000\d*\.\.\. is not a finite number"),
     ("AvisPlant", "clock state null", lambda t, i: t["clock"].__setitem__(0, None),
      r"unknown FMI state None"),
     ("AvisPlant", "plant z[0] = inf", lambda t, i: t["internal"]["z"].__setitem__(0, np.inf),

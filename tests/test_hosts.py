@@ -212,14 +212,16 @@ def test_c_host_careless_calls_are_refused_and_the_instance_steps_on(host, unzip
         assert text in log, (text, log[-3000:])
 
 
-def _fake_python(tmp_path, home, name="fakepython"):
-    """A "python3" whose probe reports the real libpython with another home."""
+def _fake_python(tmp_path, home, path=None, name="fakepython"):
+    """A "python3" whose probe reports the real libpython with another home (and, if
+    given, another sys.path)."""
     import sys
     import sysconfig
     lib = Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("INSTSONAME")
-    path = subprocess.run([sys.executable, "-E", "-c", "import os, sys; print(os.pathsep."
-                           "join(p for p in sys.path if p))"], capture_output=True,
-                          text=True, check=True).stdout.strip()
+    if path is None:
+        path = subprocess.run([sys.executable, "-E", "-c", "import os, sys; print(os.pathsep."
+                               "join(p for p in sys.path if p))"], capture_output=True,
+                              text=True, check=True).stdout.strip()
     fake = tmp_path / name
     fake.write_text(f"#!/bin/sh\necho lib={lib}\necho home={home}\necho path={path}\n")
     fake.chmod(0o755)
@@ -251,7 +253,7 @@ def test_a_python_that_fails_to_initialise_never_aborts_the_host(host, unzipped,
     stdlib = home / "lib" / f"python{sys.version_info[0]}.{sys.version_info[1]}"
     stdlib.mkdir(parents=True)
     (stdlib / "os.py").write_text("")
-    fake = _fake_python(tmp_path, home)
+    fake = _fake_python(tmp_path, home, path=str(home / "nothing"))
     r = _instantiate(host, unzipped, env={"AVIS_FMU_PYTHON": str(fake)})
     assert r.returncode == 0 and r.stdout.strip() == "refused", (r.returncode,
                                                                  r.stderr[-2000:])

@@ -23,12 +23,17 @@ from ..core.parameters import CONTROLLER_STEP
 from .layout import FAST_INPUT, FAST_STALES, FLAG_NATIVE_STEPS
 from .snapshot import short_repr
 
-__all__ = ["Declarations", "BakedValuesError", "BAKED_FILE", "DEFAULT_STOP_TIME"]
+__all__ = ["Declarations", "BakedValuesError", "BAKED_FILE", "DEFAULT_STOP_TIME",
+           "MAX_DEFAULT_STEPS"]
 
 #: Name of the baked-parameter file in an FMU's resources folder.
 BAKED_FILE = "baked.json"
-#: stopTime of every FMU's DefaultExperiment [s]: the Fig. 4 run (ground steps at 1 to 6 s).
+#: stopTime of the plant's and the source's DefaultExperiment [s]: the Fig. 4 run (ground
+#: steps at 1 to 6 s). The controllers' is shorter (:data:`MAX_DEFAULT_STEPS` steps).
 DEFAULT_STOP_TIME = 7.0
+#: Steps of a controller's DefaultExperiment: fmpy's ``simulate_fmu`` doubles a stepSize
+#: that gives more than 1000 steps, and a controller refuses a step above its max_step.
+MAX_DEFAULT_STEPS = 1000
 
 
 class BakedValuesError(CosimError, ValueError):
@@ -138,9 +143,9 @@ class Declarations:
         self._out_slice = slice(min(outs), max(outs) + 1) if outs else slice(0, 0)
         self._out_set = set(range(self._out_slice.start, self._out_slice.stop))
         self._check_start_values()
-        self.default_experiment = DefaultExperiment(start_time=0.0,
-                                                    stop_time=DEFAULT_STOP_TIME,
-                                                    step_size=self.default_step())
+        step = self.default_step()
+        self.default_experiment = DefaultExperiment(
+            start_time=0.0, stop_time=self.default_stop_time(step), step_size=step)
 
     def _check_start_values(self) -> None:
         """Every Real's start value (the baked ones among them) is finite and within its
@@ -158,6 +163,16 @@ class Declarations:
     def default_step(self) -> float:
         """stepSize of the DefaultExperiment: the controller step [s]."""
         return CONTROLLER_STEP
+
+    def default_stop_time(self, step: float) -> float:
+        """stopTime of the DefaultExperiment [s]: :data:`DEFAULT_STOP_TIME`.
+
+        Parameters
+        ----------
+        step : float
+            Its stepSize [s].
+        """
+        return DEFAULT_STOP_TIME
 
     # --- baked values ---------------------------------------------------------------
     def load_baked(self) -> dict:

@@ -14,7 +14,13 @@ from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, St
 from pythonfmu.enums import Fmi2Status
 
 from .access import ValueAccess
-from .declare import BAKED_FILE, DEFAULT_STOP_TIME, BakedValuesError, Declarations
+from .declare import (
+    BAKED_FILE,
+    DEFAULT_STOP_TIME,
+    MAX_DEFAULT_STEPS,
+    BakedValuesError,
+    Declarations,
+)
 from .description import UNIT_DEFINITIONS, ModelDescription, unit_ratio
 from .layout import (
     FAST_INPUT,
@@ -33,7 +39,7 @@ from .snapshot import FmuSnapshot
 __all__ = ["ArraySlave", "UNIT_DEFINITIONS", "BAKED_FILE", "unit_ratio", "GATEWAY_VARIABLE",
            "GATEWAY_LAYOUT_VERSION", "FLAG_STALE", "FLAG_ERRORS", "FLAG_NATIVE",
            "FLAG_NATIVE_STEPS", "FAST_INPUT", "FAST_STALES", "TIME_RTOL", "BakedValuesError",
-           "DEFAULT_STOP_TIME"]
+           "DEFAULT_STOP_TIME", "MAX_DEFAULT_STEPS"]
 
 _C = Fmi2Causality
 _V = Fmi2Variability
