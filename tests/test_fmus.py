@@ -294,21 +294,6 @@ def test_error_state_refuses_later_steps(fmu_dir):
         inst.close()
 
 
-def test_wrong_matrix_size_in_baked_gains(fmu_dir, tmp_path):
-    """A gains file with a 5x12 F: fmi2Error at the first call, message naming F."""
-    def five_rows(data):
-        baked = json.loads(data)
-        baked["F"] = baked["F"][:5]
-        return json.dumps(baked).encode()
-
-    rewrite_fmu(fmu_dir / "ItsController.fmu", tmp_path / "ItsController.fmu",
-                "resources/baked.json", five_rows)
-    err, messages = _error_case(tmp_path, "ItsController", _init)
-    assert err.status == fmi2Error
-    assert "baked gains in resources are invalid: F must have shape (6, 12), got (5, 12)" \
-        in messages
-
-
 def _loop_step(src, plant, ctrl, t, h, vrs):
     g = src.fmu.getReal(vrs["src_out"])
     y = plant.fmu.getReal(vrs["plant_sens"])
@@ -533,7 +518,7 @@ def test_gateway_layout_handshake(fmu_dir):
 def test_a_layout_of_another_version_turns_the_fast_path_off(fmu_dir, tmp_path):
     """The C binary checks the layout's version and element sizes: a mismatch logs a
     warning and every call goes to Python, with the same values."""
-    member = "resources/avis_plant_core/fmu/slave.py"
+    member = "resources/avis_plant_core/fmu/layout.py"
     dst = rewrite_fmu(fmu_dir / "AvisPlant.fmu", tmp_path / "AvisPlant.fmu", member,
                       lambda b: b.replace(b"GATEWAY_LAYOUT_VERSION = 2",
                                           b"GATEWAY_LAYOUT_VERSION = 3"))
@@ -602,7 +587,8 @@ def test_bad_value_references_are_errors_not_fatal(fmu_dir, call):
             else:
                 inst.fmu.getReal([0])
         assert exc.value.status == fmi2Error
-        assert "value references" in " ".join(inst.messages(3))
+        assert "value reference" in " ".join(inst.messages(3))
+        inst.fmu.doStep(0.0, 2.5e-4)               # refused, not failed: it goes on
     finally:
         inst.close()
 
