@@ -21,7 +21,7 @@ __all__ = ["build_all", "build_fmu", "CORE_MODULES", "FMU_NAMES", "BAKED_GAINS",
 
 
 def _fmu_src() -> Path:
-    """The slave shells and the gateway source: ``fmu_src/`` in a checkout, the package
+    """The slave shells and the C source of their binary: ``fmu_src/`` in a checkout, the package
     data ``cosim/_fmu_src`` in an installed wheel."""
     package = Path(__file__).resolve().parent.parent
     for folder in (package.parent / "fmu_src", package / "_fmu_src"):
@@ -50,9 +50,9 @@ BAKED_GAINS = {
 }
 
 
-#: File in the FMU's resources naming the Python it was built with (read by the gateway).
+#: File in the FMU's resources naming the Python it was built with (read by the FMU's binary).
 PYTHON_FILE = "python.txt"
-#: File in the FMU's resources holding the FMU's GUID (read by the gateway and the slave).
+#: File in the FMU's resources holding the FMU's GUID (read by the FMU's binary and the slave).
 GUID_FILE = "guid.txt"
 
 
@@ -118,7 +118,7 @@ def _stage(identifier: str, baked: dict, stage: Path) -> tuple[Path, Path, Path]
     _check_shell(stage, module, shell, template)
     baked_path = stage / BAKED_FILE
     baked_path.write_text(json.dumps(baked, indent=1))
-    # the Python the FMU was built with, for C hosts without one (the gateway starts it)
+    # the Python the FMU was built with, for C hosts without one (the FMU's binary starts it)
     (stage / PYTHON_FILE).write_text(sys.executable + "\n")
     return script, core, baked_path
 
@@ -189,7 +189,7 @@ def build_fmu(identifier: str, out_dir, baked: dict, gateway: bool = True) -> Pa
 def _bake_guid(fmu: Path) -> None:
     """Copy the GUID pythonfmu wrote into modelDescription.xml to ``resources/guid.txt``:
     hosts that extract only binaries and resources (fmpy's simulate_fmu) leave the XML
-    out, and the gateway and the slave check GUIDs against it."""
+    out, and the FMU's binary and the slave check GUIDs against it."""
     import xml.etree.ElementTree as ET
     import zipfile
     with zipfile.ZipFile(fmu) as z:

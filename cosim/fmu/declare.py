@@ -133,7 +133,7 @@ class Declarations:
         fed = {name for deps in self._depends.values() for name in deps}
         for v in self.vars.values():
             i = self._ridx[v.value_reference]
-            # the gateway checks finiteness only: inputs with a lower bound stay in Python
+            # the binary checks finiteness only: inputs with a lower bound stay in Python
             if v.causality == _C.input and i >= 0 and not np.isfinite(self._lo[i]):
                 self._fast_in[v.value_reference] = FAST_INPUT | (
                     FAST_STALES if v.name in fed else 0)

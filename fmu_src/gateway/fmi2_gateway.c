@@ -7,13 +7,15 @@
  * against glibc 2.17, so one binary serves any Python 3.8+ and any linux64 host
  * from the manylinux2014 baseline on. It replaces pythonfmu's own C++ binary.
  *
- * Status. The slaves never raise on bad input: they log the problem at
- * fmi2Error, count it in their error counter and refuse it. A call returns the
- * worst status its messages carry, fmi2Error when the counter moved, fmi2Discard
- * when do_step returned False. An unexpected Python exception is logged with its
- * traceback and gives fmi2Error; the instance then refuses everything but reads,
- * fmi2Reset and fmi2FreeInstance. Nothing here returns fmi2Fatal for a Python
- * problem: the instance stays valid.
+ * Status. The slaves never raise on bad input: they log the problem at fmi2Error,
+ * count it in their error counter and refuse it (a wrong type or an unknown value
+ * reference included: the slave checks them before pythonfmu's own code would raise).
+ * A call returns the worst status its messages carry, fmi2Error when the counter
+ * moved, fmi2Discard when do_step returned False. An unexpected Python exception is
+ * logged with its traceback and gives fmi2Error; the instance then refuses everything
+ * but reads, fmi2Reset and fmi2FreeInstance. Nothing here returns fmi2Fatal for a
+ * Python problem: the instance stays valid. A NULL array or pointer where the call
+ * needs one is fmi2Error with a message, never a dereference.
  *
  * Fast path. A slave publishes, in the String variable with value reference 0,
  * the addresses of its value array, its value-reference to index map, its mask
@@ -39,9 +41,15 @@
  * that interpreter. In a host without one, the library starts one, once per
  * process: the first of $AVIS_FMU_PYTHON, the Python the FMU was built with
  * (resources/python.txt) and python3 on PATH whose probe imports numpy and
- * scipy; its libpython is loaded RTLD_GLOBAL, initialised with that Python's
- * home and sys.path, and never finalised, so no interpreter teardown runs at
- * process exit.
+ * scipy. Its libpython is loaded locally, initialised with that Python's home and
+ * sys.path through the PyConfig API (no environment variables are set), made global
+ * once it runs, and never finalised, so no interpreter teardown runs at process exit.
+ * A candidate that cannot start is skipped, with its reason, for the next one.
+ *
+ * FMU states are the slave's state objects, owned by the host, and live in this
+ * binary until fmi2FreeFMUstate: a handle that is not live (freed, garbage) is
+ * refused, and fmusim 0.0.39's fmi2FreeFMUstate with the state itself in place of its
+ * address frees that state.
  *
  * Arguments. fmi2Instantiate refuses, with NULL and a logged message, a type other
  * than co-simulation, a resource location that is not this FMU's resources folder,
@@ -360,7 +368,7 @@ static int start_python(const Candidate *py, char *why, size_t nw)
             if (dlsym(h, "PyInitConfig_Create") != NULL) {
                 ok = init_with_initconfig(h, py, why, nw);
             } else {
-                snprintf(why, nw, "the binary knows no way to configure Python 3.%d", minor);
+                snprintf(why, nw, "the " WHO " knows no way to configure Python 3.%d", minor);
                 return 0;
             }
         }
