@@ -66,6 +66,20 @@ static void *sym(void *lib, const char *name)
     return f;
 }
 
+/* The FMU's linux64 binary under an unzip folder; exits 10 when it cannot be loaded. */
+static void *load_fmu(const char *dir, const char *id)
+{
+    char path[4096];
+    void *lib;
+    snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", dir, id);
+    lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    if (lib == NULL) {
+        fprintf(stderr, "host: cannot load %s: %s\n", path, dlerror());
+        exit(10);
+    }
+    return lib;
+}
+
 static int instantiate_only(int argc, char **argv)
 {
     char path[4096];
@@ -222,7 +236,7 @@ static int parallel(int argc, char **argv)
  * with the state itself instead of its address, and a garbage *FMUstate on entry. */
 static int abuse(int argc, char **argv)
 {
-    char path[4096], uri[4200];
+    char uri[4200];
     fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
     fmi2ValueReference real_vr, bad_vr = 99999, vr0 = 0, vrs[1];
     fmi2Real r[1] = {0.0}, t;
@@ -238,12 +252,7 @@ static int abuse(int argc, char **argv)
     fmi2Component c;
     if (argc != 6) return 2;
     real_vr = (fmi2ValueReference)strtoul(argv[5], NULL, 10);
-    snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", argv[2], argv[3]);
-    lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
-    if (lib == NULL) {
-        fprintf(stderr, "host: cannot load %s: %s\n", path, dlerror());
-        return 10;
-    }
+    lib = load_fmu(argv[2], argv[3]);
     fmi2InstantiateTYPE *instantiate = sym(lib, "fmi2Instantiate");
     fmi2FreeInstanceTYPE *free_instance = sym(lib, "fmi2FreeInstance");
     fmi2SetupExperimentTYPE *setup = sym(lib, "fmi2SetupExperiment");
@@ -402,13 +411,8 @@ int main(int argc, char **argv)
     for (char *tok = strtok(argv[6], ","); tok && nvr < 256; tok = strtok(NULL, ","))
         vrs[nvr++] = (fmi2ValueReference)strtoul(tok, NULL, 10);
 
-    char path[4096], uri[4200];
-    snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", dir, id);
-    void *lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
-    if (lib == NULL) {
-        fprintf(stderr, "host: cannot load %s: %s\n", path, dlerror());
-        return 10;
-    }
+    char uri[4200];
+    void *lib = load_fmu(dir, id);
     fmi2InstantiateTYPE *instantiate = sym(lib, "fmi2Instantiate");
     fmi2FreeInstanceTYPE *free_instance = sym(lib, "fmi2FreeInstance");
     fmi2SetupExperimentTYPE *setup = sym(lib, "fmi2SetupExperiment");
