@@ -15,7 +15,7 @@ from pathlib import Path
 from .build import FMU_SRC
 
 __all__ = ["compile_gateway", "install_gateway", "GATEWAY_SOURCE", "GLIBC_TARGET",
-           "glibc_versions"]
+           "glibc_versions", "c_compilers"]
 
 GATEWAY_SOURCE = FMU_SRC / "gateway" / "fmi2_gateway.c"
 #: The oldest glibc the binary must run on: the manylinux2014 baseline.
@@ -37,6 +37,12 @@ def _compilers() -> list[tuple[list[str], bool]]:
     if cc:
         out.append(([cc], False))
     return out
+
+
+def c_compilers() -> list[tuple[list[str], bool]]:
+    """The C compilers found here, best first, as ``(command, portable)``: zig's cc for
+    glibc 2.17 (the ``ziglang`` package), then ``$CC``, ``cc`` or ``gcc``."""
+    return _compilers()
 
 
 @functools.lru_cache(maxsize=1)

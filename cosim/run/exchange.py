@@ -107,8 +107,9 @@ class Delayed:
 
 
 class Combined:
-    """Inputs that are linear combinations of outputs: ``dst = M vals[src]``, then
-    optionally ``n`` steps late (a ring of the combined values, zeros before).
+    """Inputs that are linear combinations of outputs: ``dst = M vals[src]``, each row
+    summed left to right, then optionally ``n`` steps late (a ring of the combined
+    values, zeros before).
 
     Parameters
     ----------
@@ -125,6 +126,7 @@ class Combined:
             for i, g in row:
                 self.M[r, at[i]] += g
         self.buf = np.zeros(len(cols))
+        self._terms = np.zeros_like(self.M)
 
     def bind(self, dst, n):
         self.dst, self.n = dst, int(n)
@@ -132,11 +134,16 @@ class Combined:
         return self
 
     def push(self, vals, k):
+        # each row summed left to right (cosim.core.linalg.ordered_matvec), the order the
+        # C loop takes: both loops give the same bits, whatever BLAS would do
         np.take(vals, self.src, out=self.buf)
+        p = self._terms
+        np.multiply(self.M, self.buf, out=p)
+        np.add.accumulate(p, axis=1, out=p)
         if self.n == 0:
-            np.dot(self.M, self.buf, out=self.dst)
+            self.dst[:] = p[:, -1]
         else:
-            np.dot(self.M, self.buf, out=self.ring[k % (self.n + 1)])
+            self.ring[k % (self.n + 1)] = p[:, -1]
             self.dst[:] = self.ring[(k - self.n) % (self.n + 1)]
 
 

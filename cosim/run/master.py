@@ -3,60 +3,32 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .exchange import ALGORITHMS, Events, build_plan, input_groups
-from .fmi import STATUS_NAMES, FmuInstance, extracted, fmi2Discard, fmi2Warning
+from .exchange import ALGORITHMS, build_plan, input_groups
+from .fmi import STATUS_NAMES, FmuInstance, extracted, fmi2Discard
 from .pacing import Pacer, Recorder
+from .results import Result, Written
 from .start_values import resolve_start_values
-from .system import MasterError, SystemSpec, _inputs, _outputs, connections, feedthrough, step_order
+from .stepping import Diverged, Fail, Stepper
+from .system import (
+    DivergedError,
+    MasterError,
+    SystemSpec,
+    _inputs,
+    _outputs,
+    connections,
+    feedthrough,
+    step_order,
+)
 
-__all__ = ["Master", "MasterError", "Result", "Session", "simulate", "connections",
-           "step_order"]
+__all__ = ["Master", "MasterError", "DivergedError", "Result", "Written", "Session",
+           "simulate", "connections", "step_order", "CHUNK_BYTES"]
 
-
-@dataclass
-class Result:
-    """Recorded values: a structured array with ``time`` and ``instance.variable`` fields.
-
-    Parameters
-    ----------
-    data : numpy.ndarray
-        Structured array: ``time`` and the recorded ``instance.variable`` fields.
-    start_values : dict
-        The start values as the FMUs report them after initialisation.
-    """
-
-    data: np.ndarray
-    #: Start values as the FMUs report them after initialisation, ``{"plant.m": 288.0}``.
-    start_values: dict = field(default_factory=dict)
-
-    @property
-    def time(self) -> np.ndarray:
-        return self.data["time"]
-
-    def __getitem__(self, name):
-        return self.data[name]
-
-    @property
-    def columns(self) -> list[str]:
-        return list(self.data.dtype.names)
-
-    def head(self, n: int) -> Result:
-        """The first ``n`` rows."""
-        return Result(self.data[:n], self.start_values)
-
-    def to_csv(self, path) -> Path:
-        """Write ``time, instance.variable, ...`` with full double precision."""
-        path = Path(path)
-        cols = self.columns
-        arr = np.column_stack([self.data[c] for c in cols]) if len(self.data) else \
-            np.zeros((0, len(cols)))
-        np.savetxt(path, arr, delimiter=",", header=",".join(cols), comments="", fmt="%.17g")
-        return path
+#: Bytes of recorded rows held in memory when the rows stream to a file.
+CHUNK_BYTES = 8 << 20
 
 
 class Session:
@@ -145,21 +117,72 @@ class Master:
 
     # --- the loop -------------------------------------------------------------------
     def run(self, progress: bool = False, session: Session | None = None,
-            realtime: bool = False, clock=None, sleep=None) -> Result:
-        """Run the system; ``realtime`` paces the steps to the wall clock.
+            realtime: bool = False, clock=None, sleep=None, out=None, keep: bool = False,
+            diverge: float | None = None) -> Result | Written:
+        """Run the system; return the :class:`Result`, or the :class:`Written` file.
 
-        With ``realtime`` the master waits before each step until ``t_k - start``
-        seconds have passed since the first, for a controller that runs on
-        hardware or in another process; ``self.realtime_stats`` then holds the
-        count of deadline misses (a step that starts more than one step late)
-        and the lateness statistics. ``clock`` (seconds, default
-        ``time.perf_counter``) and ``sleep`` can be replaced, for tests.
+        With ``out`` (a path: CSV, or Parquet for ``.parquet``/``.pq``; or a
+        :class:`cosim.run.writers.ResultWriter`) the rows stream to the file in chunks
+        of :data:`CHUNK_BYTES`, through a temporary file renamed onto ``out`` when the
+        run ends; memory stays bounded whatever the length, unless ``keep`` keeps
+        every row in memory too (then the :class:`Result` is returned). A run that
+        fails leaves ``out`` as it was and puts its rows in ``<stem>.partial<suffix>``
+        (``MasterError.written``; ``.result`` in memory). ``diverge`` [m or rad] stops
+        the run at the first recorded row whose plant pose leaves that bound or turns
+        non-finite (:func:`cosim.run.metrics.divergence`), with
+        :class:`DivergedError`, its rows up to that one kept as for a failure.
+
+        The steps run in the C loop when it can serve (:mod:`cosim.run.native_loop`),
+        else in the Python loop; ``self.loop_backend`` says which (``"c"`` or
+        ``"python"``) and ``self.loop_fallback`` why not C. With ``realtime`` (Python
+        loop) the master waits before each step until ``t_k - start`` seconds have
+        passed since the first, for a controller that runs on hardware or in another
+        process; ``self.realtime_stats`` then holds the count of deadline misses (a
+        step that starts more than one step late) and the lateness statistics.
+
+        Parameters
+        ----------
+        progress : bool
+            Show progress.
+        session : Session, optional
+            Instances to reuse (reset) across runs.
+        realtime : bool
+            Pace the steps to the wall clock.
+        clock, sleep : callable, optional
+            Replace ``time.perf_counter`` and ``time.sleep`` (tests).
+        out : str or Path or ResultWriter, optional
+            Stream the rows there.
+        keep : bool
+            With ``out``, keep the rows in memory as well and return the Result.
+        diverge : float, optional
+            Stop at a pose beyond this bound [m or rad].
         """
         self._clock = time.perf_counter if clock is None else clock
         self._sleep = time.sleep if sleep is None else sleep
-        return self._run(progress, session, realtime)
+        return self._run(progress, session, realtime, out, keep, diverge)
 
-    def _run(self, progress, session, realtime) -> Result:
+    def _backend(self, plan, vals, rec, realtime):
+        """The C loop over ``plan``, or ``None`` with the reason in ``loop_fallback``."""
+        from .native_loop import NativeLoop, loop_library
+        self.loop_backend, self.loop_fallback = "python", None
+        if realtime:
+            self.loop_fallback = "real-time pacing runs in the Python loop"
+            return None
+        lib, why = loop_library()
+        if lib is None:
+            self.loop_fallback = why
+            return None
+        spec = self.spec
+        try:
+            native = NativeLoop(lib, plan, vals, rec.idx, rec.every, spec.start, spec.step,
+                                spec.n_steps)
+        except TypeError as exc:
+            self.loop_fallback = f"the C loop cannot serve this plan: {exc}"
+            return None
+        self.loop_backend = "c"
+        return native
+
+    def _run(self, progress, session, realtime, out, keep, diverge):
         spec = self.spec
         n_steps, every = spec.n_steps, spec.output_every
         names = [i.name for i in spec.instances]
@@ -170,9 +193,11 @@ class Master:
             offset[n] = total
             total += len(out_names[n])
         index = {f"{n}.{v}": offset[n] + j for n in names for j, v in enumerate(out_names[n])}
+        record = list(index) if spec.record is None else list(spec.record)
+        stream = out is not None and not keep
         try:
-            rec = Recorder(list(index) if spec.record is None else list(spec.record), index,
-                           n_steps, every)
+            rec = Recorder(record, index, n_steps, every,
+                           max(1, CHUNK_BYTES // (8 * (1 + len(record)))) if stream else None)
         except KeyError as exc:
             raise MasterError(f"cannot record {exc.args[0]}: not Real outputs of the "
                               "instances") from None
@@ -181,16 +206,15 @@ class Master:
                        for n in names}
         early, late = input_groups(self.algorithm, self.order, self.connections, index,
                                    vr_of_input, {n: feedthrough(self.mds[n]) for n in names})
-        events = sorted(spec.events, key=lambda e: e.time)
-        for e in events:
+        for e in spec.events:
             inst, _, var = e.target.partition(".")
             if inst not in vr_of_input or var not in vr_of_input[inst]:
                 raise MasterError(f"event target {e.target!r} is not a Real input")
 
         opened: list[FmuInstance] = []
         used: dict = {}
-        k = 0
-        t = spec.start
+        sink = None
+        self._at = [None, 0, spec.start]
         try:
             for ispec in spec.instances:
                 try:
@@ -211,103 +235,108 @@ class Master:
             slots = {s.name: s for s in (_Slot(i) for i in opened)}
             plan = build_plan(self.order, slots, early, late, out_vrs, offset, vals,
                               spec.delays)
+            native = self._backend(plan, vals, rec, realtime)
             pacer = Pacer(spec.step, n_steps + 1, getattr(self, "_clock", None),
                           getattr(self, "_sleep", None)) if realtime else None
-            self._loop(plan, vals, rec, events, slots, pacer, progress)
+            if out is not None:
+                from .writers import open_writer
+                sink = open_writer(out, ["time"] + record) if isinstance(out, (str, Path)) \
+                    else out
+            stepper = Stepper(spec, plan, vals, rec, slots, self._at, native, pacer, None,
+                              sink, keep, diverge, rec.buf.shape[0] if stream else
+                              max(1, CHUNK_BYTES // (8 * (1 + len(record)))))
+            self._loop(stepper, pacer, progress)
             self.loop_seconds = self._wall
             if pacer is not None:
                 self.realtime_stats = pacer.stats(self._wall, n_steps)
-            return self._result(rec.rows_so_far(), rec.record, used)
-        except _Fail as f:
-            raise self._error(None if f.slot is None else f.slot.name, f.function, f.status,
-                              f.k, f.t, f.exc, opened,
-                              self._result(rec.rows_so_far(), rec.record, used)) from f.exc
+            written = self._finish(sink, stepper, rec, used, partial=False)
+            return written if stream else self._result(rec.rows_so_far(), rec.record, used)
+        except Diverged as d:
+            written = self._finish(sink, stepper, rec, used, partial=True)
+            raise DivergedError(
+                f"the run diverged: {d.column} = {d.value:.4g} at t = {d.t:.6g} s (step "
+                f"{d.k}; beyond {diverge:g} m or rad)", column=d.column, value=d.value,
+                time=d.t, step=d.k, written=written,
+                result=None if stream else self._result(rec.rows_so_far(), rec.record, used,
+                                                        True)) from None
+        except Fail as f:
+            raise self._failed(f.slot, f.function, f.status, f.k, f.t, f.exc, opened, sink,
+                               rec, used, stream) from f.exc
         except MasterError:
+            self._discard(sink)
             raise
-        except Exception as exc:
-            name = None
-            raise self._error(name, getattr(exc, "function", None), getattr(exc, "status", None),
-                              k, t, exc, opened,
-                              self._result(rec.rows_so_far(), rec.record, used)) from exc
+        except BaseException as exc:
+            if not isinstance(exc, Exception):     # KeyboardInterrupt: keep what ran
+                self._finish(sink, None, rec, used, partial=True)
+                raise
+            raise self._failed(None, getattr(exc, "function", None),
+                               getattr(exc, "status", None), self._at[1], self._at[2], exc,
+                               opened, sink, rec, used, stream) from exc
         finally:
             if session is None:
                 for inst in opened:
                     inst.close()
 
-    def _loop(self, plan, vals, rec, events, slots, pacer, progress):
-        """Run the steps (:meth:`_steps`, the flat hot loop) with a progress bar and the
-        wall time; any failure inside comes out located (instance, step, time)."""
-        spec = self.spec
-        n_steps, t0 = spec.n_steps, spec.start
+    def _failed(self, slot, function, status, k, t, exc, opened, sink, rec, used, stream):
+        written = self._finish(sink, None, rec, used, partial=True)
+        return self._error(None if slot is None else slot.name, function, status, k, t, exc,
+                           opened, None if stream else
+                           self._result(rec.rows_so_far(), rec.record, used, True), written)
+
+    @staticmethod
+    def _discard(sink):
+        if sink is not None:
+            sink.discard()
+
+    def _finish(self, sink, stepper, rec, used, partial):
+        """Close the sink: the complete file, or the rows so far in the partial sibling
+        (none written: no file). ``None`` without a sink."""
+        if sink is None:
+            return None
+        try:
+            if rec.rows > rec.flushed:
+                sink.write(rec.buf[rec.flushed:rec.rows])
+            rows = sink.rows
+            if partial and rows == 0:
+                sink.discard()
+                return None
+            path = sink.close_partial() if partial else sink.close()
+        except BaseException:
+            sink.discard()
+            raise
+        return Written(Path(path), rows, ["time"] + rec.record, dict(used), sink.span)
+
+    def _loop(self, stepper, pacer, progress):
+        """Run the steps with a progress bar and the wall time; any failure inside
+        comes out located (instance, step, time)."""
+        n_steps = self.spec.n_steps
         bar = None
         if progress:
             from .progress import progress as _progress
             bar = _progress(n_steps, "co-simulation", "step", leave=False)
+        stepper.bar = bar
         clock = pacer.clock if pacer is not None else time.perf_counter
-        self._at = [None, 0, t0]
         t_loop = pacer.start() if pacer is not None else clock()
         try:
-            self._steps(plan, vals, rec, events, slots, pacer, bar, t_loop)
-        except _Fail:
+            stepper.run()
+        except (Fail, Diverged):
             raise
         except Exception as exc:    # noqa: BLE001 - any other failure, located
             cur, k, t = self._at
-            raise _Fail(getattr(exc, "function", None), getattr(exc, "status", None), cur,
-                        k, t, exc) from exc
+            raise Fail(getattr(exc, "function", None), getattr(exc, "status", None), cur,
+                       k, t, exc) from exc
+        finally:
+            if bar is not None:
+                bar.close()
         self._wall = clock() - t_loop
-        if bar is not None:
-            bar.close()
-
-    def _steps(self, plan, vals, rec, events, slots, pacer, bar, t_loop):
-        spec = self.spec
-        n_steps, h, t0 = spec.n_steps, spec.step, spec.start
-        reads, writes, steps = plan
-        buf, rec_idx, every = rec.buf, rec.idx, rec.every
-        events = Events(events, slots, h)
-        chunk = max(1, n_steps // 100)
-        take = vals.take                # the bound method: np.take adds a Python wrapper
-        ndarray = np.ndarray
-        worst_ok = fmi2Warning          # a status above it ends the run
-        at = self._at = [None, 0, t0]   # where the loop is, for a failure's message
-        j = 0
-        for k in range(n_steps + 1):
-            t = t0 + k * h
-            at[1], at[2] = k, t
-            if pacer is not None:
-                pacer.wait(k)
-            if events.next_time <= t + events.tol:
-                events.fire(t, at)
-            for ops in (reads, writes):
-                for fn, comp, vr, n, cbuf, src, dst, slot, fname in ops:
-                    if src is not None:
-                        if src.__class__ is ndarray:
-                            take(src, out=dst)
-                        else:                 # delayed or combined inputs
-                            src.push(vals, k)
-                    st = fn(comp, vr, n, cbuf)
-                    if st > worst_ok:
-                        raise _Fail(fname, st, slot, k, t)
-            if k % every == 0:
-                row = buf[j]
-                row[0] = t
-                take(rec_idx, out=row[1:])
-                j += 1
-                rec.rows = j
-            if k == n_steps:
-                break
-            for fn, comp, slot in steps:
-                st = fn(comp, t, h, 1)
-                if st > worst_ok:
-                    raise _Fail("fmi2DoStep", st, slot, k, t)
-            if bar is not None and k % chunk == 0:
-                bar.update(chunk if k + chunk <= n_steps else n_steps - k)
 
     @staticmethod
-    def _result(rows, record, used=None) -> Result:
+    def _result(rows, record, used=None, partial=False) -> Result:
         dtype = np.dtype([("time", "f8")] + [(r, "f8") for r in record])
-        return Result(np.ascontiguousarray(rows).view(dtype).reshape(-1), dict(used or {}))
+        return Result(np.ascontiguousarray(rows).view(dtype).reshape(-1), dict(used or {}),
+                      partial)
 
-    def _error(self, name, function, status, k, t, exc, opened, result=None):
+    def _error(self, name, function, status, k, t, exc, opened, result=None, written=None):
         log = ""
         for inst in opened:
             if inst.name == name:
@@ -319,16 +348,7 @@ class Master:
                 if status is not None else str(exc))
         return MasterError(f"instance {name!r}, {what}, at t = {t:.9g} s (step {k}){log}",
                            instance=name, function=function, time=t, step=k, status=status,
-                           result=result)
-
-
-class _Fail(Exception):
-    """A failed call in the loop: the FMI function and status (or the exception), the
-    instance's slot, the step and the time."""
-
-    def __init__(self, function, status, slot, k, t, exc=None):
-        self.function, self.status, self.slot, self.k, self.t = function, status, slot, k, t
-        self.exc = exc
+                           result=result, written=written)
 
 
 def simulate(spec: SystemSpec, progress: bool = False, session: Session | None = None) -> Result:

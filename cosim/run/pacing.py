@@ -58,6 +58,10 @@ class Pacer:
 class Recorder:
     """Rows ``[t, recorded outputs]`` every ``every`` steps into a preallocated array.
 
+    The buffer holds the whole run, or ``capacity`` rows when the rows go to a file
+    in chunks: ``rows`` are in the buffer, the first ``flushed`` of them written
+    already, and ``total`` rows were written before the buffer's first.
+
     Parameters
     ----------
     record : list of str
@@ -68,17 +72,22 @@ class Recorder:
         Steps of the run.
     every : int
         Record every ``every`` steps.
+    capacity : int, optional
+        Rows of the buffer (default: every row of the run).
     """
 
-    def __init__(self, record: list[str], index: dict, n_steps: int, every: int):
+    def __init__(self, record: list[str], index: dict, n_steps: int, every: int,
+                 capacity: int | None = None):
         missing = [r for r in record if r not in index]
         if missing:
             raise KeyError(missing)
         self.record = list(record)
         self.idx = np.array([index[r] for r in record], dtype=np.intp)
         self.every = every
-        self.buf = np.zeros((n_steps // every + 1, 1 + len(record)))
-        self.rows = 0
+        n_rows = n_steps // every + 1
+        cap = n_rows if capacity is None else max(1, min(int(capacity), n_rows))
+        self.buf = np.zeros((cap, 1 + len(record)))
+        self.rows = self.flushed = self.total = 0
 
     def rows_so_far(self) -> np.ndarray:
         return self.buf[:self.rows]

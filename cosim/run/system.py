@@ -13,7 +13,7 @@ from ..core.errors import CosimError, ParameterError
 from ..core.parameters import CONTROLLER_STEP
 
 __all__ = ["InstanceSpec", "SystemSpec", "InputEvent", "Connection", "connections",
-           "step_order", "feedthrough", "MasterError"]
+           "step_order", "feedthrough", "MasterError", "DivergedError"]
 
 
 @dataclass
@@ -175,14 +175,41 @@ class MasterError(CosimError, RuntimeError):
     status : int, optional
         The fmi2Status returned.
     result : Result, optional
-        The rows recorded up to the failure.
+        The rows recorded up to the failure (in memory).
+    written : Written, optional
+        The rows streamed to a file up to the failure: the partial sibling
+        ``<stem>.partial<suffix>`` of the run's output.
     """
 
     def __init__(self, message, instance=None, function=None, time=None, step=None,
-                 status=None, result=None):
+                 status=None, result=None, written=None):
         super().__init__(message)
         self.instance, self.function, self.time = instance, function, time
         self.step, self.status, self.result = step, status, result
+        self.written = written
+
+
+class DivergedError(MasterError):
+    """The recorded pose left its bound (or turned non-finite): the run stopped there.
+
+    ``column`` and ``value`` name the variable; ``time`` and ``step`` say when; the
+    rows up to and including that one come in ``result`` or ``written``.
+
+    Parameters
+    ----------
+    message : str
+        What happened.
+    column : str
+        The diverged variable.
+    value : float
+        Its value.
+    **kw
+        As :class:`MasterError`.
+    """
+
+    def __init__(self, message, column=None, value=None, **kw):
+        super().__init__(message, **kw)
+        self.column, self.value = column, value
 
 
 def _outputs(md):
