@@ -4,7 +4,12 @@ Run: ``python benchmarks/bench_master.py [--fmus DIR] [--steps N]``. Prints the
 wall time per macro step and the real-time factor at the controller step (0.25 ms) for
 
 * the master (``cosim.run.master.Master``): its step loop, timed inside ``run``
-  (loading and initialisation excluded);
+  (loading and initialisation excluded), in its C loop;
+* the master with its Python loop (``AVIS_COSIM_C_LOOP=0``);
+* the C master (``benchmarks/c_master.c``, compiled here): a separate process that
+  ``dlopen``\ s the same three FMUs and makes the master's calls, in its order, from
+  a plain C loop (loading and initialisation excluded, timed with
+  ``CLOCK_MONOTONIC``): the yardstick, ``master / C master``;
 * (a) the floor: a bare loop of exactly the master's FMI calls through fmpy's
   low-level ctypes functions, with preallocated arrays;
 * (b) a loop of fmpy's documented high-level calls (``getReal``/``setReal``
@@ -22,7 +27,9 @@ from __future__ import annotations
 
 import argparse
 import ctypes
+import os
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -36,19 +43,113 @@ from cosim.core.monolithic import sampled_loop  # noqa: E402
 from cosim.core.parameters import CONTROLLER_STEP  # noqa: E402
 from cosim.run.fmi import FmuInstance  # noqa: E402
 from cosim.run.master import Master  # noqa: E402
+from cosim.run.native_loop import DISABLE_ENV  # noqa: E402
 from cosim.run.scenarios import scenario  # noqa: E402
 from cosim.run.system import connections, feedthrough, step_order  # noqa: E402
 
 H = CONTROLLER_STEP
 
 
-def master_per_step(fmu_dir, n):
+def master_per_step(fmu_dir, n, c_loop=True):
     """Wall time of the master's step loop (loading and initialisation excluded)."""
     spec = scenario("paper-steps", fmu_dir, "noninteracting", step=H, stop=n * H,
                     record=["plant.x"])
     m = Master(spec)
-    m.run()
+    old = os.environ.get(DISABLE_ENV)
+    os.environ[DISABLE_ENV] = "1" if c_loop else "0"
+    try:
+        m.run()
+    finally:
+        if old is None:
+            os.environ.pop(DISABLE_ENV, None)
+        else:
+            os.environ[DISABLE_ENV] = old
+    assert m.loop_backend == ("c" if c_loop else "python"), m.loop_fallback
     return m.loop_seconds / n
+
+
+def _c_master_binary(out_dir):
+    """benchmarks/c_master.c compiled with the project's compiler discovery."""
+    import subprocess
+
+    import fmpy
+
+    from cosim.fmu.gateway import c_compilers
+    src = Path(__file__).resolve().parent / "c_master.c"
+    exe = Path(out_dir) / "c_master"
+    errors = []
+    for cmd, _ in c_compilers():
+        full = cmd + ["-O2", f"-I{Path(fmpy.__file__).parent / 'c-code'}", "-o", str(exe),
+                      str(src), "-ldl"]
+        r = subprocess.run(full, capture_output=True, text=True)
+        if r.returncode == 0:
+            return exe
+        errors.append(r.stderr[-500:])
+    raise SystemExit(f"cannot compile {src}: {errors or 'no C compiler'}")
+
+
+def c_master_plan(fmu_dir, n):
+    """The C master's plan file text: the master's FMUs, start values and calls."""
+    from cosim.run.exchange import input_groups
+    from cosim.run.fmi import extracted
+    from cosim.run.system import _inputs, _outputs
+    spec = scenario("paper-steps", fmu_dir, "noninteracting", step=H, stop=n * H)
+    m = Master(spec)
+    order = m.order
+    offset, total, index = {}, 0, {}
+    for name in order:
+        offset[name] = total
+        for j, v in enumerate(_outputs(m.mds[name])):
+            index[f"{name}.{v.name}"] = total + j
+        total += len(_outputs(m.mds[name]))
+    vr_in = {k: {v.name: v.valueReference for v in _inputs(m.mds[k])} for k in order}
+    early, late = input_groups(m.algorithm, order, m.connections, index, vr_in,
+                               {k: feedthrough(m.mds[k]) for k in order})
+    lines = [f"{len(order)} 1"]
+    ispec = {i.name: i for i in spec.instances}
+    for name in order:
+        md, unzip = extracted(ispec[name].fmu)
+        lib = Path(unzip) / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
+        lines.append(f"{lib} {name} {md.guid} {(Path(unzip) / 'resources').as_uri()}")
+    starts = []
+    for i, name in enumerate(order):
+        variables = {v.name: v for v in m.mds[name].modelVariables}
+        for var, value in m.start_values[name].items():
+            v = variables[var]
+            kind = {"Real": "R", "Integer": "I", "Enumeration": "I", "Boolean": "B"}.get(
+                v.type, "S")
+            text = str(int(value)) if kind in "IB" else repr(float(value)) \
+                if kind == "R" else str(value)
+            assert text and " " not in text, (var, value)
+            starts.append(f"{i} {kind} {v.valueReference} {text}")
+    lines += [str(len(starts))] + starts
+    calls = []
+    for i, name in enumerate(order):
+        def put(pairs, i=i):
+            for src, _ in pairs:
+                assert not isinstance(src, list), "the C master has no gains"
+            if pairs:
+                calls.append(f"S {i} {len(pairs)} " + " ".join(f"{vr} {src}" for src, vr
+                                                                 in pairs))
+        put(early[name])
+        outs = [v.valueReference for v in _outputs(m.mds[name])]
+        calls.append(f"G {i} {len(outs)} " + " ".join(map(str, outs)) + f" {offset[name]}")
+    for i, name in enumerate(order):
+        if late[name]:
+            calls.append(f"S {i} {len(late[name])} " + " ".join(
+                f"{vr} {src}" for src, vr in late[name]))
+    lines += [f"{total} {len(calls)}"] + calls + [f"{spec.start!r} {H!r} {n}"]
+    return "\n".join(lines) + "\n"
+
+
+def c_master_per_step(exe, plan_file):
+    """(C master) the plan run by benchmarks/c_master.c, in a process of its own."""
+    import subprocess
+    r = subprocess.run([str(exe), str(plan_file)], capture_output=True, text=True,
+                       timeout=600)
+    if r.returncode != 0:
+        raise SystemExit(f"c_master failed: {r.stderr[-2000:]}")
+    return float(r.stdout.split("us_per_step")[1].split()[0]) * 1e-6
 
 
 def _open_three(fmu_dir, native=True):
@@ -191,7 +292,13 @@ def main(argv=None):
         from cosim.fmu.build import build_all
         build_all(a.fmus)
     n = a.steps
+    tmp = tempfile.mkdtemp(prefix="bench_master_")
+    exe = _c_master_binary(tmp)
+    plan = Path(tmp) / "plan.txt"
+    plan.write_text(c_master_plan(a.fmus, n))
     cases = {"master": lambda: master_per_step(a.fmus, n),
+             "C master (benchmarks/c_master.c)": lambda: c_master_per_step(exe, plan),
+             "master, Python loop": lambda: master_per_step(a.fmus, n, c_loop=False),
              "(a) floor, fmpy low-level calls": lambda: floor_per_step(a.fmus, n),
              "(b) fmpy high-level getReal/setReal":
                  lambda: floor_per_step(a.fmus, n, high_level=True),
@@ -209,6 +316,9 @@ def main(argv=None):
     for name, sec in res.items():
         print(f"  {name:40s} {sec * 1e6:8.1f} us/step   {H / sec:7.1f} x real time")
     m = res["master"]
+    c = res["C master (benchmarks/c_master.c)"]
+    print(f"  master / C master           = {m / c:.3f}   (target <= 2)")
+    print(f"  Python loop / C loop        = {res['master, Python loop'] / m:.2f}")
     print(f"  master / floor (a)          = {m / res['(a) floor, fmpy low-level calls']:.3f}")
     print(f"  master / high-level (b)     = {m / res['(b) fmpy high-level getReal/setReal']:.3f}")
     print(f"  master / simulate_ssp (c)   = {m / res['(c) fmpy simulate_ssp']:.3f}")
