@@ -1,4 +1,4 @@
-"""Benchmark of the master loop against the same FMI calls made by hand (ratios in one run).
+r"""Benchmark of the master loop against the same FMI calls made by hand (ratios in one run).
 
 Run: ``python benchmarks/bench_master.py [--fmus DIR] [--steps N]``. Prints the
 wall time per macro step and the real-time factor at the controller step (0.25 ms) for

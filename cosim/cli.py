@@ -381,10 +381,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _simulate(args) -> int:
-    from .run.master import MasterError
-    from .run.metrics import DIVERGED, divergence
+    from .run.master import DivergedError, MasterError
+    from .run.metrics import DIVERGED
     from .run.scenarios import scenario
     from .run.start_values import group_by_instance, parse_assignments
+    from .run.writers import atomic_write_text
 
     _fmu_dir(args.fmus)
     _writable_file(args.out, "--out")
@@ -408,10 +409,17 @@ def _simulate(args) -> int:
     spec.algorithm = args.algorithm
     rows = spec.n_steps // spec.output_every + 1
     cols = 1 + _n_outputs(spec)
-    if rows * cols * 8 > MAX_RECORD_BYTES:
+    # the rows stream to --out; --metrics and --plot need them in memory as well
+    keep = args.metrics is not None or args.plot is not None
+    from .run.writers import estimated_bytes, free_bytes
+    size, free = estimated_bytes(args.out, rows, cols), free_bytes(args.out)
+    if (keep and rows * cols * 8 > MAX_RECORD_BYTES) or size > free:
+        where = ("--metrics and --plot hold the run in memory" if size <= free else
+                 f"{args.out.resolve().parent} has {free / 1024 ** 3:.1f} GiB free")
         raise UsageError(f"--step {args.step:g} to --stop {spec.stop:g} records {rows} rows of "
-                         f"{cols} values ({rows * cols * 8 / 1024 ** 3:.1f} GiB); record less "
-                         "often with --output-interval, or shorten --stop")
+                         f"{cols} values ({max(size, rows * cols * 8) / 1024 ** 3:.1f} GiB); "
+                         f"record less often with --output-interval, or shorten --stop "
+                         f"({where})")
     if args.delay:
         if args.controller == "none":
             raise UsageError("--delay needs a controller (--controller none has none)")
@@ -422,25 +430,20 @@ def _simulate(args) -> int:
         from .run.ssp import export_ssp
         print(f"wrote {export_ssp(spec, args.ssp)}")
     try:
-        res = master.run(progress=True)
-    except MasterError as exc:
-        if exc.result is not None and len(exc.result.data):
-            exc.result.to_csv(args.out)
-            print(f"wrote the {len(exc.result.data)} rows before the failure to {args.out}",
-                  file=sys.stderr)
-        raise
-    bad = divergence(res)
-    if bad is not None:
-        k, col, value = bad
-        kept = res.head(k + 1)
-        kept.to_csv(args.out)
-        print(f"error: the run diverged: {col} = {value:.4g} at t = {res.time[k]:.6g} s "
-              f"(beyond {DIVERGED:g} m or rad); the loop is unstable at h = {args.step:g} s"
-              f"{f' with --delay {args.delay}' if args.delay else ''}. Wrote the "
-              f"{len(kept.data)} rows up to it to {args.out}", file=sys.stderr)
+        res = master.run(progress=True, out=args.out, keep=keep, diverge=DIVERGED)
+    except DivergedError as exc:
+        kept = f" Wrote the {exc.written.rows} rows up to it to {exc.written.path}" \
+            if exc.written is not None else ""
+        print(f"error: the run diverged: {exc.column} = {exc.value:.4g} at t = {exc.time:.6g} "
+              f"s (beyond {DIVERGED:g} m or rad); the loop is unstable at h = {args.step:g} s"
+              f"{f' with --delay {args.delay}' if args.delay else ''}.{kept}", file=sys.stderr)
         return EXIT_DIVERGED
-    res.to_csv(args.out)
-    print(f"wrote {args.out} ({len(res.data)} rows, {len(res.columns) - 1} variables)")
+    except MasterError as exc:
+        if exc.written is not None:
+            print(f"wrote the {exc.written.rows} rows before the failure to "
+                  f"{exc.written.path}", file=sys.stderr)
+        raise
+    print(f"wrote {args.out} ({len(res)} rows, {len(res.columns) - 1} variables)")
     if args.metrics is not None:
         import json
 
@@ -451,7 +454,7 @@ def _simulate(args) -> int:
                "metrics": {k: v if isinstance(v, str) or math.isfinite(v) else repr(v)
                            for k, v in m.items()},
                "start_values": res.start_values, "metric_settings": spec.metrics}
-        args.metrics.write_text(json.dumps(doc, indent=1) + "\n")
+        atomic_write_text(args.metrics, json.dumps(doc, indent=1) + "\n")
         print(f"wrote {args.metrics}")
     if args.plot is not None:
         from .apps.plotting import time_response

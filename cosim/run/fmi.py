@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import itertools
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -46,38 +47,145 @@ def _dispatcher():
     return _DISPATCH
 
 
-#: Folders this process extracted FMUs into; removed at exit.
+#: Folders this process loaded FMUs from: entries of the per-user cache
+#: (:func:`cosim.run.cache.cache_dir` ``/ "fmus"``), one per FMU content, kept across runs.
 EXTRACTED: list[str] = []
+#: A cache entry unused for this long [s] is removed when another FMU is extracted.
+UNUSED_AFTER = 30 * 86400.0
 
 
-def _remove_extracted():
+@functools.lru_cache(maxsize=64)
+def _read(path: str, mtime_ns: int, size: int):
+    """The model description, the content's digest and the member names of one FMU file
+    version."""
+    import hashlib
+    import zipfile
+
+    from fmpy import read_model_description
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    with zipfile.ZipFile(path) as z:
+        members = tuple(n for n in z.namelist() if not n.endswith("/"))
+    return read_model_description(path), h.hexdigest()[:32], members
+
+
+def _complete(folder: Path, members) -> bool:
+    return all(os.path.isfile(os.path.join(folder, m)) for m in members)
+
+
+def _lock_dir(path: Path):
+    import fcntl
+    fd = os.open(path, os.O_RDONLY)
+    fcntl.flock(fd, fcntl.LOCK_EX)
+    return fd
+
+
+def _tidy(root: Path, keep: str) -> None:
+    """Remove what killed extractions left (unlocked ``.tmp-*`` folders) and entries
+    unused for :data:`UNUSED_AFTER`."""
+    import fcntl
     import shutil
-    for d in EXTRACTED:
-        shutil.rmtree(d, ignore_errors=True)   # loaded libraries stay mapped until exit
-    EXTRACTED.clear()
+    import time
+    now = time.time()
+    for entry in os.scandir(root):
+        if not entry.is_dir(follow_symlinks=False) or entry.name == keep:
+            continue
+        if entry.name.startswith((".tmp-", ".old-")):
+            if now - entry.stat().st_mtime < 60.0:
+                continue                          # may be just made, not yet locked
+            try:
+                fd = os.open(entry.path, os.O_RDONLY)
+            except OSError:
+                continue
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                os.close(fd)
+                continue                          # an extraction under way
+            shutil.rmtree(entry.path, ignore_errors=True)
+            os.close(fd)
+        elif now - entry.stat().st_mtime > UNUSED_AFTER:
+            shutil.rmtree(entry.path, ignore_errors=True)
 
 
-@functools.lru_cache(maxsize=32)
-def _extract(path: str, mtime: float):
-    from fmpy import extract, read_model_description
-    md, unzip = read_model_description(path), extract(path)
-    if not EXTRACTED:
-        import atexit
-        atexit.register(_remove_extracted)
-    EXTRACTED.append(str(unzip))
-    return md, unzip
+def _unzip(path: str, digest: str, members) -> Path:
+    """The cache entry of an FMU: extracted into a locked temporary folder beside it and
+    renamed into place, so that a killed process never leaves a half entry."""
+    import shutil
+    import zipfile
+
+    from .cache import cache_dir
+    root = cache_dir() / "fmus"
+    final = root / digest
+    if _complete(final, members):
+        try:
+            os.utime(final)                       # in use: not pruned
+        except OSError:
+            pass
+        return final
+    root.mkdir(parents=True, exist_ok=True)
+    _tidy(root, digest)
+    tmp = root / f".tmp-{digest}-{os.getpid()}-{os.urandom(4).hex()}"
+    tmp.mkdir()
+    fd = _lock_dir(tmp)
+    try:
+        with zipfile.ZipFile(path) as z:
+            z.extractall(tmp)
+        if final.exists():                        # damaged (files removed): replace it
+            old = root / f".old-{digest}-{os.urandom(4).hex()}"
+            try:
+                os.rename(final, old)
+                shutil.rmtree(old, ignore_errors=True)
+            except OSError:
+                pass
+        try:
+            os.rename(tmp, final)
+        except OSError:                           # another process was first
+            shutil.rmtree(tmp, ignore_errors=True)
+            if not _complete(final, members):
+                raise
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    finally:
+        os.close(fd)
+    return final
+
+
+# (path, mtime, size) -> (description, entry, the files loading needs first)
+_SEEN: dict[tuple, tuple] = {}
 
 
 def extracted(path):
-    """``(model_description, unzip_dir)``, extracted once per file version and process.
+    """``(model_description, unzip_dir)`` of an FMU file, extracted into the per-user cache.
+
+    The entry is keyed by a hash of the file's content, shared by runs and processes,
+    and created atomically (a killed extraction leaves an unlocked temporary that the
+    next one removes). When files of the entry have gone (a cleaner), it is extracted
+    again.
 
     Parameters
     ----------
     path : str or Path
         The FMU file.
     """
-    path = Path(path).resolve()
-    return _extract(str(path), path.stat().st_mtime)
+    path = os.path.abspath(path)
+    st = os.stat(path)
+    key = (path, st.st_mtime_ns, st.st_size)
+    seen = _SEEN.get(key)
+    # every member checked at the entry's first use in this process; then the
+    # description and the binaries, what loading needs first
+    if seen is not None and all(os.path.isfile(f) for f in seen[2]):
+        return seen[0], seen[1]
+    md, digest, members = _read(*key)
+    unzip = str(_unzip(path, digest, members))
+    _SEEN[key] = (md, unzip, [os.path.join(unzip, m) for m in members
+                              if m == "modelDescription.xml" or m.startswith("binaries/")])
+    if unzip not in EXTRACTED:
+        EXTRACTED.append(unzip)
+    return md, unzip
 
 
 @dataclass

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .cache import CACHE_ENV, cache_dir
 from .exchange import Combined, Delayed
 
 __all__ = ["NativeLoop", "loop_library", "cache_dir", "SOURCE", "DISABLE_ENV", "CACHE_ENV"]
@@ -17,9 +18,6 @@ __all__ = ["NativeLoop", "loop_library", "cache_dir", "SOURCE", "DISABLE_ENV", "
 SOURCE = Path(__file__).resolve().parent / "cloop" / "fixed_step.c"
 #: Set to ``0`` (or ``off``, ``no``, ``false``) to run every step in the Python loop.
 DISABLE_ENV = "AVIS_COSIM_C_LOOP"
-#: The folder of the compiled loop (default ``$XDG_CACHE_HOME/avis-cosim`` or
-#: ``~/.cache/avis-cosim``).
-CACHE_ENV = "AVIS_COSIM_CACHE"
 
 _READ, _INDEX, _MATRIX = 0, 1, 2
 _i64 = ctypes.c_int64
@@ -44,15 +42,6 @@ class _Loop(ctypes.Structure):
 
 class _Fail(ctypes.Structure):
     _fields_ = [("where", _i64), ("status", _i64), ("k", _i64), ("t", ctypes.c_double)]
-
-
-def cache_dir() -> Path:
-    """The per-user cache folder of compiled code and extracted FMUs."""
-    env = os.environ.get(CACHE_ENV)
-    if env:
-        return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "avis-cosim"
 
 
 def _identity(cmd: list[str]) -> str:
@@ -132,7 +121,7 @@ def loop_library():
     source and the compiler, under a lock."""
     if os.environ.get(DISABLE_ENV, "").strip().lower() in ("0", "off", "no", "false"):
         return None, f"switched off by {DISABLE_ENV}={os.environ[DISABLE_ENV]}"
-    return _library(str(cache_dir()))
+    return _library(str(cache_dir() / "cloop"))
 
 
 def _address(fn) -> int:

@@ -143,6 +143,9 @@ class Written:
     start_values: dict = field(default_factory=dict)
     span: tuple = (float("nan"), float("nan"))
 
+    def __len__(self) -> int:
+        return self.rows
+
     def __repr__(self) -> str:
         return (f"Written({str(self.path)!r}, {self.rows} rows, t = {self.span[0]:.6g} .. "
                 f"{self.span[1]:.6g} s, {len(self.columns)} columns)")

@@ -11,7 +11,7 @@ import numpy as np
 
 __all__ = ["AtomicFile", "atomic_write_text", "partial_path", "clean_stale_temporaries",
            "ResultWriter", "CsvWriter", "ParquetWriter", "open_writer", "PARTIAL_KEY",
-           "PARQUET_SUFFIXES"]
+           "PARQUET_SUFFIXES", "estimated_bytes", "free_bytes"]
 
 #: Parquet key-value metadata: ``"true"`` in the rows of a failed or diverged run.
 PARTIAL_KEY = "avis.partial"
@@ -291,6 +291,34 @@ class ParquetWriter(ResultWriter):
         except Exception:       # noqa: BLE001 - the file is dropped anyway
             pass
         super().discard()
+
+
+def estimated_bytes(path, rows: int, columns: int) -> int:
+    """An upper bound on the size of a result file: 8 bytes a value in Parquet, 25 in
+    CSV (``-1.2345678901234567e-100,``).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file (its extension decides the format).
+    rows, columns : int
+        The shape of the recording.
+    """
+    per = 8 if Path(path).suffix.lower() in PARQUET_SUFFIXES else 25
+    return int(rows) * int(columns) * per
+
+
+def free_bytes(path) -> int:
+    """Bytes free on the file system of ``path``'s folder.
+
+    Parameters
+    ----------
+    path : str or Path
+        A file, existing or not.
+    """
+    import shutil
+    folder = Path(path).resolve().parent
+    return shutil.disk_usage(folder).free
 
 
 def open_writer(path, columns) -> ResultWriter:
