@@ -28,7 +28,7 @@ __all__ = ["Master", "MasterError", "DivergedError", "Result", "Written", "Sessi
            "simulate", "connections", "step_order", "CHUNK_BYTES"]
 
 #: Bytes of recorded rows held in memory when the rows stream to a file.
-CHUNK_BYTES = 8 << 20
+CHUNK_BYTES = 4 << 20
 
 
 class Session:

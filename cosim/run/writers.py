@@ -241,6 +241,11 @@ class CsvWriter(ResultWriter):
     """CSV: a header line, then every double in its shortest form that reads back to
     the same bits (what ``%.17g`` guarantees, in fewer digits); ``nan``, ``inf``.
 
+    Finite chunks are formatted by orjson (Ryu's shortest round-trip digits: one flat
+    JSON array whose every ``len(columns)``-th comma becomes a line end); a chunk with
+    a non-finite value by pyarrow's CSV writer, which spells them ``nan``, ``inf`` and
+    ``-inf``.
+
     Parameters
     ----------
     path : str or Path
@@ -250,14 +255,25 @@ class CsvWriter(ResultWriter):
     """
 
     def _open(self):
-        import pyarrow.csv as pc
         self.file.file.write((",".join(self.columns) + "\n").encode())
-        self._options = pc.WriteOptions(include_header=False, batch_size=8192)
         self._names = [f"c{i}" for i in range(len(self.columns))]
 
     def _write(self, rows):
+        import orjson
+        out = self.file.file
+        rows = np.ascontiguousarray(rows)
+        if np.isfinite(rows).all():
+            # one flat JSON array "[v,v,...]": every len(columns)-th comma ends a line
+            text = bytearray(orjson.dumps(rows.reshape(-1), option=orjson.OPT_SERIALIZE_NUMPY))
+            chars = np.frombuffer(text, np.uint8)
+            commas = np.flatnonzero(chars == 44)
+            chars[commas[rows.shape[1] - 1::rows.shape[1]]] = 10
+            text[-1] = 10
+            out.write(memoryview(text)[1:])
+            return
         import pyarrow.csv as pc
-        pc.write_csv(_table(rows, self._names), self.file.file, self._options)
+        pc.write_csv(_table(rows, self._names), out,
+                     pc.WriteOptions(include_header=False, batch_size=8192))
 
 
 class ParquetWriter(ResultWriter):
