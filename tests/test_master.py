@@ -303,8 +303,10 @@ def test_session_reuses_instances_with_identical_results(fmu_dir):
     assert not np.array_equal(fresh[0], fresh[1])
 
 
-def test_extracted_fmus_are_removed_at_exit(fmu_dir):
-    """A run leaves no unpacked FMUs behind in the temporary folder."""
+def test_a_run_leaves_nothing_in_the_temporary_folder(fmu_dir, tmp_path):
+    """The FMUs are extracted into the per-user cache (one entry per content, kept for
+    the next run), not into the temporary folder."""
+    import os
     import subprocess
     import sys
     from pathlib import Path
@@ -315,12 +317,13 @@ from cosim.run.scenarios import scenario
 simulate(scenario("paper-steps", {str(fmu_dir)!r}, "noninteracting", stop=0.01))
 print("\\n".join(EXTRACTED))
 """
+    (tmp_path / "tmp").mkdir()
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                       timeout=120)
+                       timeout=120, env={**os.environ, "TMPDIR": str(tmp_path / "tmp")})
     assert r.returncode == 0, r.stderr[-2000:]
     dirs = r.stdout.split()
-    assert len(dirs) == 3
-    assert not any(Path(d).exists() for d in dirs)
+    assert len(dirs) == 3 and all(Path(d).is_dir() for d in dirs)
+    assert not list((tmp_path / "tmp").iterdir())
 
 
 def _ground_steps(fmu_dir, amplitude, connections=None, delays=None):
