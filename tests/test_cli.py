@@ -232,6 +232,8 @@ def test_simulate_delay_and_divergence(fmu_dir, tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 1
     assert "error: the run diverged: plant." in err and "with --delay 12" in err
+    assert not bad.exists()                     # the rows up to it: beside, marked partial
+    bad = tmp_path / "bad.partial.csv"
     rows = np.loadtxt(bad, delimiter=",", skiprows=1)
     assert 1 < len(rows) < round(3 / CONTROLLER_STEP) + 1
     pose = rows[:, [header_index(bad, f"plant.{a}") for a in ("x", "y", "z")]]
@@ -286,7 +288,10 @@ def test_simulate_checks_its_paths_first(fmu_dir, tmp_path, capsys, case):
             "plot": ["--out", str(tmp_path / "r.csv"), "--plot", str(tmp_path / "p.xyz")],
             "ssp": ["--out", str(tmp_path / "r.csv"), "--ssp", str(_readonly(tmp_path) / "s")],
             "fmus": ["--out", str(tmp_path / "r.csv"), "--fmus", str(fmu_dir / "gains.json")],
-            "huge": ["--out", str(tmp_path / "r.csv"), "--step", "1e-7"]}[case]
+            # streamed to --out, a run is refused only when the disk lacks room;
+            # --metrics holds it in memory as well
+            "huge": ["--out", str(tmp_path / "r.csv"), "--step", "1e-7", "--metrics",
+                     str(tmp_path / "m.json")]}[case]
     if case != "fmus":
         args += ["--fmus", str(fmu_dir)]
     expect = {"missing": r"--out .*: the folder .* does not exist",
