@@ -195,9 +195,9 @@ class Master:
         index = {f"{n}.{v}": offset[n] + j for n in names for j, v in enumerate(out_names[n])}
         record = list(index) if spec.record is None else list(spec.record)
         stream = out is not None and not keep
+        chunk = max(1, CHUNK_BYTES // (8 * (1 + len(record))))      # rows of a chunk
         try:
-            rec = Recorder(record, index, n_steps, every,
-                           max(1, CHUNK_BYTES // (8 * (1 + len(record)))) if stream else None)
+            rec = Recorder(record, index, n_steps, every, chunk if stream else None)
         except KeyError as exc:
             raise MasterError(f"cannot record {exc.args[0]}: not Real outputs of the "
                               "instances") from None
@@ -213,7 +213,7 @@ class Master:
 
         opened: list[FmuInstance] = []
         used: dict = {}
-        sink = None
+        sink = None if out is None or isinstance(out, (str, Path)) else out
         self._at = [None, 0, spec.start]
         try:
             for ispec in spec.instances:
@@ -238,21 +238,19 @@ class Master:
             native = self._backend(plan, vals, rec, realtime)
             pacer = Pacer(spec.step, n_steps + 1, getattr(self, "_clock", None),
                           getattr(self, "_sleep", None)) if realtime else None
-            if out is not None:
+            if isinstance(out, (str, Path)):
                 from .writers import open_writer
-                sink = open_writer(out, ["time"] + record) if isinstance(out, (str, Path)) \
-                    else out
+                sink = open_writer(out, ["time"] + record)
             stepper = Stepper(spec, plan, vals, rec, slots, self._at, native, pacer, None,
-                              sink, keep, diverge, rec.buf.shape[0] if stream else
-                              max(1, CHUNK_BYTES // (8 * (1 + len(record)))))
+                              sink, keep, diverge, chunk)
             self._loop(stepper, pacer, progress)
             self.loop_seconds = self._wall
             if pacer is not None:
                 self.realtime_stats = pacer.stats(self._wall, n_steps)
-            written = self._finish(sink, stepper, rec, used, partial=False)
+            written = self._finish(sink, rec, used, partial=False)
             return written if stream else self._result(rec.rows_so_far(), rec.record, used)
         except Diverged as d:
-            written = self._finish(sink, stepper, rec, used, partial=True)
+            written = self._finish(sink, rec, used, partial=True)
             raise DivergedError(
                 f"the run diverged: {d.column} = {d.value:.4g} at t = {d.t:.6g} s (step "
                 f"{d.k}; beyond {diverge:g} m or rad)", column=d.column, value=d.value,
@@ -263,11 +261,11 @@ class Master:
             raise self._failed(f.slot, f.function, f.status, f.k, f.t, f.exc, opened, sink,
                                rec, used, stream) from f.exc
         except MasterError:
-            self._discard(sink)
+            self._finish(sink, rec, used, partial=True)
             raise
         except BaseException as exc:
             if not isinstance(exc, Exception):     # KeyboardInterrupt: keep what ran
-                self._finish(sink, None, rec, used, partial=True)
+                self._finish(sink, rec, used, partial=True)
                 raise
             raise self._failed(None, getattr(exc, "function", None),
                                getattr(exc, "status", None), self._at[1], self._at[2], exc,
@@ -278,17 +276,13 @@ class Master:
                     inst.close()
 
     def _failed(self, slot, function, status, k, t, exc, opened, sink, rec, used, stream):
-        written = self._finish(sink, None, rec, used, partial=True)
+        written = self._finish(sink, rec, used, partial=True)
         return self._error(None if slot is None else slot.name, function, status, k, t, exc,
                            opened, None if stream else
                            self._result(rec.rows_so_far(), rec.record, used, True), written)
 
     @staticmethod
-    def _discard(sink):
-        if sink is not None:
-            sink.discard()
-
-    def _finish(self, sink, stepper, rec, used, partial):
+    def _finish(sink, rec, used, partial):
         """Close the sink: the complete file, or the rows so far in the partial sibling
         (none written: no file). ``None`` without a sink."""
         if sink is None:

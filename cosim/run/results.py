@@ -87,8 +87,10 @@ class Result:
         partial : bool, optional
             Whether the rows stop at a failure.
         """
-        partial = self.partial if partial is None else partial
-        w = open_writer(path, self.columns)
+        return self._through(open_writer(path, self.columns),
+                             self.partial if partial is None else partial)
+
+    def _through(self, w, partial: bool) -> Path:
         try:
             w.write(self.rows())
         except BaseException:
@@ -105,13 +107,7 @@ class Result:
             The file (replaced only once it is complete).
         """
         from .writers import CsvWriter
-        w = CsvWriter(path, self.columns)
-        try:
-            w.write(self.rows())
-        except BaseException:
-            w.discard()
-            raise
-        return w.close()
+        return self._through(CsvWriter(path, self.columns), False)
 
     def to_pandas(self):
         """A :class:`pandas.DataFrame`, one column per recorded variable and ``time``."""
