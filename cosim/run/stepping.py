@@ -108,7 +108,7 @@ class Stepper:
         self.native, self.pacer, self.bar = native, pacer, bar
         self.sink, self.keep, self.diverge = sink, keep, diverge
         self.chunk_rows = max(1, int(chunk_rows))
-        self._dtype = np.dtype([("time", "f8")] + [(r, "f8") for r in rec.record])
+        self._dtype = None              # the rows' structured view, for divergence checks
 
     # --- where segments end ------------------------------------------------------------
     def _due(self, time_: float, k: int) -> bool:
@@ -181,6 +181,8 @@ class Stepper:
         from .results import Result
         if b <= a:
             return
+        if self._dtype is None:
+            self._dtype = np.dtype([("time", "f8")] + [(r, "f8") for r in self.rec.record])
         block = Result(self.rec.buf[a:b].view(self._dtype).reshape(-1))
         bad = divergence(block, self.diverge)
         if bad is not None:

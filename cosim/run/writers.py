@@ -277,8 +277,13 @@ class CsvWriter(ResultWriter):
 
 
 class ParquetWriter(ResultWriter):
-    """Parquet: one row group per chunk; the key ``avis.partial`` says whether the rows
-    are those of a complete run (``"false"``) or stop at a failure (``"true"``).
+    """Parquet: float64 columns in row groups of :attr:`GROUP_BYTES` of values; the key
+    ``avis.partial`` says whether the rows are those of a complete run (``"false"``) or
+    stop at a failure (``"true"``).
+
+    The rows are gathered column by column into one row group's buffer, so that a
+    long run makes few row groups: the writer keeps every row group's metadata until
+    the footer is written, about 90 kB a group of 49 columns.
 
     Parameters
     ----------
@@ -288,16 +293,44 @@ class ParquetWriter(ResultWriter):
         ``time`` then the ``instance.variable`` names.
     """
 
+    #: Bytes of values in a row group (and in the writer's buffer).
+    GROUP_BYTES = 32 << 20
+
     def _open(self):
         import pyarrow as pa
         import pyarrow.parquet as pq
-        schema = pa.schema([(c, pa.float64()) for c in self.columns])
-        self._pq = pq.ParquetWriter(self.file.file, schema)
+        self._schema = pa.schema([(c, pa.float64()) for c in self.columns])
+        self._pq = pq.ParquetWriter(self.file.file, self._schema)
+        self._group_rows = max(1, self.GROUP_BYTES // (8 * len(self.columns)))
+        self._cols = None
+        self._n = 0
 
     def _write(self, rows):
-        self._pq.write_table(_table(rows, self.columns))
+        if self._cols is None:
+            self._cols = np.empty((len(self.columns), min(self._group_rows, max(
+                len(rows), 1024))))
+        i = 0
+        while i < len(rows):
+            if self._n == self._cols.shape[1] and self._n < self._group_rows:
+                grown = np.empty((len(self.columns), min(self._group_rows, 2 * self._n)))
+                grown[:, :self._n] = self._cols[:, :self._n]
+                self._cols = grown
+            take = min(len(rows) - i, self._cols.shape[1] - self._n)
+            self._cols[:, self._n:self._n + take] = rows[i:i + take].T
+            self._n += take
+            i += take
+            if self._n == self._group_rows:
+                self._flush()
+
+    def _flush(self):
+        import pyarrow as pa
+        if self._n:
+            self._pq.write_table(pa.Table.from_arrays(
+                [pa.array(c[:self._n]) for c in self._cols], schema=self._schema))
+            self._n = 0
 
     def _end(self, partial: bool):
+        self._flush()
         self._pq.add_key_value_metadata({PARTIAL_KEY: "true" if partial else "false"})
         self._pq.close()
 
