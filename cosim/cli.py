@@ -247,8 +247,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--fmus", type=Path, default=Path("build/fmus"), metavar="DIR",
                    help="folder of the FMUs; built there (design included) if missing "
                         "(default build/fmus)")
-    s.add_argument("--out", type=Path, default=Path("results.csv"), metavar="CSV",
-                   help="results file (default results.csv)")
+    s.add_argument("--out", type=Path, default=Path("results.csv"), metavar="FILE",
+                   help="results file, CSV or Parquet (.parquet, .pq), streamed as the run "
+                        "goes and renamed into place when it ends; a failed or diverged "
+                        "run's rows go to <stem>.partial<suffix> (default results.csv)")
     s.add_argument("--metrics", type=Path, default=None, metavar="JSON",
                    help="also write the run's metrics (peaks, RMS, cross-axis ratio, "
                         "attenuation, VC class: the columns of a sweep row) and the start "

@@ -88,19 +88,21 @@ print(w.rows, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024)
 """
 
 
-def test_memory_stays_bounded_whatever_the_length(fmu_dir, tmp_path):
-    """A 10x longer streamed run (every step, every output) peaks within 20 MB of the
-    short one: the rows live in a chunk of CHUNK_BYTES (4 MB), not in memory."""
+@pytest.mark.parametrize("suffix, stops", [(".csv", (3.0, 30.0)), (".parquet", (30.0, 150.0))])
+def test_memory_stays_bounded_whatever_the_length(fmu_dir, tmp_path, suffix, stops):
+    """A longer streamed run (every step, every output) peaks within 20 MB of the
+    shorter one: the rows live in a chunk of CHUNK_BYTES (4 MB), not in memory (for
+    Parquet both runs fill a row group's buffer, and each group adds ~90 kB)."""
     peaks = {}
-    for stop in (3.0, 30.0):
+    for stop in stops:
         r = subprocess.run([sys.executable, "-c", _LONG, str(fmu_dir), str(stop),
-                            str(tmp_path / f"r{stop:g}.parquet")], capture_output=True,
+                            str(tmp_path / f"r{stop:g}{suffix}")], capture_output=True,
                            text=True, timeout=900)
         assert r.returncode == 0, r.stderr[-2000:]
         rows, peak = map(int, r.stdout.split())
         assert rows == round(stop / 2.5e-4) + 1
         peaks[stop] = peak
-    assert peaks[30.0] - peaks[3.0] < 20, peaks
+    assert peaks[stops[1]] - peaks[stops[0]] < 20, peaks
 
 
 def test_kill_9_of_simulate_keeps_the_earlier_file(fmu_dir, tmp_path):
