@@ -6,6 +6,7 @@ process, so the ratios are measured in the same run:
 
 * serial: the runs in this process, one after the other (``run_chunk``), the
   baseline of a plain loop over fmpy;
+* serial, the master's Python loop (``AVIS_COSIM_C_LOOP=0``) instead of its C loop;
 * serial, every step in Python (``native_step = false`` on the three FMUs): the
   FMUs as they ran before their C binary ran linear steps natively;
 * dask, 1 worker process and 2 worker processes (LocalCluster): the speedup;
@@ -37,14 +38,24 @@ def _sweep(n, native=True, stop=0.5):
                      scenario_kwargs={"stop": stop}, start=start)
 
 
-def serial(fmus, n, chunk, stop, native=True):
+def serial(fmus, n, chunk, stop, native=True, c_loop=True):
+    """Runs per second of a serial loop; ``c_loop=False``: the master's Python loop."""
+    import os
     sweep = _sweep(n, native, stop)
     runs = expand_runs(sweep)
-    t = time.perf_counter()
-    for i in range(0, n, chunk):
-        rows = run_chunk(runs[i:i + chunk], sweep, str(fmus))
-        assert all(r["status"] == "ok" for r in rows), rows
-    return n / (time.perf_counter() - t)
+    old = os.environ.get("AVIS_COSIM_C_LOOP")
+    os.environ["AVIS_COSIM_C_LOOP"] = "1" if c_loop else "0"
+    try:
+        t = time.perf_counter()
+        for i in range(0, n, chunk):
+            rows = run_chunk(runs[i:i + chunk], sweep, str(fmus))
+            assert all(r["status"] == "ok" for r in rows), rows
+        return n / (time.perf_counter() - t)
+    finally:
+        if old is None:
+            os.environ.pop("AVIS_COSIM_C_LOOP", None)
+        else:
+            os.environ["AVIS_COSIM_C_LOOP"] = old
 
 
 def dask_rate(fmus, n, chunk, stop, workers, threads):
@@ -88,6 +99,7 @@ def main(argv=None):
         build_all(a.fmus)
     n, c, T = a.runs, a.chunk, a.stop
     r = {"serial loop in this process": serial(a.fmus, n, c, T),
+         "serial, master's Python loop": serial(a.fmus, n, c, T, c_loop=False),
          "serial, every step in Python": serial(a.fmus, n, c, T, native=False),
          "dask, 1 worker process": dask_rate(a.fmus, n, c, T, 1, 1),
          "dask, 2 worker processes": dask_rate(a.fmus, n, c, T, 2, 1),
@@ -100,6 +112,9 @@ def main(argv=None):
     print(f"  speedup, 2 workers / 1 worker      = {two / one:.2f}")
     print(f"  speedup, 2 threads / 1 worker      = {r['dask, 1 process x 2 threads'] / one:.2f}")
     print(f"  2 workers / serial loop            = {two / r['serial loop in this process']:.2f}")
+    py_loop = r["serial, master's Python loop"]
+    print(f"  serial: C loop / Python loop          = "
+          f"{r['serial loop in this process'] / py_loop:.2f}")
     print(f"  serial: native / every step in Python = "
           f"{r['serial loop in this process'] / r['serial, every step in Python']:.2f}")
 
