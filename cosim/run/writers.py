@@ -231,10 +231,19 @@ class ResultWriter:
         self.file.discard()
 
 
+def _columns(cols, n):
+    """float64 arrow arrays over the first ``n`` values of each contiguous row of
+    ``cols``, without copying (``pa.array`` would set up its conversion machinery,
+    some 40 MB of memory at first use)."""
+    import pyarrow as pa
+    return [pa.Array.from_buffers(pa.float64(), n, [None, pa.py_buffer(c[:n])])
+            for c in cols]
+
+
 def _table(rows, names):
     import pyarrow as pa
     cols = np.ascontiguousarray(rows.T)
-    return pa.Table.from_arrays([pa.array(c) for c in cols], names=names)
+    return pa.Table.from_arrays(_columns(cols, cols.shape[1]), names=names)
 
 
 class CsvWriter(ResultWriter):
@@ -325,8 +334,8 @@ class ParquetWriter(ResultWriter):
     def _flush(self):
         import pyarrow as pa
         if self._n:
-            self._pq.write_table(pa.Table.from_arrays(
-                [pa.array(c[:self._n]) for c in self._cols], schema=self._schema))
+            self._pq.write_table(pa.Table.from_arrays(_columns(self._cols, self._n),
+                                                      schema=self._schema))
             self._n = 0
 
     def _end(self, partial: bool):
