@@ -80,12 +80,15 @@ def _compile(folder: Path) -> tuple[Path | None, str]:
             fcntl.flock(lock, fcntl.LOCK_EX)       # two processes: one compiles
             if lib.exists():
                 return lib, ""
+            for stale in folder.glob(f".fixed_step-{key}.*.tmp.so"):   # a killed compile's
+                stale.unlink(missing_ok=True)
             tmp = folder / f".fixed_step-{key}.{os.getpid()}.tmp.so"
             full = cmd + ["-shared", "-fPIC", "-O2", "-ffp-contract=off", "-Wall", "-o",
                           str(tmp), str(SOURCE)]
             try:
                 proc = subprocess.run(full, capture_output=True, text=True, timeout=300)
             except (OSError, subprocess.TimeoutExpired) as exc:
+                tmp.unlink(missing_ok=True)
                 failures.append(f"{cmd[0]}: {exc}")
                 continue
             if proc.returncode == 0:
