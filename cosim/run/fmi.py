@@ -51,7 +51,7 @@ def _dispatcher():
 #: (:func:`cosim.run.cache.cache_dir` ``/ "fmus"``), one per FMU content, kept across runs.
 EXTRACTED: list[str] = []
 #: A cache entry unused for this long [s] is removed when another FMU is extracted.
-UNUSED_AFTER = 30 * 86400.0
+UNUSED_AFTER = 7 * 86400.0
 
 
 @functools.lru_cache(maxsize=64)
