@@ -9,7 +9,7 @@ from pathlib import Path
 from ..core.errors import CosimError
 
 __all__ = ["UsageError", "can_create_in", "can_be_made", "writable_file", "writable_dir",
-           "fmu_folder_arg", "write_text_atomic"]
+           "fmu_folder_arg"]
 
 
 class UsageError(CosimError, ValueError):
@@ -115,27 +115,4 @@ def fmu_folder_arg(path, option: str = "--fmus") -> None:
     """
     if path is not None and Path(path).exists() and not Path(path).is_dir():
         raise UsageError(f"{option} {str(path)!r} is a file; expected the folder of the FMUs")
-
-
-def write_text_atomic(path, text: str) -> Path:
-    """Write ``text`` through a temporary file in the same folder and a rename, so that
-    a kill leaves the earlier file or the new one, never a part.
-
-    Parameters
-    ----------
-    path : str or Path
-        The file.
-    text : str
-        Its content.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return path

@@ -10,9 +10,10 @@ from pathlib import Path
 from ..run.scenarios import INSTANCES
 from ..run.scenarios import scenario as _scenario
 from ..run.start_values import group_by_instance, parse_assignments
+from ..run.writers import atomic_write_text
 from .controllers import ForeignController, controller_label, resolve_controller
 from .fmus import ensure_fmus
-from .paths import UsageError, writable_file, write_text_atomic
+from .paths import UsageError, writable_file
 
 __all__ = ["scenario", "run_scenario", "Outcome", "write_result", "check_step",
            "start_dict", "refused_at_start", "MAX_RECORD_BYTES", "PLOT_FORMATS"]
@@ -195,9 +196,13 @@ def run_scenario(name: str, controller="noninteracting", *, out="results.csv", f
     :class:`~cosim.apps.paths.UsageError` (or another ``ValueError`` of cosim): the
     output paths, the controller and its interface, the FMU folder, the start values
     (names, types, the FMUs' own range checks at initialisation), the step against the
-    controller's ``max_step``, the memory the recording needs. A run that diverges
-    (pose beyond 1 m or rad, or non-finite) or fails keeps its rows up to there in
-    ``out``; the outcome says so.
+    controller's ``max_step``, the disk (and, with ``metrics`` or ``plot``, the memory)
+    the recording needs. The rows stream to ``out`` through a temporary file renamed
+    at the end; a run that diverges (pose beyond 1 m or rad, or non-finite) or fails
+    leaves ``out`` as it was and keeps its rows up to there in
+    ``<stem>.partial<suffix>``; the outcome says so. The outcome's ``result`` is the
+    :class:`~cosim.run.results.Result` with ``metrics`` or ``plot``, else the
+    :class:`~cosim.run.results.Written` file.
 
     Parameters
     ----------
@@ -232,8 +237,9 @@ def run_scenario(name: str, controller="noninteracting", *, out="results.csv", f
     **options
         Scenario options (``step``, ``stop``, ``rise_time``, ...).
     """
-    from ..run.master import Master, MasterError
-    from ..run.metrics import DIVERGED, divergence
+    from ..run.master import DivergedError, Master, MasterError
+    from ..run.metrics import DIVERGED
+    from ..run.writers import estimated_bytes, free_bytes
 
     _check_outputs(out, plot, ssp, metrics)
     ctrl = resolve_controller(controller, mapping, interface)
@@ -243,10 +249,16 @@ def run_scenario(name: str, controller="noninteracting", *, out="results.csv", f
     spec = scenario(name, ctrl, fmus=fmus, start=start, **options)
     spec.algorithm = algorithm
     rows, cols = spec.n_steps // spec.output_every + 1, 1 + _n_outputs(spec)
-    if rows * cols * 8 > MAX_RECORD_BYTES:
+    # the rows stream to the file; the metrics and the plot need them in memory as well
+    keep = metrics is not None or plot is not None
+    size, free = estimated_bytes(out, rows, cols), free_bytes(out)
+    if (keep and rows * cols * 8 > MAX_RECORD_BYTES) or size > free:
+        where = ("--metrics and --plot hold the run in memory" if size <= free else
+                 f"{Path(out).resolve().parent} has {free / 1024 ** 3:.1f} GiB free")
         raise UsageError(f"--step {spec.step:g} to --stop {spec.stop:g} records {rows} rows of "
-                         f"{cols} values ({rows * cols * 8 / 1024 ** 3:.1f} GiB); record less "
-                         "often with --output-interval, or shorten --stop")
+                         f"{cols} values ({max(size, rows * cols * 8) / 1024 ** 3:.1f} GiB); "
+                         "record less often with --output-interval, or shorten --stop "
+                         f"({where})")
     if delay:
         spec.delays = {"controller": delay}
     master = Master(spec)             # names, types and wiring checked here
@@ -256,28 +268,29 @@ def run_scenario(name: str, controller="noninteracting", *, out="results.csv", f
         from ..run.ssp import export_ssp
         written.append(export_ssp(spec, ssp))
         say(f"wrote {written[-1]}")
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
     try:
-        res = master.run(progress=progress)
+        res = master.run(progress=progress, out=out, keep=keep, diverge=DIVERGED)
+    except DivergedError as exc:
+        kept = ""
+        if exc.written is not None:
+            written.append(exc.written.path)
+            kept = f" Wrote the {exc.written.rows} rows up to it to {exc.written.path}"
+        return Outcome("diverged", exc.result, written,
+                       f"the run diverged: {exc.column} = {exc.value:.4g} at t = "
+                       f"{exc.time:.6g} s (beyond {DIVERGED:g} m or rad); the loop is unstable "
+                       f"at h = {spec.step:g} s{f' with --delay {delay}' if delay else ''}."
+                       f"{kept}")
     except MasterError as exc:
         if refused_at_start(exc):
             raise UsageError(f"refused before the first step: {exc}") from None
-        if exc.result is not None and len(exc.result.data):
-            written.append(write_result(exc.result, out))
-            print(f"wrote the {len(exc.result.data)} rows before the failure to {out}",
-                  file=sys.stderr)
+        if exc.written is not None:
+            written.append(exc.written.path)
+            print(f"wrote the {exc.written.rows} rows before the failure to "
+                  f"{exc.written.path}", file=sys.stderr)
         return Outcome("failed", exc.result, written, str(exc))
-    bad = divergence(res)
-    if bad is not None:
-        k, col, value = bad
-        kept = res.head(k + 1)
-        written.append(write_result(kept, out))
-        return Outcome("diverged", kept, written,
-                       f"the run diverged: {col} = {value:.4g} at t = {res.time[k]:.6g} s "
-                       f"(beyond {DIVERGED:g} m or rad); the loop is unstable at h = "
-                       f"{spec.step:g} s{f' with --delay {delay}' if delay else ''}. Wrote the "
-                       f"{len(kept.data)} rows up to it to {out}")
-    written.append(write_result(res, out))
-    say(f"wrote {out} ({len(res.data)} rows, {len(res.columns) - 1} variables)")
+    written.append(Path(out))
+    say(f"wrote {out} ({len(res)} rows, {len(res.columns) - 1} variables)")
     outcome = Outcome("ok", res, written)
     if metrics is not None:
         from .columns import json_safe, row_metrics
@@ -285,7 +298,7 @@ def run_scenario(name: str, controller="noninteracting", *, out="results.csv", f
         doc = {"scenario": name, "controller": controller_label(ctrl),
                "metrics": json_safe(outcome.metrics), "start_values": res.start_values,
                "metric_settings": spec.metrics}
-        written.append(write_text_atomic(metrics, json.dumps(doc, indent=1) + "\n"))
+        written.append(atomic_write_text(metrics, json.dumps(doc, indent=1) + "\n"))
         say(f"wrote {metrics}")
     if plot is not None:
         from .plotting.runs import time_response

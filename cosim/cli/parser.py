@@ -168,8 +168,11 @@ def _simulate_parser(sub) -> None:
     s.add_argument("--output-interval", type=POSITIVE, default=None, metavar="DT",
                    help="record every DT seconds, a multiple of --step (default: every step)")
     _add_fmus(s)
-    s.add_argument("--out", type=Path, default=Path("results.csv"), metavar="CSV",
-                   help="results file (default results.csv); missing folders are created")
+    s.add_argument("--out", type=Path, default=Path("results.csv"), metavar="FILE",
+                   help="results file, CSV or Parquet (.parquet, .pq), streamed as the run "
+                        "goes and renamed into place when it ends; a failed or diverged "
+                        "run's rows go to <stem>.partial<suffix>; missing folders are "
+                        "created (default results.csv)")
     s.add_argument("--metrics", type=Path, default=None, metavar="JSON",
                    help="also write the run's metrics (the columns of a sweep row, units and "
                         "meaning in docs/sweeps.md) and the start values the FMUs used")
