@@ -374,8 +374,6 @@ def test_linear_connection_combines_sources():
 
 
 def test_linear_connection_errors_and_ssp(fmu_dir, tmp_path):
-    import zipfile
-
     from cosim.core.errors import ParameterError
     from cosim.run.ssp import export_ssp
     spec = scenario("paper-steps", fmu_dir, "noninteracting", stop=0.01)
@@ -390,7 +388,8 @@ def test_linear_connection_errors_and_ssp(fmu_dir, tmp_path):
     with pytest.raises(ParameterError, match=r"combines 2 outputs; SSP 1.0 connections have "
                                              r"one source each"):
         export_ssp(spec, tmp_path / "s.ssp")
+    # fmpy's simulate_ssp ignores SSP's linear transformations: a scale is refused
     spec.connections = {"controller.d_x1": {"plant.d_x1": -1.0}}
-    export_ssp(spec, tmp_path / "s.ssp")
-    ssd = zipfile.ZipFile(tmp_path / "s.ssp").read("SystemStructure.ssd").decode()
-    assert '<ssc:LinearTransformation factor="-1.0" />' in ssd
+    with pytest.raises(ParameterError, match=r"has gain -1 .*ignores SSP's linear"):
+        export_ssp(spec, tmp_path / "s.ssp")
+    assert not (tmp_path / "s.ssp").exists()

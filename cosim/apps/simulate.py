@@ -268,7 +268,9 @@ def run_scenario(name: str, controller="noninteracting", *, out="results.csv", f
         from ..run.ssp import export_ssp
         written.append(export_ssp(spec, ssp))
         say(f"wrote {written[-1]}")
-    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    for path in (out, metrics, plot):
+        if path is not None:
+            Path(path).parent.mkdir(parents=True, exist_ok=True)
     try:
         res = master.run(progress=progress, out=out, keep=keep, diverge=DIVERGED)
     except DivergedError as exc:

@@ -76,17 +76,18 @@ def _refuse_what_ssp_cannot_carry(spec: SystemSpec, conns) -> None:
     fan_in: dict = {}
     for c in conns:
         fan_in[(c.dst, c.dst_var)] = fan_in.get((c.dst, c.dst_var), 0) + 1
+    for (d, dv), n in fan_in.items():
+        if n > 1:
+            raise SspExportError(f"connection {d}.{dv} combines {n} outputs; SSP 1.0 "
+                                 "connections have one source each, so this system cannot "
+                                 "be exported")
+    for c in conns:
         if c.gain is not None and c.gain != 1.0:
             raise SspExportError(
                 f"connection {c.src}.{c.src_var} -> {c.dst}.{c.dst_var} has gain {c.gain:g} "
                 "(a mapping's scale): fmpy's simulate_ssp ignores SSP's linear "
                 "transformations and would connect it unscaled; give the controller the "
                 "interface's units, or run it with this project's master")
-    for (d, dv), n in fan_in.items():
-        if n > 1:
-            raise SspExportError(f"connection {d}.{dv} combines {n} outputs; SSP 1.0 "
-                                 "connections have one source each, so this system cannot "
-                                 "be exported")
 
 
 def _reference_component(spec: SystemSpec, mds: dict):

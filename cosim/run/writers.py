@@ -367,7 +367,8 @@ def estimated_bytes(path, rows: int, columns: int) -> int:
 
 
 def free_bytes(path) -> int:
-    """Bytes free on the file system of ``path``'s folder.
+    """Bytes free on the file system of ``path``'s folder (of its nearest existing
+    ancestor, for a folder yet to be created).
 
     Parameters
     ----------
@@ -376,6 +377,8 @@ def free_bytes(path) -> int:
     """
     import shutil
     folder = Path(path).resolve().parent
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
     return shutil.disk_usage(folder).free
 
 
