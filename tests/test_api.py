@@ -52,8 +52,6 @@ def test_the_three_lines_run_as_written(fmu_dir, tmp_path):
                                plant_start={"m": 300}))
     np.testing.assert_array_equal(got["x"], direct["plant.x"])   # the same run, bit for bit
     assert not (tmp_path / "build").exists()          # nothing was built: the demo's FMUs
-    if "has no attribute 'to_pandas'" in r.stderr:
-        pytest.xfail("Result.to_pandas() comes with the master's branch (cosim/run/master.py)")
     assert r.returncode == 0, r.stderr[-3000:]
     assert "PANDAS True True" in r.stdout
 
