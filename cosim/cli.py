@@ -310,32 +310,38 @@ def build_parser() -> argparse.ArgumentParser:
                                    "mistyped, with units, "
                                    "before anything runs), run it in closed loop with our "
                                    "plant and ground source through the standard scenarios, "
-                                   "and write DIR/report.md and DIR/report.html with pass or "
-                                   "fail per requirement. Exit code 0 when every "
-                                   "requirement passes, 1 otherwise, 2 when the interface "
-                                   "does not fit.")
+                                   "and write DIR/report.md and DIR/report.html with pass, "
+                                   "fail or n/a per requirement, the pictures, and one "
+                                   "trajectory file per run in DIR/trajectories. Exit code 0 "
+                                   "when every applicable requirement passes, 1 when one "
+                                   "fails or none could be judged, 2 when the interface "
+                                   "does not fit. docs/bench.md describes every "
+                                   "requirement.")
     b.add_argument("controller", type=Path, metavar="CONTROLLER.fmu", nargs="?",
                    help="the controller FMU under test")
     b.add_argument("--print-interface", action="store_true",
                    help="print the interface (signals, units, signs, positions, variants, "
-                        "mapping files) and exit; with --template, write a mapping file "
-                        "to fill in instead")
+                        "mapping files, the nominal M, K, D, Ba, R) and exit; with "
+                        "--template, write a mapping file to fill in instead")
     b.add_argument("--template", type=Path, default=None, metavar="TOML",
-                   help="with --print-interface: write a mapping template there (names "
-                        "taken from CONTROLLER.fmu where they match)")
+                   help="with --print-interface: write a mapping template there for the "
+                        "variant of --interface (or CONTROLLER.fmu's; names taken from "
+                        "CONTROLLER.fmu where they match)")
     b.add_argument("--map", type=Path, default=None, metavar="TOML",
                    help="mapping of the controller's own variable names and units to the "
-                        "interface: [signals] d_x1 = { name = \"pos1_mm\", scale = 1000.0 }")
+                        "interface: [signals] d_x1 = { name = \"pos1_mm\", scale = 1000.0 }; "
+                        "a name that matches nothing is refused")
     b.add_argument("--interface", choices=("auto", "sensors", "modal"), default="auto",
                    help="sensors: sensors in, actuator forces out; modal: pose and rate in, "
                         "generalised forces out (the bench maps them by R+ and Ba+); auto "
                         "detects it from the controller's variables (default)")
-    b.add_argument("--scenarios", default="paper-steps,positioning,sine,vc",
-                   help="comma-separated subset of paper-steps, positioning, sine, vc "
-                        "(default: all)")
+    b.add_argument("--scenarios", default="paper-steps,positioning,sine,transmissibility,vc",
+                   help="comma-separated subset of paper-steps, positioning, sine, "
+                        "transmissibility, vc (default: all)")
     b.add_argument("--requirements", type=Path, default=None, metavar="TOML",
-                   help="thresholds overriding the defaults; tables [stability], "
-                        "[attenuation], [cross_axis], [settling], [force], [vc]")
+                   help="thresholds and settings overriding the defaults; tables "
+                        "[stability], [attenuation], [cross_axis], [settling], [force], "
+                        "[vc], [transmissibility], [realtime], [noise] (docs/bench.md)")
     b.add_argument("--start", "--set", action="append", default=[], metavar="INST.VAR=VALUE",
                    dest="set_values",
                    help="start value of a parameter or input, INST one of controller (the "
@@ -346,11 +352,17 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--no-faults", action="store_true",
                    help="skip the fault injection (nine more ground-step runs), for a quick "
                         "check of the requirements")
+    b.add_argument("--no-noise", action="store_true",
+                   help="no sensor noise in the controlled runs (default: white noise at "
+                        "the [noise] densities, 0.1 nm/sqrt(Hz) and 2 nm/s/sqrt(Hz))")
     b.add_argument("--realtime", action="store_true",
-                   help="pace the master to the wall clock and report deadline misses and "
-                        "jitter (for a controller on hardware or in another process)")
+                   help="pace the controlled runs to the wall clock and judge the deadline "
+                        "misses against [realtime] (for a controller on hardware or in "
+                        "another process); without it the report gives the controller's "
+                        "compute time per step as information")
     b.add_argument("--fmus", type=Path, default=Path("build/fmus"), metavar="DIR",
-                   help="folder of our plant and ground FMUs (built if missing)")
+                   help="folder of our plant and ground FMUs (built if missing, after the "
+                        "interface check)")
     b.add_argument("--out", type=Path, default=Path("bench"), metavar="DIR",
                    help="report folder (default ./bench)")
 
@@ -518,11 +530,11 @@ def _sweep(args) -> int:
 
 
 def _bench(args) -> int:
-    from .apps.bench import load_requirements, run_bench
+    from .apps.bench import load_requirements, resolve_interface, run_bench
     from .run.start_values import parse_assignments
 
     if args.print_interface:
-        from .apps.bench_interface import interface_text, mapping_template
+        from .apps.bench_text import interface_text, mapping_template
         if args.template is None:
             print(interface_text())
             return 0
@@ -531,7 +543,7 @@ def _bench(args) -> int:
         if args.controller is not None:
             from fmpy import read_model_description
             md = read_model_description(str(args.controller))
-        args.template.write_text(mapping_template(md))
+        args.template.write_text(mapping_template(md, args.interface))
         print(f"wrote {args.template}")
         return 0
     if args.controller is None:
@@ -542,16 +554,33 @@ def _bench(args) -> int:
     _writable_dir(args.out, "--out")
     start = parse_assignments(args.set_values, "--start")
     requirements = load_requirements(args.requirements)      # before anything runs
+    scenarios = [s.strip() for s in args.scenarios.split(",")]
+    from .apps.bench import SCENARIOS
+    unknown = [s for s in scenarios if s not in SCENARIOS]
+    if unknown:
+        raise UsageError(f"--scenarios: unknown {unknown}; expected some of {list(SCENARIOS)}")
+    try:                                       # the interface, before any FMU is built
+        resolve_interface(args.controller, args.map, args.interface)
+    except ValueError as exc:
+        raise type(exc)(f"{args.controller.name} does not fit the interface: {exc} (see "
+                        "`cosim bench --print-interface`; `--print-interface --template "
+                        "map.toml CONTROLLER.fmu` writes a mapping to fill in)") from None
     _ensure_fmus(args.fmus)
-    rep = run_bench(args.controller, args.fmus, args.out,
-                    [s.strip() for s in args.scenarios.split(",")],
-                    requirements, start, args.step, args.realtime,
-                    faults=not args.no_faults, mapping=args.map, interface=args.interface)
+    rep = run_bench(args.controller, args.fmus, args.out, scenarios, requirements, start,
+                    args.step, args.realtime, faults=not args.no_faults, mapping=args.map,
+                    interface=args.interface, noise=not args.no_noise)
     for c in rep.checks:
         print(f"{c.verdict:<4}  {c.requirement} [{c.scenario}]: {c.value} ({c.limit})")
-    print(f"{'PASS' if rep.passed else 'FAIL'}: wrote {args.out / 'report.md'} and "
-          f"{args.out / 'report.html'}")
-    return 0 if rep.passed else 1
+    for note in rep.notes:
+        print(f"note: {note}")
+    if rep.compute is not None and not args.realtime:
+        from .apps.bench_timing import compute_text
+        print(f"compute time: {compute_text(rep.compute)}")
+    from .apps.bench_report import summary_line
+    print(f"{rep.verdict}: {summary_line(rep)} Wrote {args.out / 'report.md'}, "
+          f"{args.out / 'report.html'} and {len(rep.outcomes)} trajectories in "
+          f"{args.out / 'trajectories'} ({rep.wall_s:.0f} s)")
+    return 0 if rep.verdict == "PASS" else 1
 
 
 def main(argv=None) -> int:

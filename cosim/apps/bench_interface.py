@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import difflib
 import sys
 from dataclasses import dataclass, field
 
@@ -21,7 +22,8 @@ from ..core.parameters import (
 )
 
 __all__ = ["BenchError", "Interface", "SIGNALS", "GENERALISED", "load_mapping",
-           "resolve_interface", "mapping_template", "harness_connections", "interface_text"]
+           "resolve_interface", "harness_connections", "detect_variant", "close_to",
+           "REQUIRED_IN", "REQUIRED_OUT", "OPTIONAL", "GROUPS"]
 
 #: Generalised forces and torques of a controller in modal coordinates (``U``).
 GENERALISED = ("f_x", "f_y", "f_z", "tau_x", "tau_y", "tau_z")
@@ -51,15 +53,42 @@ for _n, _u in zip(GENERALISED, _GEN_UNITS, strict=True):
     SIGNALS[_n] = ("output", _u, "generalised", f"generalised {_kind} {_n}, mapped to the "
                    "actuators by Ba⁺")
 
-_REQUIRED_IN = {"sensors": SENSORS_D + SENSORS_S, "modal": AXES + RATES}
-_REQUIRED_OUT = {"sensors": ACTUATORS, "modal": GENERALISED}
-_OPTIONAL = GROUND_NAMES + REFERENCES
-_GROUPS = {"sensors": ("sensors", "forces", "ground", "references"),
-           "modal": ("modal", "generalised", "ground", "references")}
+REQUIRED_IN = {"sensors": SENSORS_D + SENSORS_S, "modal": AXES + RATES}
+REQUIRED_OUT = {"sensors": ACTUATORS, "modal": GENERALISED}
+OPTIONAL = GROUND_NAMES + REFERENCES
+GROUPS = {"sensors": ("sensors", "forces", "ground", "references"),
+          "modal": ("modal", "generalised", "ground", "references")}
 
 
 class BenchError(CosimError, ValueError):
-    """The controller FMU does not fit the interface (nothing was run)."""
+    """The controller FMU does not fit the interface (nothing was run); ``problems``
+    lists each problem in full, the message may summarise them.
+
+    Parameters
+    ----------
+    message : str
+        What is wrong.
+    problems : list of str, optional
+        Every problem, one per item.
+    """
+
+    def __init__(self, message, problems=None):
+        super().__init__(message)
+        self.problems = list(problems or [])
+
+
+def close_to(name: str, names) -> str:
+    """`` (did you mean 'x'?)`` with the closest of ``names`` (difflib), or ''.
+
+    Parameters
+    ----------
+    name : str
+        The name that matched nothing.
+    names : iterable of str
+        The names it could have meant.
+    """
+    best = difflib.get_close_matches(name, list(names), n=1, cutoff=0.6)
+    return f" (did you mean {best[0]!r}?)" if best else ""
 
 
 @dataclass
@@ -140,8 +169,8 @@ def load_mapping(path) -> dict[str, tuple[str, float]]:
     out, problems = {}, []
     for ours, spec in data.get("signals", {}).items():
         if ours not in SIGNALS:
-            problems.append(f"{ours!r} is not a signal of the interface (see "
-                            "`cosim bench --print-interface`)")
+            problems.append(f"{ours!r} is not a signal of the interface"
+                            f"{close_to(ours, SIGNALS)}")
             continue
         if isinstance(spec, str):
             spec = {"name": spec}
@@ -162,7 +191,8 @@ def load_mapping(path) -> dict[str, tuple[str, float]]:
     if dup:
         problems.append(f"controller variable(s) {dup} mapped to more than one signal")
     if problems:
-        raise BenchError(f"{path}: " + "; ".join(problems))
+        raise BenchError(f"{path}: " + "; ".join(problems) + " (the signals: `cosim bench "
+                         "--print-interface`)", problems)
     return out
 
 
@@ -198,26 +228,28 @@ def resolve_interface(md, mapping: dict | None = None, variant: str = "auto",
         return where(sig)[2] is not None
 
     if variant == "auto":
-        ins = "sensors" if all(present(s) for s in _REQUIRED_IN["sensors"]) else \
-            "modal" if all(present(s) for s in _REQUIRED_IN["modal"]) else None
-        outs = "sensors" if all(present(s) for s in _REQUIRED_OUT["sensors"]) else \
-            "modal" if all(present(s) for s in _REQUIRED_OUT["modal"]) else None
-        if ins is None or outs is None or ins != outs:
-            ins = outs = ins or outs or "sensors"     # report against the likelier one
-        variant = ins
+        variant = _detect(present)
     problems, inputs, outputs = [], {}, {}
-    wanted = [(s, "input", True) for s in _REQUIRED_IN[variant]]
-    wanted += [(s, "input", False) for s in _OPTIONAL]
-    wanted += [(s, "output", True) for s in _REQUIRED_OUT[variant]]
-    unused = []
+    theirs = [v.name for v in md.modelVariables]
+    for sig, (name, _) in mapping.items():
+        if name not in by:
+            problems.append(f"the mapping's {sig} = {name!r} is not a variable of the "
+                            f"controller{close_to(name, theirs)}")
+    wanted = [(s, "input", True) for s in REQUIRED_IN[variant]]
+    wanted += [(s, "input", False) for s in OPTIONAL]
+    wanted += [(s, "output", True) for s in REQUIRED_OUT[variant]]
+    unused, missing = [], []
     for sig, causality, required in wanted:
         name, scale, v = where(sig)
         unit = SIGNALS[sig][1]
         label = sig if name == sig else f"{sig} (mapped to {name!r})"
         if v is None:
             if required:
-                problems.append(f"missing {causality} {label} [{unit}]")
-            else:
+                missing.append(sig)
+                if sig not in mapping:        # a mapped one is named above
+                    problems.append(f"missing {causality} {label} [{unit}]"
+                                    f"{close_to(sig, theirs)}")
+            elif sig not in mapping:          # a mapped name that matches nothing: above
                 unused.append(sig)
             continue
         bad = False
@@ -234,17 +266,50 @@ def resolve_interface(md, mapping: dict | None = None, variant: str = "auto",
             bad = True
         if not bad:
             (inputs if causality == "input" else outputs)[sig] = (name, scale)
-    groups = _GROUPS[variant]
+    groups = GROUPS[variant]
     for sig in mapping:
         if SIGNALS[sig][2] not in groups:
             problems.append(f"the mapping names {sig}, which the {variant} interface does "
                             "not use")
     if problems:
-        raise BenchError("; ".join(problems))
+        raise BenchError(_summary(problems, missing), problems)
     taken = {n for n, _ in inputs.values()}
     unconnected = sorted(v.name for v in md.modelVariables
                          if v.causality == "input" and v.type == "Real" and v.name not in taken)
     return Interface(variant, inputs, outputs, unused, unconnected, mapping_file)
+
+
+def _detect(present) -> str:
+    ins = "sensors" if all(present(s) for s in REQUIRED_IN["sensors"]) else \
+        "modal" if all(present(s) for s in REQUIRED_IN["modal"]) else None
+    outs = "sensors" if all(present(s) for s in REQUIRED_OUT["sensors"]) else \
+        "modal" if all(present(s) for s in REQUIRED_OUT["modal"]) else None
+    if ins is None or outs is None or ins != outs:
+        return ins or outs or "sensors"     # report against the likelier one
+    return ins
+
+
+def detect_variant(md) -> str:
+    """``sensors`` or ``modal``: the variant whose required signals the model description
+    has by our names (``sensors`` when neither fits).
+
+    Parameters
+    ----------
+    md : fmpy ModelDescription
+        The controller's model description.
+    """
+    names = {v.name for v in md.modelVariables}
+    return _detect(lambda s: s in names)
+
+
+def _summary(problems: list[str], missing: list[str], most: int = 6) -> str:
+    """The problems, short: at most ``most`` listed, the missing signals counted."""
+    if len(problems) <= most:
+        return "; ".join(problems)
+    head = "; ".join(problems[:3])
+    rest = len(problems) - 3
+    return (f"{head}; and {rest} more ({len(missing)} required signals missing in all: "
+            f"{', '.join(missing[:4])}{', ...' if len(missing) > 4 else ''})")
 
 
 def harness_connections(iface: Interface, model) -> dict:
@@ -289,102 +354,3 @@ def harness_connections(iface: Interface, model) -> dict:
     for name in iface.unconnected:
         conns[f"controller.{name}"] = None
     return conns
-
-
-def mapping_template(md=None) -> str:
-    """A mapping file to fill in: every signal, with the controller's likely variable
-    when ``md`` is given (same name), else our name.
-
-    Parameters
-    ----------
-    md : fmpy ModelDescription, optional
-        A controller's model description, whose names are used where they match.
-    """
-    names = {v.name for v in md.modelVariables} if md is not None else set()
-    lines = ["# Mapping of the bench's signals to the controller's variables.",
-             "# scale: the controller's units per ours (1000 for mm, -1 for a reversed "
-             "sensor, 0.001 for kN);",
-             "# the controller reads scale * value; its outputs are divided by scale.",
-             "# Ground signals and references are optional: delete the lines the "
-             "controller does not have.",
-             "# For a controller in modal coordinates use the 'modal' and 'generalised' "
-             "groups instead", "# of 'sensors' and 'forces'.", "", "[signals]"]
-    group = None
-    for sig, (_, unit, g, meaning) in SIGNALS.items():
-        if g != group:
-            lines += ["", f"# {g}"]
-            group = g
-        guess = sig if (not names or sig in names) else f"<{sig}>"
-        lines.append(f'{sig} = {{ name = "{guess}", scale = 1.0 }}   # [{unit}] {meaning}')
-    return "\n".join(lines) + "\n"
-
-
-def interface_text(params=None) -> str:
-    """The interface as Markdown: frame and sign conventions, positions, every signal,
-    the two variants and the mapping file (``cosim bench --print-interface``).
-
-    Parameters
-    ----------
-    params : AvisParameters, optional
-        The table whose positions are listed (default: Table 1).
-    """
-    from ..core.parameters import AvisParameters
-    p = AvisParameters() if params is None else params
-    act, sen = p.actuator_positions, p.sensor_positions
-    lines = [
-        "## Frame, units and signs", "",
-        "- Frame: x, y horizontal, z up, origin at the top plate's centre of mass; "
-        "rotations phi_x, phi_y, phi_z right-handed about x, y, z. SI units: m, rad, "
-        "m/s, rad/s, N, N.m.",
-        "- A sensor measures the top plate's motion (inertial frame, from the rest "
-        "position) along its axis (+x, +y or +z) at its point: d = R q for the plate's "
-        "pose q (Eq. A4), positive when the plate moves towards +axis; s = R dq for "
-        "the rate.",
-        "- An actuator force acts on the top plate along +axis at its point: a positive "
-        "f_z pushes the plate up.",
-        "- Ground signals are the bottom plate's pose and rate in the same frame.",
-        "- References are pose set points of the top plate; the integral action "
-        "tracks them.", "",
-        "## Positions (default table)", "",
-        "| actuator | point [m] | axis | sensors (d, s) | point [m] |",
-        "|---|---|---|---|---|"]
-    axis = "xxyyzzzz"
-    for i, (a, d, s) in enumerate(zip(ACTUATORS, SENSORS_D, SENSORS_S, strict=True)):
-        pa = ", ".join(f"{v:+.3f}" for v in act[i])
-        ps = ", ".join(f"{v:+.3f}" for v in sen[i])
-        lines.append(f"| {a} | ({pa}) | +{axis[i]} | {d}, {s} | ({ps}) |")
-    lines += ["", "By default each sensor sits at its actuator (the paper gives no sensor "
-              "offsets); the plant FMU's dL_* parameters move them.", "",
-              "## Signals", "",
-              "| signal | controller | unit | group | meaning |", "|---|---|---|---|---|"]
-    for sig, (direction, unit, group, meaning) in SIGNALS.items():
-        lines.append(f"| `{sig}` | {direction} | {unit} | {group} | {meaning} |")
-    lines += [
-        "", "## Variants", "",
-        "- **sensors** (the default): the controller reads the sixteen sensors `d_*`, "
-        "`s_*` and writes the eight actuator forces `f_x1` ... `f_z4`. Required.",
-        "- **modal**: the controller reads the pose and rate `x` ... `omega_z` and "
-        "writes the generalised forces and torques `f_x` ... `tau_z`. The bench forms "
-        "the pose and rate from the sensors by R⁺ (R⁺ d, R⁺ s) and the actuator forces "
-        "by Ba⁺ (f = Ba⁺ U), so a controller designed in the paper's coordinates "
-        "needs no knowledge of the layout. Required.",
-        "- Either variant may read the ground signals (feedforward) and the references; "
-        "both are optional. The bench connects what the controller has and lists what "
-        "it does not use; a requirement that needs a missing signal (the positioning "
-        "step needs `r_x`) is reported as not applicable.",
-        "- The bench detects the variant from the controller's variables, or takes "
-        "`--interface sensors|modal`.", "",
-        "## Mapping file", "",
-        "`cosim bench CONTROLLER.fmu --map map.toml` maps the controller's own names and "
-        "units to the interface; `cosim bench --print-interface --template map.toml` "
-        "writes a template:", "",
-        "```toml", "[signals]",
-        'd_x1 = { name = "pos_x1_mm", scale = 1000.0 }   # the controller reads mm',
-        'd_z3 = { name = "gap_z3", scale = -1.0 }        # a sensor mounted reversed',
-        'f_x1 = { name = "F1_kN", scale = 0.001 }        # the controller writes kN',
-        "```", "",
-        "`scale` is the controller's units per ours: the controller reads `scale * value` "
-        "and its outputs are divided by `scale`. `name` defaults to the signal's own "
-        "name. The interface check runs after the mapping, and the report shows the "
-        "mapping used.", ""]
-    return "\n".join(lines)

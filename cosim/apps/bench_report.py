@@ -10,7 +10,9 @@ import zipfile
 from datetime import datetime, timezone
 from pathlib import Path
 
-__all__ = ["controller_identity", "write_reports", "grouped_checks", "fmt"]
+from .bench_tables import fmt, report_tables
+
+__all__ = ["controller_identity", "write_reports", "grouped_checks", "fmt", "summary_line"]
 
 _CSS = """
 body{font:14px/1.45 system-ui,sans-serif;margin:0 auto;max-width:1100px;padding:0 18px 40px;
@@ -19,6 +21,7 @@ h1{margin:0;font-size:24px} h2{margin-top:34px;border-bottom:1px solid #ddd;padd
 h3{margin:18px 0 6px}
 .banner{padding:16px 20px;margin:18px 0;border-radius:6px;color:#fff}
 .banner.pass{background:#2e7d32} .banner.fail{background:#c62828}
+.banner.not{background:#6d4c41} .notes{background:#fff3e0;padding:8px 14px;border-radius:4px}
 .banner p{margin:4px 0 0}
 table{border-collapse:collapse;margin:6px 0 10px;width:100%}
 th,td{border:1px solid #ccc;padding:4px 8px;text-align:left;vertical-align:top}
@@ -30,25 +33,6 @@ img{max-width:100%;border:1px solid #eee;margin:8px 0}
 .ident td:first-child{width:220px;color:#555}
 pre{background:#f7f7f7;padding:8px;overflow-x:auto;font-size:12px}
 """
-
-
-def fmt(x, digits: int = 4) -> str:
-    """A number with ``digits`` significant digits (no float noise such as
-    5.3870000000000005); text passes through.
-
-    Parameters
-    ----------
-    x : float or str
-        The value.
-    digits : int
-        Significant digits.
-    """
-    if isinstance(x, str):
-        return x
-    try:
-        return f"{float(x):.{digits}g}"
-    except (TypeError, ValueError):
-        return str(x)
 
 
 def controller_identity(path) -> dict:
@@ -107,6 +91,25 @@ def grouped_checks(checks) -> list[tuple[str, list]]:
     return [(s, sorted(cs, key=lambda c: order[c.verdict])) for s, cs in groups.items()]
 
 
+def summary_line(rep) -> str:
+    """The verdict's counts in one sentence.
+
+    Parameters
+    ----------
+    rep : BenchReport
+        What the bench found.
+    """
+    applicable = rep.applicable
+    n_pass = sum(bool(c.passed) for c in applicable)
+    n_na = len(rep.checks) - len(applicable)
+    if not applicable:
+        return (f"No applicable requirement: nothing was judged ({n_na} of {len(rep.checks)} "
+                "not applicable). This is not a pass.")
+    return (f"{n_pass} of {len(applicable)} requirements met"
+            + (f", {len(applicable) - n_pass} failed" if n_pass < len(applicable) else "")
+            + (f"; {n_na} not applicable" if n_na else "") + ".")
+
+
 def _img(path: Path, alt: str) -> str:
     data = base64.b64encode(Path(path).read_bytes()).decode()
     return f'<figure><img alt="{html.escape(alt)}" src="data:image/png;base64,{data}"></figure>'
@@ -125,13 +128,8 @@ def write_reports(rep, out: Path, req: dict) -> tuple[Path, Path]:
         The requirements used.
     """
     out = Path(out)
-    applicable = rep.applicable
-    n_pass = sum(bool(c.passed) for c in applicable)
-    n_na = len(rep.checks) - len(applicable)
-    verdict = "PASS" if rep.passed else "FAIL"
-    summary = (f"{n_pass} of {len(applicable)} requirements met"
-               + (f", {len(applicable) - n_pass} failed" if n_pass < len(applicable) else "")
-               + (f"; {n_na} not applicable" if n_na else "") + ".")
+    verdict = rep.verdict
+    summary = summary_line(rep)
     when = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     ident = dict(rep.identity)
     ident.update({"bench run": when, "project version": _version()})
@@ -142,6 +140,7 @@ def write_reports(rep, out: Path, req: dict) -> tuple[Path, Path]:
 
     # --- Markdown: the same content, tables instead of pictures --------------------
     md = [f"# Controller bench: {rep.controller} — {verdict}", "", summary, ""]
+    md += [f"- **{n}**" for n in rep.notes] + ([""] if rep.notes else [])
     md += ["| | |", "|---|---|"] + [f"| {k} | {v} |" for k, v in ident.items()]
     for scen, cs in groups:
         md += ["", f"## {scen}", "", "| requirement | value | limit | result |",
@@ -153,8 +152,13 @@ def write_reports(rep, out: Path, req: dict) -> tuple[Path, Path]:
 
     # --- HTML -----------------------------------------------------------------------
     e = html.escape
-    body = [f'<header class="banner {verdict.lower()}"><h1>{verdict} — {e(rep.controller)}'
-            f'</h1><p>{e(summary)}</p></header>',
+    banner = {"PASS": "pass", "FAIL": "fail"}.get(verdict, "not")
+    body = [f'<header class="banner {banner}"><h1>{verdict} — {e(rep.controller)}'
+            f'</h1><p>{e(summary)}</p></header>']
+    if rep.notes:
+        body.append('<div class="notes">' + "".join(f"<p><b>{e(n)}</b></p>" for n in rep.notes)
+                    + "</div>")
+    body += [
             '<table class="ident">' + "".join(f"<tr><td>{e(k)}</td><td>{e(str(v))}</td></tr>"
                                               for k, v in ident.items()) + "</table>",
             "<h2>Requirements</h2>"]
@@ -177,63 +181,9 @@ def write_reports(rep, out: Path, req: dict) -> tuple[Path, Path]:
     return out / "report.md", out / "report.html"
 
 
-def _tables(rep) -> list[tuple[str, list[str], list[list[str]], str]]:
-    """``(title, header, rows, note)`` of the report's other tables."""
-    out = []
-    if rep.sine:
-        rows = [[axis, fmt(f, 3), fmt(d["controlled_dB"][i], 3), fmt(d["passive_dB"][i], 3),
-                 fmt(d["limit_dB"][i], 3)]
-                for axis, d in rep.sine.items() for i, f in enumerate(d["freqs"])]
-        out.append(("Transmissibility", ["axis", "frequency [Hz]", "controlled [dB]",
-                                         "passive [dB]", "requirement: controlled at most "
-                                         "[dB]"], rows,
-                    "Steady-state amplitude of the top plate over the ground's."))
-    if rep.vc:
-        v = rep.vc
-        rows = [[fmt(f, 3), fmt(a * 1e6, 3), fmt(b * 1e6, 3), fmt(c * 1e6, 3)]
-                for f, a, b, c in zip(v["fc"], v["controlled"], v["passive"], v["floor"],
-                                      strict=True)]
-        out.append(("One-third-octave velocity (VC chart)",
-                    ["band [Hz]", "controlled [µm/s]", "passive [µm/s]", "floor [µm/s]"], rows,
-                    f"Largest over x, y, z per band, after {fmt(v['settle'], 3)} s. The "
-                    f"controlled table's worst band, {fmt(v['band_max'] * 1e6, 3)} µm/s, "
-                    f"meets {v['class']}."))
-    if rep.faults:
-        rows = [[f[0], "yes" if f[1] else "NO", fmt(f[2], 3), fmt(f[3], 3), fmt(f[4], 3), f[5]]
-                for f in rep.faults]
-        note = "Each fault injected into the ground-step run (20 ms rise). Informational: " \
-               "how the controller copes, not a requirement."
-        if rep.fault_free is not None:
-            note += (f" Fault-free: peak {fmt(rep.fault_free[0], 3)}, end "
-                     f"{fmt(rep.fault_free[1], 3)} m or rad.")
-        out.append(("Fault injection", ["fault", "bounded", "peak pose [m, rad]",
-                                        "pose at the end", "cross-axis peak (1-2 s)", "error"],
-                    rows, note))
-    if rep.realtime:
-        rows = [[n, str(s["steps"]), str(s["deadline_misses"]),
-                 fmt(s["lateness_mean_s"] * 1e6, 3), fmt(s["lateness_p99_s"] * 1e6, 3),
-                 fmt(s["lateness_max_s"] * 1e6, 3)] for n, s in rep.realtime]
-        out.append(("Real-time pacing", ["run", "steps", "deadline misses", "mean late [µs]",
-                                         "p99 late [µs]", "max late [µs]"], rows, ""))
-    iface = rep.interface
-    if iface is not None:
-        rows = [[ours, theirs, fmt(scale, 6), unit] for ours, theirs, scale, unit in iface.rows()]
-        note = f"Variant {iface.variant}" + (
-            " (pose and rate formed by R⁺ from the sensors, actuator forces by Ba⁺)"
-            if iface.variant == "modal" else "") + "."
-        if iface.unused:
-            note += " Signals the controller does not read: " + ", ".join(iface.unused) + "."
-        if iface.unconnected:
-            note += (" Controller inputs left at their start values: "
-                     + ", ".join(iface.unconnected) + ".")
-        out.append(("Interface", ["signal", "controller variable", "scale", "unit"], rows,
-                    note))
-    return out
-
-
 def _tables_md(rep) -> list[str]:
     md = []
-    for title, header, rows, note in _tables(rep):
+    for title, header, rows, note in report_tables(rep):
         md += ["", f"## {title}", ""] + ([note, ""] if note else [])
         md += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
         md += ["| " + " | ".join(r) + " |" for r in rows]
@@ -243,7 +193,7 @@ def _tables_md(rep) -> list[str]:
 def _tables_html(rep) -> list[str]:
     e = html.escape
     out = []
-    for title, header, rows, note in _tables(rep):
+    for title, header, rows, note in report_tables(rep):
         head = "".join(f"<th>{e(h)}</th>" for h in header)
         body = "".join("<tr>" + "".join(f"<td>{e(c)}</td>" for c in r) + "</tr>" for r in rows)
         out.append(f"<h2>{e(title)}</h2>" + (f"<p>{e(note)}</p>" if note else "")

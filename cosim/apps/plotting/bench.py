@@ -125,35 +125,59 @@ def vc_chart(fc, curves: dict, classes: dict, path, title: str):
     return Path(path)
 
 
-def transmissibility_chart(data: dict, path, title: str):
-    """Controlled and passive transmissibility [dB] against frequency per excited axis,
-    with the requirement drawn as the largest allowed controlled value.
-
-    ``data``: axis -> dict(freqs, controlled_dB, passive_dB, limit_dB).
+def transmissibility_chart(curves: dict, sine: dict, path, title: str,
+                           min_coherence: float = 0.9):
+    """Transmissibility [dB] per axis: the broadband H1 curves (controlled and passive;
+    solid where the coherence is at least ``min_coherence``, faint elsewhere), the
+    steady-state sine points and the requirement (the largest allowed controlled value).
 
     Parameters
     ----------
-    data : dict
-        Axis -> dict(freqs, controlled_dB, passive_dB, limit_dB).
+    curves : dict
+        Axis -> dict(f, controlled_dB, passive_dB, controlled_coherence,
+        passive_coherence); may be empty.
+    sine : dict
+        Axis -> dict(freqs, controlled_dB, passive_dB, limit_dB); may be empty.
     path : str or Path
         The image file.
     title : str
         The figure's title.
+    min_coherence : float
+        Coherence below which a curve is drawn faint.
     """
-    n = max(1, len(data))
-    fig, axes = plt.subplots(1, n, figsize=(5.2 * n, 4.2), squeeze=False)
-    for ax, (axis, d) in zip(axes[0], data.items(), strict=True):
-        f = np.asarray(d["freqs"])
-        ax.semilogx(f, d["passive_dB"], "s--", color="0.45", label="passive table")
-        ax.semilogx(f, d["controlled_dB"], "o-", color="tab:blue", lw=2, label="controlled")
-        ax.semilogx(f, d["limit_dB"], "v", color="tab:red", ms=7,
-                    label="requirement (controlled at most)")
+    axes_shown = [a for a in _TEX if a in curves or a in sine]
+    n = max(1, len(axes_shown))
+    cols = min(3, n)
+    rows = int(np.ceil(n / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(5.0 * cols, 3.9 * rows), squeeze=False)
+    for ax in axes.flat[n:]:
+        ax.set_visible(False)
+    for ax, axis in zip(axes.flat, axes_shown, strict=False):
+        c = curves.get(axis, {})
+        f = np.asarray(c.get("f", []))
+        for key, color, label in (("passive", "0.45", "passive (H1)"),
+                                  ("controlled", "tab:blue", "controlled (H1)")):
+            if f"{key}_dB" not in c:
+                continue
+            y = np.asarray(c[f"{key}_dB"], float)
+            good = np.asarray(c[f"{key}_coherence"]) >= min_coherence
+            ax.semilogx(f, y, color=color, lw=0.6, alpha=0.35)
+            ax.semilogx(f, np.where(good, y, np.nan), color=color, lw=1.6, label=label)
+        d = sine.get(axis)
+        if d and d["freqs"]:
+            fs = np.asarray(d["freqs"])
+            ax.semilogx(fs, d["passive_dB"], "s", color="0.3", mfc="none", ms=7,
+                        label="passive (sine)")
+            ax.semilogx(fs, d["controlled_dB"], "o", color="tab:blue", mfc="none", ms=7,
+                        label="controlled (sine)")
+            ax.semilogx(fs, d["limit_dB"], "v", color="tab:red", ms=7,
+                        label="requirement (controlled at most)")
         ax.axhline(0, color="k", lw=0.6)
         ax.set_xlabel("frequency [Hz]")
         ax.set_ylabel(f"|${_TEX[axis]}$ / ground| [dB]")
-        ax.set_title(f"ground sine along {axis}", fontsize=10)
+        ax.set_title(f"ground along {axis}", fontsize=10)
         ax.grid(True, which="both", lw=0.3)
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=7)
     fig.suptitle(title, fontsize=11)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
