@@ -9,7 +9,7 @@ from ..core.ground import GROUND_NAMES
 from ..core.parameters import AXES
 from ..run.metrics import h1_estimate, steady_sine
 from .bench_checks import POSE_LIMIT_UNIT, Rows, pose_text, unit_of
-from .bench_harness import POSE
+from .bench_harness import POSE, record_interval
 from .bench_scenarios import Context, ScenarioResult
 
 __all__ = ["sine", "transmissibility", "broadband_ground", "FIRST_SETTLE_S"]
@@ -19,31 +19,34 @@ __all__ = ["sine", "transmissibility", "broadband_ground", "FIRST_SETTLE_S"]
 FIRST_SETTLE_S = 2.0
 
 
-def _measure(ctx, axis, f, controlled, stop):
+def _measure(ctx, axis, f, controlled, stop, window):
     a = ctx.req["attenuation"]
-    spec = ctx.harness.system("sine", controlled=controlled, stop=stop, freq=f,
-                              amplitude=a["amplitude"], axis=axis, record=POSE)
+    h = ctx.harness
+    spec = h.system("sine", controlled=controlled, stop=stop, freq=f,
+                    amplitude=a["amplitude"], axis=axis, record=POSE,
+                    output_interval=record_interval(h.step))
     who = "controlled" if controlled else "passive"
-    run = ctx.harness.run(spec, f"sine {axis} {f:g} Hz {who} {stop:g} s")
+    run = h.run(spec, f"sine {axis} {f:g} Hz {who} {stop:g} s")
     if not run.ok:
         return run, None
-    est = steady_sine(run.result.time, run.result[f"plant.{axis}"], [f], a["window_s"],
-                      a["settle_tol_dB"])[0]
+    est = steady_sine(run.result.time, run.result[f"plant.{axis}"], [f], window,
+                      a["settle_tol_dB"], noisy=controlled and bool(h.noise))[0]
     return run, est
 
 
 def _steady(ctx, axis, f, controlled, first_stop):
-    """A steady-state amplitude: the first run, and one at the longest duration when its
-    two windows still differ."""
+    """A steady-state amplitude: the first run, and, when its two windows still differ,
+    one at the longest duration whose windows are each a quarter of it."""
     a = ctx.req["attenuation"]
     runs = []
-    stop = first_stop
+    stop, window = first_stop, a["window_s"]
     while True:
-        run, est = _measure(ctx, axis, f, controlled, _grid(stop, ctx.harness.step))
+        run, est = _measure(ctx, axis, f, controlled, _grid(stop, ctx.harness.step), window)
         runs.append(run)
         if est is None or est.settled or stop >= a["max_duration_s"]:
             return runs, est
         stop = a["max_duration_s"]
+        window = max(window, stop / 4)
 
 
 def _grid(t, h):
@@ -162,10 +165,10 @@ def transmissibility(ctx: Context) -> ScenarioResult:
                              tr["amplitude"], tr["f_hi_hz"])
     ground = [f"ground.{g}" for g in GROUND_NAMES[:6]]
     curves = {}
-    nper = int(round(tr["segment_s"] / h.step))
     for controlled in (True, False):
         spec = h.system("table", controlled=controlled, file=str(table),
-                        stop=stops[controlled], record=POSE + ground)
+                        stop=stops[controlled], record=POSE + ground,
+                        output_interval=record_interval(h.step))
         run = h.run(spec, f"transmissibility {'controlled' if controlled else 'passive'}")
         if controlled:
             if not run.ok:
@@ -180,7 +183,8 @@ def transmissibility(ctx: Context) -> ScenarioResult:
         sel = res.time >= settle - 1e-9
         X = np.column_stack([res[c][sel] for c in ground])
         Y = np.column_stack([res[c][sel] for c in POSE])
-        f, H, coh, n_avg = h1_estimate(X, Y, 1.0 / h.step, nper)
+        dt = record_interval(h.step)
+        f, H, coh, n_avg = h1_estimate(X, Y, 1.0 / dt, int(round(tr["segment_s"] / dt)))
         keep = f <= tr["f_hi_hz"]
         key = "controlled" if controlled else "passive"
         for i, axis in enumerate(AXES):

@@ -17,11 +17,27 @@ from ..run.scenarios import STEP_SIZE, scenario
 from ..run.system import InputEvent, InstanceSpec
 from .bench_interface import Interface, harness_connections
 
-__all__ = ["Harness", "RunOutcome", "POSE", "write_trajectory"]
+__all__ = ["Harness", "RunOutcome", "POSE", "write_trajectory", "record_interval",
+           "RECORD_INTERVAL"]
 
 #: The plant's pose outputs, as recorded columns.
 POSE = [f"plant.{a}" for a in AXES]
 _NOT_FINITE = re.compile(r"setReal: (\S+) = (\S+) is not finite")
+
+#: Recording interval of the long frequency-domain runs [s]: 1 kHz, ten times the highest
+#: frequency judged (the step and forces are judged at every step elsewhere).
+RECORD_INTERVAL = 1e-3
+
+
+def record_interval(step: float) -> float:
+    """The whole multiple of ``step`` closest to :data:`RECORD_INTERVAL`.
+
+    Parameters
+    ----------
+    step : float
+        Communication step [s].
+    """
+    return max(1, round(RECORD_INTERVAL / step)) * step
 
 
 @dataclass

@@ -15,7 +15,7 @@ from ..core.parameters import AXES
 from ..run.metrics import band_rms, settling_time, vc_class_reached
 from ..run.scenarios import STEP_SIZE
 from .bench_checks import POSE_LIMIT_UNIT, Rows, pose_text
-from .bench_harness import POSE, Harness
+from .bench_harness import POSE, Harness, record_interval
 
 __all__ = ["Context", "ScenarioResult", "BenchScenario", "WINDOW", "judge_stability",
            "judge_force", "paper_steps", "positioning", "vc"]
@@ -247,7 +247,8 @@ def vc(ctx: Context) -> ScenarioResult:
     levels, curves, problems, floor, poses = [], [], [], None, []
     for seed in range(int(v["seeds"])):
         run = h.run(h.system("vc", stop=stop, vc_class=v["floor"], seed=seed,
-                             record=POSE + list(_VEL + _FLOOR)), f"vc seed {seed}")
+                             record=POSE + list(_VEL + _FLOOR),
+                             output_interval=record_interval(h.step)), f"vc seed {seed}")
         if not run.ok:
             problems.append(f"seed {seed} {run.problem}")
             continue
@@ -275,9 +276,10 @@ def vc(ctx: Context) -> ScenarioResult:
                    f"{text}; the seeds straddle {need}: a longer or different record could "
                    "change the verdict", True if all(met) else False if not any(met) else None)
         passive = h.run(h.system("vc", controlled=False, vc_class=v["floor"], seed=0,
-                                 stop=req["transmissibility"]["passive_settle_s"]
-                                 + v["duration_s"], record=POSE + list(_VEL)), "vc passive")
-        pas = (_bands(passive.result, _VEL, req["transmissibility"]["passive_settle_s"])[1]
+                                 stop=v["passive_settle_s"] + v["duration_s"],
+                                 record=POSE + list(_VEL),
+                                 output_interval=record_interval(h.step)), "vc passive")
+        pas = (_bands(passive.result, _VEL, v["passive_settle_s"])[1]
                if passive.ok else np.full(len(fc), np.nan))
         worst = np.max(curves, axis=0)
         data["vc"] = {"fc": fc.tolist(), "controlled": worst.tolist(),

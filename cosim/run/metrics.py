@@ -192,10 +192,10 @@ class SineEstimate(NamedTuple):
 
     ``amplitude`` is the fit over the last window, ``previous`` over the window before
     it; ``change_dB`` compares them; ``stderr`` is the amplitude's standard error from
-    the fit's residual (white-residual approximation). ``settled`` holds when the two
-    windows agree to ``tol_dB`` or within three standard errors; ``below_noise`` when
-    the amplitude is under three standard errors (then only ``amplitude + 3 stderr``
-    bounds it).
+    the residual's spectrum near the frequency. ``settled`` holds when the two windows
+    agree to ``tol_dB`` (or, in a noisy record, within three standard errors);
+    ``below_noise`` when a noisy record's amplitude is under three standard errors (then
+    only ``amplitude + 3 stderr`` bounds it).
 
     Parameters
     ----------
@@ -221,25 +221,37 @@ class SineEstimate(NamedTuple):
 
 
 def _sine_fit(t, y, freqs):
-    """Least-squares amplitudes of ``freqs`` (with an offset) and their standard errors."""
+    """Least-squares amplitudes of ``freqs`` (with an offset) and their standard errors,
+    from the residual's spectrum near each frequency (coloured noise included)."""
     w = 2 * np.pi * np.asarray(freqs, float)
     X = np.column_stack([np.sin(np.outer(t, w)), np.cos(np.outer(t, w)), np.ones(t.size)])
     c, *_ = np.linalg.lstsq(X, y, rcond=None)
     r = y - X @ c
-    dof = max(t.size - X.shape[1], 1)
-    sigma = np.sqrt(float(r @ r) / dof)
     k = w.size
     amp = np.hypot(c[:k], c[k:2 * k])
-    return amp, sigma * np.sqrt(2.0 / t.size) * np.ones(k)
+    n = t.size
+    R2 = np.abs(np.fft.rfft(r)) ** 2
+    fbin = np.fft.rfftfreq(n, t[1] - t[0])
+    se = np.empty(k)
+    for i, f in enumerate(freqs):
+        j = int(np.argmin(np.abs(fbin - f)))
+        near = [m for m in range(max(1, j - 8), min(R2.size, j + 9)) if abs(m - j) > 1]
+        # var(a) = S(f) / T for a one-sided PSD S = 2 |R|^2 dt / n of the residual
+        se[i] = np.sqrt(2.0 * np.mean(R2[near])) / n if near else 0.0
+    return amp, se
 
 
-def steady_sine(t, y, freqs, window_s: float = 2.0, tol_dB: float = 0.02) -> list:
+def steady_sine(t, y, freqs, window_s: float = 2.0, tol_dB: float = 0.02,
+                noisy: bool = True) -> list:
     """Steady-state amplitude of each frequency in ``y`` (a sine or a sum of sines).
 
     The last two windows of the record, each ``window_s`` rounded up to whole periods
     of every frequency where they share a period of at most ``window_s`` (1, 2, 5 and
     10 Hz share 1 s), are fitted jointly by least squares (sines, cosines and an
-    offset); a transient still decaying shows as a change between them.
+    offset); a transient still decaying shows as a change between them. The standard
+    error comes from the residual's spectrum around each frequency; ``noisy`` lets
+    a change within three standard errors count as settled (for a run with noise; a
+    noise-free run must agree to ``tol_dB``).
 
     Parameters
     ----------
@@ -251,6 +263,8 @@ def steady_sine(t, y, freqs, window_s: float = 2.0, tol_dB: float = 0.02) -> lis
         Shortest window [s].
     tol_dB : float
         Largest change between the windows of a settled amplitude [dB].
+    noisy : bool
+        The record carries noise (see above).
     """
     t, y = np.asarray(t, float), np.asarray(y, float)
     freqs = [float(f) for f in freqs]
@@ -269,10 +283,10 @@ def steady_sine(t, y, freqs, window_s: float = 2.0, tol_dB: float = 0.02) -> lis
     for i in range(len(freqs)):
         with np.errstate(divide="ignore", invalid="ignore"):
             change = float(20 * np.log10(a2[i] / a1[i]))
-        noise = 3 * np.hypot(se1[i], se2[i])
-        settled = bool(abs(a2[i] - a1[i]) <= noise or abs(change) <= tol_dB)
+        within_noise = noisy and abs(a2[i] - a1[i]) <= 3 * np.hypot(se1[i], se2[i])
+        settled = bool(within_noise or abs(change) <= tol_dB)
         out.append(SineEstimate(float(a2[i]), float(a1[i]), change, float(se2[i]), settled,
-                                bool(a2[i] < 3 * se2[i]), float(W)))
+                                bool(noisy and a2[i] < 3 * se2[i]), float(W)))
     return out
 
 
