@@ -165,7 +165,7 @@ def paper_steps(ctx: Context) -> ScenarioResult:
         P = np.column_stack([res[c] for c in POSE])
         peak, end = np.abs(P).max(), np.abs(P[-1]).max()
         rows.judge("settled", f"{end / peak:.3g} of the peak", end <= frac * peak)
-    if run.covers(WINDOW[1]):
+    if run.covers(WINDOW[1] - h.step):
         t = res.time
         sel = (t >= WINDOW[0]) & (t < WINDOW[1])
         _, text = pose_text(np.column_stack([res[c][sel] for c in POSE[1:]]), AXES[1:])
@@ -206,7 +206,7 @@ def positioning(ctx: Context) -> ScenarioResult:
         return ScenarioResult(rows.close("the controller has no reference input r_x"))
     run = h.run(h.positioning(), "positioning")
     judge_stability(rows, "bounded", run, req["stability"]["max_pose"])
-    if run.covers(WINDOW[1]):
+    if run.covers(WINDOW[1] - h.step):
         res = run.result
         ts = settling_time(res.time, res["plant.x"], STEP_SIZE,
                            req["settling"]["band"] * STEP_SIZE, *WINDOW)

@@ -5,10 +5,14 @@ sensor inputs, eight force outputs, no ground or reference inputs, and names of
 its own when built with ``RENAMED`` (positions in mm, forces in kN).
 """
 
+import time
+
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 
 AXES = ("x1", "x2", "y1", "y2", "z1", "z2", "z3", "z4")
 RENAMED = False          # the build rewrites this line for the renamed variant
+NAN_FROM = -1.0          # >= 0: the first force output is NaN from then on [s] (a bug)
+SLEEP_S = 0.0            # > 0: each step sleeps this long [s] (too slow for real time)
 KP, KD = 5.0e4, 3.0e3    # N/m, N s/m per actuator
 
 
@@ -42,4 +46,8 @@ class ColocatedPD(Fmi2Slave):
         for d, s, f in self._names:
             force = -self.kp * getattr(self, d) * k - self.kd * getattr(self, s) * k
             setattr(self, f, force * k)
+        if 0.0 <= NAN_FROM <= current_time + step_size + 1e-12:
+            setattr(self, self._names[0][2], float("nan"))
+        if SLEEP_S > 0.0:
+            time.sleep(SLEEP_S)
         return True
