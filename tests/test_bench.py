@@ -2,6 +2,7 @@
 
 import re
 
+import numpy as np
 import pytest
 
 from cosim.apps.bench import BenchError, check_interface, load_requirements, run_bench
@@ -14,22 +15,68 @@ from .reference import rewrite_fmu
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 
-@pytest.mark.parametrize("name", ["NoninteractingController", "ItsController"])
-def test_our_controllers_pass_their_bench(fmu_dir, tmp_path, name):
-    rep = run_bench(fmu_dir / f"{name}.fmu", fmu_dir, tmp_path)
-    failed = [c for c in rep.checks if not c.passed]
-    assert rep.passed, failed
-    assert len(rep.checks) >= 14
-    text = (tmp_path / "report.md").read_text()
-    assert text.startswith(f"# Controller bench: {name}.fmu — PASS")
-    assert '<header class="banner pass"><h1>PASS' in (tmp_path / "report.html").read_text()
-    assert (tmp_path / "bench_paper_steps.png").stat().st_size > 10_000
-    _check_html(tmp_path / "report.html", rep)
+#: Rows of the default bench, the same for every controller: paper-steps 4, positioning
+#: 3, sine 1 + 2 x 4, transmissibility 1, vc 2, real time 1.
+N_ROWS = 20
+
+
+@pytest.fixture(scope="module")
+def full_bench(fmu_dir, tmp_path_factory):
+    """The default bench of our noninteracting controller, once."""
+    out = tmp_path_factory.mktemp("bench")
+    return run_bench(fmu_dir / "NoninteractingController.fmu", fmu_dir, out), out
+
+
+def test_our_controller_on_the_default_bench(full_bench):
+    """Every requirement judged; all pass except the positioning step's actuator force:
+    a 0.01 m reference step asks several kN of an actuator, above the 1000 N limit."""
+    rep, out = full_bench
+    assert len(rep.checks) == N_ROWS
+    failed = [c for c in rep.checks if c.passed is False]
+    assert [c.requirement for c in failed] == ["peak actuator force (reference steps)"], failed
+    assert float(failed[0].value.split(" N")[0]) > 1000.0
+    [na] = [c for c in rep.checks if c.passed is None]
+    assert na.scenario == "real time" and "doStep takes" in na.value
+    assert rep.verdict == "FAIL"
+    text = (out / "report.md").read_text()
+    assert text.startswith("# Controller bench: NoninteractingController.fmu — FAIL")
+    assert '<header class="banner fail"><h1>FAIL' in (out / "report.html").read_text()
+    assert (out / "bench_paper_steps.png").stat().st_size > 10_000
+    _check_html(out / "report.html", rep)
     # the VC chart's controlled curve is what decides the VC requirement
     [vc] = [c for c in rep.checks if c.requirement.startswith("VC class")]
-    assert max(rep.vc["controlled"]) == rep.vc["band_max"]
-    assert vc.value == f"{rep.vc['class']} ({rep.vc['band_max'] * 1e6:.3g} µm/s)"
+    assert max(rep.vc["controlled"]) == rep.vc["band_max"] == max(rep.vc["levels"])
+    assert len(rep.vc["levels"]) == 3 and vc.value.startswith(rep.vc["class"])
     assert rep.vc["passive"] and max(rep.vc["passive"]) > rep.vc["band_max"]
+    # every value states its unit
+    for c in rep.checks:
+        if c.passed is not None and c.scenario != "real time":
+            assert re.search(r"\b(m|rad|N|s|dB|µm/s|of the peak)\b", c.value), c
+
+
+def test_the_bench_writes_every_run_as_a_trajectory(full_bench):
+    import pyarrow.parquet as pq
+    rep, out = full_bench
+    files = sorted((out / "trajectories").glob("*.parquet"))
+    assert len(files) == len(rep.outcomes) >= 20
+    text = (out / "report.md").read_text()
+    for o in rep.outcomes:
+        assert f"| {o.label} | trajectories/{o.trajectory.name} |" in text
+    table = pq.read_table(out / "trajectories" / "paper-steps.parquet")
+    assert table.column_names[0] == "time" and "plant.x" in table.column_names
+    assert "controller.f_x1" in table.column_names                  # the force outputs
+    t = table.column("time").to_numpy()
+    np.testing.assert_allclose(np.diff(t), 2.5e-4, rtol=1e-9)
+    assert t[-1] == pytest.approx(7.0)
+
+
+def test_its_controller_on_the_step_scenarios(fmu_dir, tmp_path):
+    rep = run_bench(fmu_dir / "ItsController.fmu", fmu_dir, tmp_path,
+                    scenarios=["paper-steps", "positioning"], faults=False)
+    verdicts = {c.requirement: c.verdict for c in rep.checks}
+    assert verdicts["stability: bounded pose"] == "pass"
+    assert verdicts["peak cross-axis motion (x ground step, 1-2 s)"] == "pass"
+    assert len(rep.checks) == 4 + 3 + 1
 
 
 class _Page:
@@ -104,19 +151,28 @@ def test_report_renders_in_a_headless_browser(fmu_dir, tmp_path):
     assert "Uncaught" not in r.stderr and ":ERROR:CONSOLE" not in r.stderr
 
 
-def test_wrong_signs_fail(fmu_dir, tmp_path):
+def test_wrong_signs_fail(fmu_dir, tmp_path, capsys):
     """F[1,1] with the wrong sign destabilises x: the bench says so, exit code 1."""
     code = main(["bench", str(fmu_dir / "ItsController.fmu"), "--scenarios",
                  "paper-steps,positioning", "--start", "controller.F[1,1]=-2e7",
                  "--no-faults", "--fmus", str(fmu_dir),
                  "--out", str(tmp_path)])
     assert code == 1
+    assert re.search(r"^note: paper-steps: diverged at t = [0-9.]+ s", capsys.readouterr().out,
+                     re.M)
     text = (tmp_path / "report.md").read_text()
     assert "— FAIL" in text
     assert "## Fault injection" not in text                 # --no-faults
     paper = text.split("## paper-steps")[1].split("## ")[0]
-    assert re.search(r"\| stability: bounded pose \| [0-9.e+]+ \| <= 0.05 m or rad \| FAIL \|",
-                     paper)
+    assert re.search(r"\| stability: bounded pose \| diverged at t = [0-9.]+ s[^|]* \| <= 0.05 "
+                     r"m \(x, y, z\) or rad \(phi\) \| FAIL \|", paper)
+    assert "- **paper-steps: diverged at t = " in text
+    # no row disappears: the rows of a stable controller, judged or n/a with the reason
+    rows = [line for line in text.split("## Sensor noise")[0].splitlines()
+            if line.startswith("| ") and line.rstrip().endswith(("| FAIL |", "| pass |",
+                                                                  "| n/a |"))]
+    assert len(rows) == 4 + 3 + 1, rows
+    assert "| stability: settled at the end | diverged at t = " in text
     # failing rows first within the scenario
     results = [line.rsplit("|", 2)[-2].strip() for line in paper.splitlines()
                if line.startswith("| ") and "requirement" not in line]
@@ -136,10 +192,11 @@ def test_missing_sensors_refused_before_running(fmu_dir, tmp_path):
     bad = _renamed(fmu_dir / "NoninteractingController.fmu", tmp_path / "NoS.fmu",
                    {"d_x1": "dx1", "s_z4": "sz4"})
     problems = check_interface(bad)
-    assert problems == ["missing input d_x1 [m]", "missing input s_z4 [m/s]"]
-    with pytest.raises(BenchError, match=r"NoS.fmu does not fit the interface \(docs/interface"
-                                         r".md, or `cosim bench --print-interface`\): missing "
-                                         r"input d_x1 \[m\]"):
+    assert problems == ["missing input d_x1 [m] (did you mean 'dx1'?)",
+                        "missing input s_z4 [m/s] (did you mean 'sz4'?)"]
+    with pytest.raises(BenchError, match=r"NoS.fmu does not fit the interface: missing "
+                                         r"input d_x1 \[m\] \(did you mean 'dx1'\?\).*"
+                                         r"--template map.toml"):
         run_bench(bad, fmu_dir, tmp_path / "out")
     assert not (tmp_path / "out").exists()                 # nothing ran
     assert main(["bench", str(bad), "--fmus", str(fmu_dir), "--out", str(tmp_path)]) == 2
@@ -190,6 +247,73 @@ def test_requirements_from_toml(fmu_dir, tmp_path):
         load_requirements(bad)
 
 
+def test_a_late_controller_fails_the_realtime_requirement(fmu_dir, tmp_path):
+    """Paced by a clock that runs 4x faster than the simulated time (each reading 1 ms on,
+    for 0.25 ms steps): nearly every step is late, and the real-time row fails with the
+    figures; the other rows are judged as usual."""
+    import itertools
+    clock = itertools.count(0.0, 1e-3).__next__
+    rep = run_bench(fmu_dir / "NoninteractingController.fmu", fmu_dir, tmp_path,
+                    scenarios=["paper-steps"], faults=False, realtime=True, clock=clock,
+                    progress=False)
+    [rt] = [c for c in rep.checks if c.scenario == "real time"]
+    assert rt.passed is False, rt
+    m = re.match(r"(\d+) of (\d+) steps missed \(([0-9.e-]+)\); worst ([0-9.e+]+) s late "
+                 r"\(paper-steps\)", rt.value)
+    assert m and int(m[2]) == 28001 and int(m[1]) > 0.9 * 28001, rt.value
+    assert [label for label, _ in rep.realtime] == ["paper-steps"]   # the passive run: not
+    assert "| paper-steps | 28001 |" in (tmp_path / "report.md").read_text()
+
+
+def test_mapping_names_that_match_nothing_are_refused(fmu_dir, tmp_path, capsys):
+    """A misspelt optional signal in --map is refused (it would silently drop the
+    feedforward), with the closest name, on either side of the mapping."""
+    m = tmp_path / "map.toml"
+    m.write_text('[signals]\nx_b = { name = "xb" }\n')
+    code = main(["bench", str(fmu_dir / "NoninteractingController.fmu"), "--map", str(m),
+                 "--fmus", str(fmu_dir), "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert code == 2 and not (tmp_path / "out").exists()
+    assert "the mapping's x_b = 'xb' is not a variable of the controller (did you mean " \
+           "'x_b'?)" in err
+    m.write_text('[signals]\nforce_x1 = { name = "f_x1" }\n')
+    assert main(["bench", str(fmu_dir / "NoninteractingController.fmu"), "--map", str(m),
+                 "--fmus", str(fmu_dir), "--out", str(tmp_path / "out")]) == 2
+    assert "'force_x1' is not a signal of the interface (did you mean 'f_x1'?)" in \
+        capsys.readouterr().err
+
+
+def test_missing_signals_error_is_short_and_points_to_the_template(fmu_dir, tmp_path):
+    """A controller with none of our names: a few lines' worth, with the counts and the
+    way out (a mapping template), not every signal."""
+    names = {f"{p}_{a}": f"sig{i}{j}" for i, p in enumerate("ds")
+             for j, a in enumerate(("x1", "x2", "y1", "y2", "z1", "z2", "z3", "z4"))}
+    names.update({f"f_{a}": f"out{j}" for j, a in enumerate(("x1", "x2", "y1", "y2", "z1",
+                                                               "z2", "z3", "z4"))})
+    bad = _renamed(fmu_dir / "ItsController.fmu", tmp_path / "Other.fmu", names)
+    with pytest.raises(BenchError) as exc:
+        run_bench(bad, fmu_dir, tmp_path / "out")
+    text = str(exc.value)
+    assert len(text) < 600, text
+    assert "24 required signals missing" in text and "--template map.toml" in text
+    assert len(check_interface(bad)) == 24            # the full list stays available
+
+
+def test_nothing_judged_is_not_a_pass(fmu_dir, tmp_path, capsys):
+    """A run with no applicable requirement (the ITS controller without references, on
+    the positioning scenario alone) is neither PASS nor FAIL: NOT JUDGED, exit 1."""
+    bad = _renamed(fmu_dir / "ItsController.fmu", tmp_path / "NoRef.fmu",
+                   {"r_x": "rx", "r_y": "ry"})
+    code = main(["bench", str(bad), "--scenarios", "positioning", "--no-faults",
+                 "--fmus", str(fmu_dir), "--out", str(tmp_path / "out")])
+    out = capsys.readouterr().out
+    assert code == 1
+    assert "NOT JUDGED: No applicable requirement: nothing was judged (4 of 4 not " \
+           "applicable). This is not a pass." in out
+    text = (tmp_path / "out" / "report.md").read_text()
+    assert text.startswith("# Controller bench: NoRef.fmu — NOT JUDGED")
+
+
 def test_realtime_pacing_counts_misses(fmu_dir):
     """A clock that makes steps 3 and 7 start 2.5 steps late and step 5 exactly one step
     late (a miss is more than one step): 2 misses, and the lateness statistics."""
@@ -231,20 +355,30 @@ def test_realtime_waits_for_the_clock(fmu_dir):
     assert s["wall_s"] >= spec.n_steps * h
 
 
-def test_fault_table_shows_how_the_controller_copes(fmu_dir, tmp_path):
-    rep = run_bench(fmu_dir / "NoninteractingController.fmu", fmu_dir, tmp_path,
-                    scenarios=["paper-steps"])
-    labels = [f[0] for f in rep.faults]
+def test_fault_schedule_meets_a_step_of_every_axis():
+    from cosim.apps.bench_faults import FAULTS
+    from cosim.core.ground import PAPER_STEPS
+    assert len({f.label for f in FAULTS}) == len(FAULTS) == 9
+    assert all(0.0 <= f.onset_s < min(t for t, _, _ in PAPER_STEPS) for f in FAULTS)
+    payload = [f for f in FAULTS if f.plant.get("payload_mass")]
+    assert [f.plant["payload_time"] for f in payload] == [0.5]
+
+
+def test_fault_table_shows_how_the_controller_copes(full_bench):
+    rep, out = full_bench
+    labels = [f.fault.label for f in rep.faults]
     assert labels == ["sensor z1 stuck from 0.5 s", "sensor x1 biased by 10 µm",
                       "sensor y1 dropped out from 0.5 s", "sensor s_z2 noisy (1 µm/s)",
                       "actuator x1 failed", "actuators saturated at 200 N",
                       "communication delay of 2 steps", "communication delay of 8 steps",
-                      "payload +30 % at 3.5 s"]
-    bounded = {f[0]: f[1] for f in rep.faults}
-    assert bounded["sensor x1 biased by 10 µm"] and bounded["payload +30 % at 3.5 s"]
+                      "payload +30 % at 0.5 s"]
+    by = {f.fault.label: f for f in rep.faults}
+    assert by["sensor x1 biased by 10 µm"].bounded and by["payload +30 % at 0.5 s"].bounded
+    # the payload change meets every step now: its run differs from the fault-free one
+    assert by["payload +30 % at 0.5 s"].peak != pytest.approx(rep.fault_free[0], rel=1e-3)
     # within the certified delay margin (3 steps at 0.25 ms) the loop copes; beyond, not
-    assert bounded["communication delay of 2 steps"]
-    delay = [f for f in rep.faults if f[0] == "communication delay of 8 steps"][0]
-    assert not delay[1] and "outputs are not finite" in delay[5]
-    text = (tmp_path / "report.md").read_text()
-    assert "## Fault injection" in text and "| communication delay of 8 steps | NO |" in text
+    assert by["communication delay of 2 steps"].bounded
+    delay = by["communication delay of 8 steps"]
+    assert not delay.bounded and "outputs are not finite" in delay.problem
+    text = (out / "report.md").read_text()
+    assert "## Fault injection" in text and "| communication delay of 8 steps | 0 | NO |" in text

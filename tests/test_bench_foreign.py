@@ -17,14 +17,25 @@ import pytest
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 FOREIGN = Path(__file__).parent / "foreign"
-#: A short bench: one attenuation point, a 2 s VC run (the full one is the same code).
+#: A short bench: one attenuation point, one 2 s VC run, a short broadband run (the full
+#: one is the same code).
 REQUIREMENTS = """[attenuation]
 frequencies_hz = [2.0]
 min_dB = [10.0]
 axes = ["z"]
 [vc]
 duration_s = 2.0
+seeds = 1
+[transmissibility]
+duration_s = 8.0
+segment_s = 2.0
+passive_settle_s = 4.0
 """
+#: The rows of that bench, for every controller: paper-steps 4, positioning 3, sine 2,
+#: transmissibility 1, vc 2, real time 1.
+N_ROWS = 13
+SCENARIO_HEADINGS = ("paper-steps", "positioning", "sine", "transmissibility", "vc",
+                     "real time")
 MAPPING = "[signals]\n" + "".join(
     f'd_{a} = {{ name = "pos_{a}_mm", scale = 1000.0 }}\n'
     f's_{a} = {{ name = "vel_{a}_mm_s", scale = 1000.0 }}\n'
@@ -32,12 +43,17 @@ MAPPING = "[signals]\n" + "".join(
     for a in ("x1", "x2", "y1", "y2", "z1", "z2", "z3", "z4"))
 
 
-def _build(script, folder: Path, renamed=False, files=()) -> Path:
-    """Build ``tests/foreign/<script>`` with pythonfmu's own builder, as its author would."""
+def _build(script, folder: Path, renamed=False, files=(), nan_from=None, sleep_s=None) -> Path:
+    """Build ``tests/foreign/<script>`` with pythonfmu's own builder, as its author would
+    (``renamed``, ``nan_from`` and ``sleep_s`` switch the PD's variants)."""
     folder.mkdir(parents=True, exist_ok=True)
     text = (FOREIGN / script).read_text()
     if renamed:
         text = text.replace("RENAMED = False", "RENAMED = True")
+    if nan_from is not None:
+        text = text.replace("NAN_FROM = -1.0", f"NAN_FROM = {nan_from!r}")
+    if sleep_s is not None:
+        text = text.replace("SLEEP_S = 0.0", f"SLEEP_S = {sleep_s!r}")
     (folder / script).write_text(text)
     cmd = [sys.executable, "-m", "pythonfmu", "build", "-f", str(folder / script),
            "-d", str(folder)] + [str(f) for f in files]
@@ -61,7 +77,7 @@ def _rows(report: Path) -> list[list[str]]:
     for line in report.read_text().splitlines():
         if line.startswith("## "):
             scenario = line[3:]
-        elif scenario in ("paper-steps", "positioning", "sine", "vc") and \
+        elif scenario in SCENARIO_HEADINGS and \
                 line.startswith("| ") and not line.startswith("| requirement"):
             rows.append([scenario] + [c.strip() for c in line.strip("|").split("|")])
     return rows
@@ -77,13 +93,14 @@ def _trajectory(pairs, fmu_dir, rise=0.02):
     code = f"""
 import json, sys
 import numpy as np
-from cosim.apps.bench import _Harness, resolve_interface
+from cosim.apps.bench import resolve_interface
+from cosim.apps.bench_harness import Harness
 from cosim.run.master import Master
 out = []
 for fmu, mapping, variant in {pairs!r}:
     iface = resolve_interface(fmu, mapping, variant)
-    h = _Harness(fmu, {str(fmu_dir)!r}, iface, {{"plant": {{}}, "controller": {{}},
-                 "ground": {{}}}}, 2.5e-4)
+    h = Harness(fmu, {str(fmu_dir)!r}, iface, {{"plant": {{}}, "controller": {{}},
+                "ground": {{}}}}, 2.5e-4)
     spec = h.system("paper-steps", rise_time={rise!r})
     spec.record = ["plant." + a for a in ("x", "y", "z", "phi_x", "phi_y", "phi_z")]
     res = Master(spec).run()
@@ -112,13 +129,14 @@ def test_a_foreign_controller_gets_a_complete_report(pd_bench):
     fmu, out, r = pd_bench
     assert r.returncode in (0, 1), r.stderr[-3000:]          # a verdict, not a usage error
     rows = _rows(out / "report.md")
-    assert len(rows) >= 8
+    assert len(rows) == N_ROWS, rows
     assert all(row[4] in ("pass", "FAIL", "n/a") for row in rows), rows
     verdicts = {(row[1], row[0]): row[4] for row in rows}
     assert verdicts[("stability: bounded pose", "paper-steps")] == "pass"
-    assert verdicts[("stability: bounded pose", "vc")] == "pass"
-    [na] = [row for row in rows if row[4] == "n/a"]
-    assert na[0] == "positioning" and na[2] == "the controller has no reference input r_x"
+    assert verdicts[("stability: bounded pose (every seed)", "vc")] == "pass"
+    na = [row for row in rows if row[4] == "n/a"]
+    assert [r[0] for r in na] == ["positioning"] * 3 + ["real time"]
+    assert all(r[2] == "the controller has no reference input r_x" for r in na[:3])
     text = (out / "report.md").read_text()
     assert "Variant sensors." in text
     assert "Signals the controller does not read: x_b, y_b, z_b, phi_xb" in text
@@ -140,7 +158,9 @@ def test_renamed_controller_in_mm_and_kN_through_a_mapping(pd_bench, fmu_dir, tm
     (tmp_path / "map.toml").write_text(MAPPING)
     r = _bench(renamed, fmu_dir, tmp_path / "out", "--map", str(tmp_path / "map.toml"))
     assert r.returncode in (0, 1), r.stderr[-3000:]
-    assert _rows(tmp_path / "out" / "report.md") == _rows(out / "report.md")
+    def judged(report):          # the compute-time figures of the real-time row vary
+        return [row for row in _rows(report) if row[0] != "real time"]
+    assert judged(tmp_path / "out" / "report.md") == judged(out / "report.md")
     text = (tmp_path / "out" / "report.md").read_text()
     assert f"| interface | sensors, mapping {tmp_path / 'map.toml'} |" in text
     assert "| d_x1 | pos_x1_mm | 1000 | m |" in text and "| f_z4 | F_z4_kN | 0.001 | N |" in text
@@ -170,8 +190,58 @@ def test_a_modal_controller_runs_through_R_and_Ba(fmu_dir, tmp_path):
     r = _bench(modal, fmu_dir, tmp_path / "out", "--scenarios", "paper-steps,positioning")
     text = (tmp_path / "out" / "report.md").read_text()
     assert "Variant modal (pose and rate formed by R⁺" in text, r.stderr[-2000:]
-    assert not [row for row in _rows(tmp_path / "out" / "report.md") if row[4] == "n/a"]
-    assert r.returncode == 0, text
+    rows = _rows(tmp_path / "out" / "report.md")
+    assert [row[0] for row in rows if row[4] == "n/a"] == ["real time"]
+    # our law asks several kN of an actuator for the 0.01 m reference step
+    assert [row[1] for row in rows if row[4] == "FAIL"] == [
+        "peak actuator force (reference steps)"], text
+    assert r.returncode == 1
+
+
+def test_a_controller_that_turns_nan_gets_a_complete_report(fmu_dir, tmp_path):
+    """The renamed PD, mapped, whose first force output F_x1_kN turns NaN at 2 s: exit 1,
+    and a complete report that fails naming that output and the time, with the rows and
+    the trajectory up to the failure."""
+    import pyarrow.parquet as pq
+    fmu = _build("colocated_pd.py", tmp_path / "build", renamed=True, nan_from=2.0)
+    (tmp_path / "map.toml").write_text(MAPPING)
+    r = _bench(fmu, fmu_dir, tmp_path / "out", "--map", str(tmp_path / "map.toml"),
+               "--no-faults")
+    assert r.returncode == 1, r.stderr[-3000:]
+    rows = _rows(tmp_path / "out" / "report.md")
+    assert len(rows) == N_ROWS                       # no row disappears
+    verdicts = {(row[0], row[1]): row for row in rows}
+    bounded = verdicts[("paper-steps", "stability: bounded pose")]
+    assert bounded[4] == "FAIL"
+    assert bounded[2] == "stopped at t = 2 s: the controller's output F_x1_kN is not finite " \
+                         "(nan)"
+    assert "the controller's output F_x1_kN is not finite" in r.stdout
+    assert "plant.f_x1" not in r.stdout and "f_x1 = nan" not in r.stdout
+    settled = verdicts[("paper-steps", "stability: settled at the end")]
+    assert settled[4] == "n/a" and settled[2].startswith("stopped at t = 2 s")
+    # the x step's window 1-2 s was recorded whole: judged
+    assert verdicts[("paper-steps", "peak cross-axis motion (x ground step, 1-2 s)")][4] \
+        in ("pass", "FAIL")
+    t = pq.read_table(tmp_path / "out" / "trajectories" / "paper-steps.parquet").column(
+        "time").to_numpy()
+    assert t[-1] == pytest.approx(2.0 - 2.5e-4) and t.size == 8000
+
+
+def test_a_controller_too_slow_for_real_time_fails_under_realtime(fmu_dir, tmp_path):
+    """The PD sleeping 2 ms in each 1 ms step, paced: the real-time row fails with the
+    figures on the console; without --realtime it is n/a with the compute time."""
+    fmu = _build("colocated_pd.py", tmp_path / "build", sleep_s=0.002)
+    r = subprocess.run([sys.executable, "-m", "cosim", "bench", str(fmu), "--fmus",
+                        str(fmu_dir), "--out", str(tmp_path / "out"), "--scenarios",
+                        "paper-steps", "--no-faults", "--step", "0.001", "--realtime"],
+                       capture_output=True, text=True, timeout=900)
+    assert r.returncode == 1, r.stderr[-3000:]
+    line = [x for x in r.stdout.splitlines() if x.startswith("FAIL  real time")]
+    assert line, r.stdout
+    m = re.search(r"(\d+) of (\d+) steps missed \(([0-9.e-]+)\); worst ([0-9.e+]+) s late",
+                  line[0])
+    assert m and int(m[2]) == 7001 and int(m[1]) > 0.9 * 7001 and float(m[4]) > 5.0, line
+    assert "compute time:" not in r.stdout          # paced: the row is the verdict
 
 
 def test_print_interface_and_template(tmp_path):
@@ -188,6 +258,31 @@ def test_print_interface_and_template(tmp_path):
                         "--template", str(t)], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and t.is_file()
     from cosim.apps.bench_interface import SIGNALS, load_mapping
-    assert set(load_mapping(t)) == set(SIGNALS)
+    groups = {name: g for name, (_, _, g, _) in SIGNALS.items()}
+    sensors = {n for n, g in groups.items() if g in ("sensors", "forces", "ground",
+                                                       "references")}
+    assert set(load_mapping(t)) == sensors               # the default variant's signals
     assert re.search(r'^d_x1 = \{ name = "d_x1", scale = 1.0 \}', t.read_text(), re.M)
+    r = subprocess.run([sys.executable, "-m", "cosim", "bench", "--print-interface",
+                        "--template", str(t), "--interface", "modal"], capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0
+    modal = {n for n, g in groups.items() if g in ("modal", "generalised", "ground",
+                                                     "references")}
+    assert set(load_mapping(t)) == modal and "variant modal" in t.read_text()
     shutil.rmtree(tmp_path, ignore_errors=True)
+
+
+def test_print_interface_states_the_nominal_model():
+    """M, K, D, Ba and R in SI units, as a modal-controller designer needs them."""
+    from cosim.apps.bench_text import interface_text
+    from cosim.core.model import AvisModel
+    text = interface_text()
+    m = AvisModel()
+    for name, A in (("M", m.M), ("K", m.K), ("D", m.D), ("Ba", m.Ba)):
+        block = text.split(f"**{name}**")[1].split("**")[0]
+        rows = [line.split("|")[2:-1] for line in block.splitlines()
+                if line.startswith("| ") and not line.startswith("| |")]
+        import numpy as np
+        np.testing.assert_allclose(np.array(rows, float), np.asarray(A), rtol=1e-5)
+    assert "M ddq + D (dq - dq_b) + K (q - q_b) = Ba f" in text and "`d = R q`" in text

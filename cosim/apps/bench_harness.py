@@ -83,11 +83,11 @@ class RunOutcome:
     @property
     def problem(self) -> str:
         """Why the run's metrics cannot be judged ('' when they can)."""
+        stop = (f"stopped at t = {self.failed_at:.6g} s: {self.failure}"
+                if self.failure is not None else "")
         if self.diverged_at is not None:
-            return f"diverged at t = {self.diverged_at:.6g} s"
-        if self.failure is not None:
-            return f"stopped at t = {self.failed_at:.6g} s: {self.failure}"
-        return ""
+            return f"diverged at t = {self.diverged_at:.6g} s" + (f"; {stop}" if stop else "")
+        return stop
 
     def covers(self, t_end: float) -> bool:
         """Rows recorded, finite and bounded, up to ``t_end`` [s]."""
