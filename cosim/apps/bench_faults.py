@@ -81,7 +81,13 @@ FAULTS = (
 
 
 def faults(ctx: Context) -> ScenarioResult:
-    """Each fault in its own ground-step run (20 ms rise), not paced."""
+    """Each fault in its own ground-step run (20 ms rise), not paced.
+
+    Parameters
+    ----------
+    ctx : Context
+        The harness, the requirements and the report folder.
+    """
     h, req = ctx.harness, ctx.req
     out = []
     for fault in FAULTS:

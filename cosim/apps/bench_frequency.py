@@ -54,7 +54,13 @@ def _grid(t, h):
 
 
 def sine(ctx: Context) -> ScenarioResult:
-    """Attenuation against the passive table, per axis and frequency, in steady state."""
+    """Attenuation against the passive table, per axis and frequency, in steady state.
+
+    Parameters
+    ----------
+    ctx : Context
+        The harness, the requirements and the report folder.
+    """
     req = ctx.req
     a = req["attenuation"]
     rows = Rows("sine")
@@ -153,7 +159,13 @@ def broadband_ground(path, stop: float, amplitude: float, f_hi: float, seed: int
 
 def transmissibility(ctx: Context) -> ScenarioResult:
     """Broadband ground noise on all six axes at once, controlled and passive: the H1
-    estimate of every pose over every ground axis, with the multiple coherence."""
+    estimate of every pose over every ground axis, with the multiple coherence.
+
+    Parameters
+    ----------
+    ctx : Context
+        The harness, the requirements and the report folder.
+    """
     h, req = ctx.harness, ctx.req
     tr = req["transmissibility"]
     rows = Rows("transmissibility")

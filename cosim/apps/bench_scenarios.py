@@ -146,7 +146,13 @@ def judge_force(rows: Rows, key, outcome, harness: Harness, limit: float) -> Non
 
 # --- ground steps -----------------------------------------------------------------------
 def paper_steps(ctx: Context) -> ScenarioResult:
-    """Fig. 4's ground steps with a 20 ms rise: bounded, settled, cross-axis, force."""
+    """Fig. 4's ground steps with a 20 ms rise: bounded, settled, cross-axis, force.
+
+    Parameters
+    ----------
+    ctx : Context
+        The harness, the requirements and the report folder.
+    """
     h, req = ctx.harness, ctx.req
     rows = Rows("paper-steps")
     rows.declare("bounded", "stability: bounded pose",
@@ -192,7 +198,13 @@ def paper_steps(ctx: Context) -> ScenarioResult:
 
 
 def positioning(ctx: Context) -> ScenarioResult:
-    """Reference steps: bounded, settling time of the x step, actuator force."""
+    """Reference steps: bounded, settling time of the x step, actuator force.
+
+    Parameters
+    ----------
+    ctx : Context
+        The harness, the requirements and the report folder.
+    """
     h, req = ctx.harness, ctx.req
     rows = Rows("positioning")
     rows.declare("bounded", "stability: bounded pose",
@@ -234,7 +246,13 @@ def _bands(res, names, settle):
 
 
 def vc(ctx: Context) -> ScenarioResult:
-    """The VC class over several floor seeds: a class only when every seed agrees."""
+    """The VC class over several floor seeds: a class only when every seed agrees.
+
+    Parameters
+    ----------
+    ctx : Context
+        The harness, the requirements and the report folder.
+    """
     h, req = ctx.harness, ctx.req
     v = req["vc"]
     rows = Rows("vc")
