@@ -10,6 +10,8 @@ from ..core.parameters import AXES
 
 __all__ = ["Check", "Rows", "pose_text", "POSE_LIMIT_UNIT", "unit_of"]
 
+BOUNDED = "bounded"
+
 #: How a limit on any pose DoF is stated: m for the translations, rad for the rotations.
 POSE_LIMIT_UNIT = "m (x, y, z) or rad (phi)"
 
@@ -97,6 +99,16 @@ class Rows:
         """Set a declared row's value and verdict (``None``: cannot be judged)."""
         row = self._rows[key]
         row.value, row.passed = value, (None if passed is None else bool(passed))
+
+    def declare_bounded(self, req: dict, what: str = "") -> None:
+        """The "stability: bounded pose" row (``what`` says over which runs)."""
+        self.declare(BOUNDED, "stability: bounded pose" + (f" ({what})" if what else ""),
+                     f"<= {req['stability']['max_pose']:g} {POSE_LIMIT_UNIT}")
+
+    def judge_bounded(self, P, req: dict) -> None:
+        """Judge the bounded-pose row from pose columns ``P``."""
+        pk, text = pose_text(P)
+        self.judge(BOUNDED, text, pk <= req["stability"]["max_pose"])
 
     def pending(self, key) -> bool:
         return self._rows[key].value == ""

@@ -8,7 +8,7 @@ import numpy as np
 from ..core.ground import GROUND_NAMES
 from ..core.parameters import AXES
 from ..run.metrics import h1_estimate, steady_sine
-from .bench_checks import POSE_LIMIT_UNIT, Rows, pose_text, unit_of
+from .bench_checks import Rows, unit_of
 from .bench_harness import POSE, record_interval
 from .bench_scenarios import Context, ScenarioResult
 
@@ -64,8 +64,7 @@ def sine(ctx: Context) -> ScenarioResult:
     req = ctx.req
     a = req["attenuation"]
     rows = Rows("sine")
-    rows.declare("bounded", "stability: bounded pose (every controlled sine run)",
-                 f"<= {req['stability']['max_pose']:g} {POSE_LIMIT_UNIT}")
+    rows.declare_bounded(req, "every controlled sine run")
     for axis in a["axes"]:
         for f, need in zip(a["frequencies_hz"], a["min_dB"], strict=True):
             rows.declare((axis, f), f"attenuation against the passive table, {axis}, {f:g} Hz "
@@ -115,8 +114,7 @@ def sine(ctx: Context) -> ScenarioResult:
     if problems:
         rows.judge("bounded", "; ".join(problems), False)
     elif peaks:
-        pk, text = pose_text(np.concatenate(peaks))
-        rows.judge("bounded", text, pk <= req["stability"]["max_pose"])
+        rows.judge_bounded(np.concatenate(peaks), req)
     return ScenarioResult(rows.close("not judged"), [], {"sine": data})
 
 
@@ -169,8 +167,7 @@ def transmissibility(ctx: Context) -> ScenarioResult:
     h, req = ctx.harness, ctx.req
     tr = req["transmissibility"]
     rows = Rows("transmissibility")
-    rows.declare("bounded", "stability: bounded pose (broadband ground noise)",
-                 f"<= {req['stability']['max_pose']:g} {POSE_LIMIT_UNIT}")
+    rows.declare_bounded(req, "broadband ground noise")
     stops = {True: _grid(tr["settle_s"] + tr["duration_s"], h.step),
              False: _grid(tr["passive_settle_s"] + tr["duration_s"], h.step)}
     table = broadband_ground(ctx.out / "broadband_ground.csv", max(stops.values()),
@@ -186,8 +183,7 @@ def transmissibility(ctx: Context) -> ScenarioResult:
             if not run.ok:
                 rows.judge("bounded", run.problem, False)
             else:
-                pk, text = pose_text(np.column_stack([run.result[c] for c in POSE]))
-                rows.judge("bounded", text, pk <= req["stability"]["max_pose"])
+                rows.judge_bounded(np.column_stack([run.result[c] for c in POSE]), req)
         if not run.ok:
             continue
         res = run.result

@@ -155,8 +155,7 @@ def paper_steps(ctx: Context) -> ScenarioResult:
     """
     h, req = ctx.harness, ctx.req
     rows = Rows("paper-steps")
-    rows.declare("bounded", "stability: bounded pose",
-                 f"<= {req['stability']['max_pose']:g} {POSE_LIMIT_UNIT}")
+    rows.declare_bounded(req)
     frac = req["stability"]["settled_fraction"]
     rows.declare("settled", "stability: settled at the end", f"<= {frac:g} of the peak")
     rows.declare("cross", "peak cross-axis motion (x ground step, 1-2 s)",
@@ -207,8 +206,7 @@ def positioning(ctx: Context) -> ScenarioResult:
     """
     h, req = ctx.harness, ctx.req
     rows = Rows("positioning")
-    rows.declare("bounded", "stability: bounded pose",
-                 f"<= {req['stability']['max_pose']:g} {POSE_LIMIT_UNIT}")
+    rows.declare_bounded(req)
     rows.declare("settling", f"settling time of a {STEP_SIZE:g} m step in x "
                  f"({req['settling']['band']:.0%} band)",
                  f"<= {req['settling']['max_time_s']:g} s")
@@ -256,8 +254,7 @@ def vc(ctx: Context) -> ScenarioResult:
     h, req = ctx.harness, ctx.req
     v = req["vc"]
     rows = Rows("vc")
-    rows.declare("bounded", "stability: bounded pose (every seed)",
-                 f"<= {req['stability']['max_pose']:g} {POSE_LIMIT_UNIT}")
+    rows.declare_bounded(req, "every seed")
     need = v["required"]
     label = f"VC class reached on a {v['floor']} floor ({int(v['seeds'])} seeds)"
     rows.declare("class", label, f"{need} or better ({VC_CLASSES[need] * 1e6:.3g} µm/s)")
@@ -279,8 +276,7 @@ def vc(ctx: Context) -> ScenarioResult:
     if problems:
         rows.judge("bounded", "; ".join(problems), False)
     else:
-        pk, text = pose_text(np.concatenate(poses))
-        rows.judge("bounded", text, pk <= req["stability"]["max_pose"])
+        rows.judge_bounded(np.concatenate(poses), req)
     data, figures = {}, []
     if levels and not problems:
         classes = [vc_class_reached(x) for x in levels]
