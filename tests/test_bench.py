@@ -374,8 +374,16 @@ def test_fault_table_shows_how_the_controller_copes(full_bench):
                       "payload +30 % at 0.5 s"]
     by = {f.fault.label: f for f in rep.faults}
     assert by["sensor x1 biased by 10 µm"].bounded and by["payload +30 % at 0.5 s"].bounded
-    # the payload change meets every step now: its run differs from the fault-free one
-    assert by["payload +30 % at 0.5 s"].peak != pytest.approx(rep.fault_free[0], rel=1e-3)
+    # the payload change (at 0.5 s) meets the x step at 1 s: the x response differs from
+    # the fault-free run's by about 2 % (the peak over all axes is phi_y's, which a mass
+    # change leaves alone)
+    import pyarrow.parquet as pq
+    runs = {o.label: o for o in rep.outcomes}
+    x0 = pq.read_table(runs["paper-steps"].trajectory).column("plant.x").to_numpy()
+    x1 = pq.read_table(runs["fault payload +30 % at 0.5 s"].trajectory).column(
+        "plant.x").to_numpy()
+    window = slice(4000, 8000)                              # 1-2 s
+    assert abs(np.abs(x1[window]).max() / np.abs(x0[window]).max() - 1) > 0.005
     # within the certified delay margin (3 steps at 0.25 ms) the loop copes; beyond, not
     assert by["communication delay of 2 steps"].bounded
     delay = by["communication delay of 8 steps"]

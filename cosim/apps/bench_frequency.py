@@ -193,7 +193,7 @@ def transmissibility(ctx: Context) -> ScenarioResult:
         Y = np.column_stack([res[c][sel] for c in POSE])
         dt = record_interval(h.step)
         f, H, coh, n_avg = h1_estimate(X, Y, 1.0 / dt, int(round(tr["segment_s"] / dt)))
-        keep = f <= tr["f_hi_hz"]
+        keep = (f >= 2.0 / tr["segment_s"]) & (f <= tr["f_hi_hz"])
         key = "controlled" if controlled else "passive"
         for i, axis in enumerate(AXES):
             c = curves.setdefault(axis, {"f": f[keep].tolist()})
