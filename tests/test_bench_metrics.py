@@ -147,3 +147,19 @@ def test_close_matches():
     assert close_to("force_cmd8", ["force_cmd_8", "force_cmd_1", "x_b"]) == \
         " (did you mean 'force_cmd_8'?)"
     assert close_to("zzz", ["force_cmd_8"]) == ""
+
+
+def test_vc_verdict_only_when_the_seeds_agree():
+    """The issue's seeds: 4.11, 3.41, 3.63 µm/s are all VC-D; against VC-C they pass,
+    against VC-D too; 3.06 and 3.41 straddle VC-E (3.12): undecided, and a VC-E
+    requirement is not judged; 20 and 30 µm/s both fail VC-C."""
+    from cosim.apps.bench_scenarios import vc_verdict
+    cls, text, ok = vc_verdict([4.11e-6, 3.41e-6, 3.63e-6], "VC-C")
+    assert (cls, ok) == ("VC-D", True) and text.startswith("VC-D (worst band 4.11, 3.41, 3.63")
+    assert vc_verdict([4.11e-6, 3.41e-6], "VC-D")[2] is True
+    cls, text, ok = vc_verdict([3.06e-6, 3.41e-6], "VC-E")
+    assert cls == "undecided" and ok is None and "VC-E / VC-D" in text
+    assert "straddle VC-E" in text
+    assert vc_verdict([3.06e-6, 3.41e-6], "VC-C")[1:] == (
+        "undecided: VC-E / VC-D over seeds (worst band 3.06, 3.41 µm/s)", True)
+    assert vc_verdict([20e-6, 30e-6], "VC-C")[2] is False

@@ -18,7 +18,7 @@ from .bench_checks import POSE_LIMIT_UNIT, Rows, pose_text
 from .bench_harness import POSE, Harness, record_interval
 
 __all__ = ["Context", "ScenarioResult", "BenchScenario", "WINDOW", "judge_stability",
-           "judge_force", "paper_steps", "positioning", "vc"]
+           "judge_force", "paper_steps", "positioning", "vc", "vc_verdict"]
 
 #: Where the x step is judged [s]: the step at 1 s, until the y step at 2 s.
 WINDOW = (1.0, 2.0)
@@ -243,6 +243,30 @@ def _bands(res, names, settle):
     return bands[0][0], np.max([b for _, b in bands], axis=0)
 
 
+def vc_verdict(levels, required: str) -> tuple[str, str, bool | None]:
+    """The VC class over seeds and the requirement's verdict: a class only when every
+    seed's worst band gives the same one (else ``undecided``); pass when every seed
+    meets ``required``, fail when none does, ``None`` when they straddle it.
+
+    Parameters
+    ----------
+    levels : sequence of float
+        Worst one-third-octave band per seed [m/s].
+    required : str
+        The class required.
+    """
+    classes = [vc_class_reached(x) for x in levels]
+    figs = ", ".join(f"{x * 1e6:.3g}" for x in levels)
+    cls = classes[0] if len(set(classes)) == 1 else "undecided"
+    text = (f"{cls} (worst band {figs} µm/s over seeds)" if cls != "undecided" else
+            f"undecided: {' / '.join(classes)} over seeds (worst band {figs} µm/s)")
+    met = [x <= VC_CLASSES[required] for x in levels]
+    if all(met) or not any(met):
+        return cls, text, all(met)
+    return cls, (f"{text}; the seeds straddle {required}: a longer or different record "
+                 "could change the verdict"), None
+
+
 def vc(ctx: Context) -> ScenarioResult:
     """The VC class over several floor seeds: a class only when every seed agrees.
 
@@ -279,16 +303,9 @@ def vc(ctx: Context) -> ScenarioResult:
         rows.judge_bounded(np.concatenate(poses), req)
     data, figures = {}, []
     if levels and not problems:
+        cls, text, passed = vc_verdict(levels, need)
         classes = [vc_class_reached(x) for x in levels]
-        figs = ", ".join(f"{x * 1e6:.3g}" for x in levels)
-        cls = classes[0] if len(set(classes)) == 1 else "undecided"
-        text = (f"{cls} (worst band {figs} µm/s over seeds)" if cls != "undecided" else
-                f"undecided: {' / '.join(classes)} over seeds (worst band {figs} µm/s)")
-        lim = VC_CLASSES[need]
-        met = [x <= lim for x in levels]
-        rows.judge("class", text if all(met) or not any(met) else
-                   f"{text}; the seeds straddle {need}: a longer or different record could "
-                   "change the verdict", True if all(met) else False if not any(met) else None)
+        rows.judge("class", text, passed)
         passive = h.run(h.system("vc", controlled=False, vc_class=v["floor"], seed=0,
                                  stop=v["passive_settle_s"] + v["duration_s"],
                                  record=POSE + list(_VEL),
