@@ -109,3 +109,28 @@ def test_sine_rows_agree_with_the_sampled_frequency_response(sine_bench):
     # the issue's passive figures at 2 Hz (a 30 s run): x 18.19 dB, z 13.30 dB amplification
     assert rep.sine["x"]["passive_dB"][1] == pytest.approx(18.19, abs=0.02)
     assert rep.sine["z"]["passive_dB"][1] == pytest.approx(13.30, abs=0.02)
+
+
+def test_broadband_curves_follow_the_sampled_frequency_response(fmu_dir, tmp_path):
+    """The H1 curves of our noninteracting controller and of the passive table within
+    1 dB of the independent response away from the passive resonance (the estimate's
+    0.125 Hz resolution and 7 averages; measured within 0.7 dB), with coherence >= 0.9
+    there; the curves cover 0.25-100 Hz on all six axes."""
+    rep = run_bench(fmu_dir / "NoninteractingController.fmu", fmu_dir, tmp_path,
+                    scenarios=["transmissibility"], faults=False, noise=False, progress=False)
+    gains = json.loads((fmu_dir / "gains.json").read_text())["noninteracting"]
+    model = AvisModel()
+    curves = rep.transmissibility
+    assert set(curves) - {"_meta"} == set(AXES)
+    for axis in ("x", "z"):
+        c = curves[axis]
+        f = np.asarray(c["f"])
+        assert f[0] == pytest.approx(0.25) and f[-1] == pytest.approx(100.0)
+        for target in (1.0, 5.0, 10.0, 20.0):
+            k = int(np.argmin(np.abs(f - target)))
+            for key, controlled in (("controlled", True), ("passive", False)):
+                ref = 20 * np.log10(sampled_response(model, gains, 2.5e-4, axis, f[k],
+                                                     controlled))
+                assert abs(c[f"{key}_dB"][k] - ref) <= 1.0, (axis, f[k], key)
+                assert c[f"{key}_coherence"][k] >= 0.9
+    assert (tmp_path / "bench_transmissibility.png").stat().st_size > 20_000
