@@ -256,6 +256,8 @@ def run_bench(controller_fmu, fmu_dir, out_dir, scenarios=SCENARIOS, requirement
     drawers, timing_source = [], None
     with _progress(sum(s.runs(req) for s in chosen), "bench", "run") as bar:
         def step_done(o):
+            if bar.n >= bar.total:        # a repeated sine run: one more than planned
+                bar.total += 1
             bar.update(1)
             if o.problem:
                 bar.set_postfix_str(f"{o.label}: {o.problem}")
