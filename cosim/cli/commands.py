@@ -100,7 +100,7 @@ def sweep(args, argv) -> int:
 
 def bench(args, argv) -> int:
     if args.print_interface:
-        from ..apps.bench_interface import interface_text, mapping_template
+        from ..apps.bench_text import interface_text, mapping_template
         if args.template is None:
             print(interface_text())
             return 0
@@ -111,10 +111,10 @@ def bench(args, argv) -> int:
         if fmu is not None:
             from fmpy import read_model_description
             md = read_model_description(str(fmu))
-        args.template.write_text(mapping_template(md))
+        args.template.write_text(mapping_template(md, args.interface))
         print(f"wrote {args.template}")
         return 0
-    from ..apps.bench import load_requirements, run_bench
+    from ..apps.bench import SCENARIOS, load_requirements, run_bench
     from ..apps.controllers import bench_controller, resolve_controller
     from ..apps.fmus import ensure_fmus
     from ..apps.paths import fmu_folder_arg
@@ -131,14 +131,25 @@ def bench(args, argv) -> int:
     writable_dir(args.out, "--out")
     start = parse_assignments(args.set_values, "--start")
     requirements = load_requirements(args.requirements)      # before anything runs
-    ctrl = resolve_controller(named[0], args.map, args.interface)
+    scenarios = [s.strip() for s in args.scenarios.split(",")]
+    unknown = [s for s in scenarios if s not in SCENARIOS]
+    if unknown:
+        raise UsageError(f"--scenarios: unknown {unknown}; expected some of {list(SCENARIOS)}")
+    ctrl = resolve_controller(named[0], args.map, args.interface)   # before any build
     fmus = ensure_fmus(args.fmus, getattr(ctrl, "fmu", None))
     fmu, gain_start = bench_controller(ctrl, fmus)
-    rep = run_bench(fmu, fmus, args.out, [s.strip() for s in args.scenarios.split(",")],
-                    requirements, {**gain_start, **start}, args.step, args.realtime,
-                    faults=not args.no_faults, mapping=args.map, interface=args.interface)
+    rep = run_bench(fmu, fmus, args.out, scenarios, requirements, {**gain_start, **start},
+                    args.step, args.realtime, faults=not args.no_faults, mapping=args.map,
+                    interface=args.interface, noise=not args.no_noise)
     for c in rep.checks:
         print(f"{c.verdict:<4}  {c.requirement} [{c.scenario}]: {c.value} ({c.limit})")
-    print(f"{'PASS' if rep.passed else 'FAIL'}: wrote {args.out / 'report.md'} and "
-          f"{args.out / 'report.html'}")
-    return 0 if rep.passed else 1
+    for note in rep.notes:
+        print(f"note: {note}")
+    if rep.compute is not None and not args.realtime:
+        from ..apps.bench_timing import compute_text
+        print(f"compute time: {compute_text(rep.compute)}")
+    from ..apps.bench_report import summary_line
+    print(f"{rep.verdict}: {summary_line(rep)} Wrote {args.out / 'report.md'}, "
+          f"{args.out / 'report.html'} and {len(rep.outcomes)} trajectories in "
+          f"{args.out / 'trajectories'} ({rep.wall_s:.0f} s)")
+    return 0 if rep.verdict == "PASS" else 1

@@ -246,25 +246,30 @@ def _bench_parser(sub) -> None:
                     "(reporting what is missing or mistyped, with units, before anything "
                     "runs), run it in closed loop with our plant and ground source through "
                     "the standard scenarios, and write DIR/report.md and DIR/report.html "
-                    "with pass or fail per requirement. Exit code 0 when every requirement "
-                    "passes, 1 otherwise, 2 when the interface does not fit.")
+                    "with pass, fail or n/a per requirement, the pictures, and one "
+                    "trajectory file per run in DIR/trajectories. Exit code 0 when every "
+                    "applicable requirement passes, 1 when one fails or none could be "
+                    "judged, 2 when the interface does not fit. docs/bench.md describes "
+                    "every requirement.")
     b.add_argument("controller_fmu", type=str, metavar="CONTROLLER.fmu", nargs="?",
                    help="the controller under test: an FMU, or one of the project's "
                         "controllers by name (the same as --controller)")
     b.add_argument("--print-interface", action="store_true",
                    help="print the interface (signals, units, signs, positions, variants, "
-                        "mapping files) and exit; with --template, write a mapping file "
-                        "to fill in instead")
+                        "mapping files, the nominal M, K, D, Ba, R) and exit; with "
+                        "--template, write a mapping file to fill in instead")
     b.add_argument("--template", type=Path, default=None, metavar="TOML",
-                   help="with --print-interface: write a mapping template there (names "
-                        "taken from CONTROLLER.fmu where they match)")
+                   help="with --print-interface: write a mapping template there for the "
+                        "variant of --interface (or CONTROLLER.fmu's; names taken from "
+                        "CONTROLLER.fmu where they match)")
     _add_controller_options(b, positional=True)
-    b.add_argument("--scenarios", default="paper-steps,positioning,sine,vc",
-                   help="comma-separated subset of paper-steps, positioning, sine, vc "
-                        "(default: all)")
+    b.add_argument("--scenarios", default="paper-steps,positioning,sine,transmissibility,vc",
+                   help="comma-separated subset of paper-steps, positioning, sine, "
+                        "transmissibility, vc (default: all)")
     b.add_argument("--requirements", type=Path, default=None, metavar="TOML",
-                   help="thresholds overriding the defaults; tables [stability], "
-                        "[attenuation], [cross_axis], [settling], [force], [vc]")
+                   help="thresholds and settings overriding the defaults; tables "
+                        "[stability], [attenuation], [cross_axis], [settling], [force], "
+                        "[vc], [transmissibility], [realtime], [noise] (docs/bench.md)")
     b.add_argument("--start", "--set", action="append", default=[], metavar="INST.VAR=VALUE",
                    dest="set_values",
                    help="start value of a parameter or input, INST one of controller (the "
@@ -275,9 +280,14 @@ def _bench_parser(sub) -> None:
     b.add_argument("--no-faults", action="store_true",
                    help="skip the fault injection (nine more ground-step runs), for a quick "
                         "check of the requirements")
+    b.add_argument("--no-noise", action="store_true",
+                   help="no sensor noise in the controlled runs (default: white noise at "
+                        "the [noise] densities, 0.1 nm/sqrt(Hz) and 2 nm/s/sqrt(Hz))")
     b.add_argument("--realtime", action="store_true",
-                   help="pace the master to the wall clock and report deadline misses and "
-                        "jitter (for a controller on hardware or in another process)")
+                   help="pace the controlled runs to the wall clock and judge the deadline "
+                        "misses against [realtime] (for a controller on hardware or in "
+                        "another process); without it the report gives the controller's "
+                        "compute time per step as information")
     _add_fmus(b, "our plant and ground FMUs (and of the project's controllers)")
     b.add_argument("--out", type=Path, default=Path("bench"), metavar="DIR",
                    help="report folder (default ./bench)")
