@@ -28,19 +28,20 @@ def full_bench(fmu_dir, tmp_path_factory):
 
 
 def test_our_controller_on_the_default_bench(full_bench):
-    """Every requirement judged; all pass except the positioning step's actuator force:
-    a 0.01 m reference step asks several kN of an actuator, above the 1000 N limit."""
+    """Every requirement judged, and all pass: the 1 mm reference step asks about 400 N
+    of an actuator (the loop is linear: a tenth of the 0.01 m step's 4 kN)."""
     rep, out = full_bench
     assert len(rep.checks) == N_ROWS
     failed = [c for c in rep.checks if c.passed is False]
-    assert [c.requirement for c in failed] == ["peak actuator force (reference steps)"], failed
-    assert float(failed[0].value.split(" N")[0]) > 1000.0
+    assert failed == []
+    [force] = [c for c in rep.checks if c.requirement == "peak actuator force (reference steps)"]
+    assert 100.0 < float(force.value.split(" N")[0]) < 1000.0
     [na] = [c for c in rep.checks if c.passed is None]
     assert na.scenario == "real time" and "doStep takes" in na.value
-    assert rep.verdict == "FAIL"
+    assert rep.verdict == "PASS"
     text = (out / "report.md").read_text()
-    assert text.startswith("# Controller bench: NoninteractingController.fmu — FAIL")
-    assert '<header class="banner fail"><h1>FAIL' in (out / "report.html").read_text()
+    assert text.startswith("# Controller bench: NoninteractingController.fmu — PASS")
+    assert '<header class="banner pass"><h1>PASS' in (out / "report.html").read_text()
     assert (out / "bench_paper_steps.png").stat().st_size > 10_000
     _check_html(out / "report.html", rep)
     # the VC chart's controlled curve is what decides the VC requirement
@@ -76,6 +77,7 @@ def test_its_controller_on_the_step_scenarios(fmu_dir, tmp_path):
     verdicts = {c.requirement: c.verdict for c in rep.checks}
     assert verdicts["stability: bounded pose"] == "pass"
     assert verdicts["peak cross-axis motion (x ground step, 1-2 s)"] == "pass"
+    assert verdicts["peak actuator force (reference steps)"] == "pass"
     assert len(rep.checks) == 4 + 3 + 1
 
 

@@ -173,12 +173,13 @@ class Harness:
         spec.record = cols
         return spec
 
-    def positioning(self):
-        """The reference steps, to the controller's own reference inputs and units."""
+    def positioning(self, size: float = STEP_SIZE):
+        """The reference steps of ``size`` [m or rad], to the controller's own reference
+        inputs and units."""
         spec = self.system("positioning")
         refs = ("r_x", "r_y", "r_z", "r_phi_x", "r_phi_y", "r_phi_z")
         spec.events = [InputEvent(float(i + 1), f"controller.{self.iface.inputs[r][0]}",
-                                  STEP_SIZE * self.iface.inputs[r][1])
+                                  size * self.iface.inputs[r][1])
                        for i, r in enumerate(refs) if r in self.iface.inputs]
         return spec
 

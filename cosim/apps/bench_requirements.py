@@ -21,7 +21,8 @@ DEFAULT_REQUIREMENTS = {
                     "settle_tol_dB": 0.02, "passive_duration_s": 24.0,
                     "max_duration_s": 32.0},
     "cross_axis": {"max_peak": 1e-4},
-    "settling": {"max_time_s": 0.5, "band": 0.02},
+    # the reference step: 1 mm or 1 mrad, within a voice-coil table's stroke of a few mm
+    "settling": {"max_time_s": 0.5, "band": 0.02, "step": 1e-3},
     "force": {"limit_N": 1000.0},
     "vc": {"floor": "VC-A", "required": "VC-C", "duration_s": 30.0, "settle_s": 1.5,
            "passive_settle_s": 8.0, "seeds": 3},
@@ -79,6 +80,9 @@ def load_requirements(path=None) -> dict:
         raise BenchError(f"{path}: [attenuation] frequencies_hz has {len(a['frequencies_hz'])} "
                          f"entries and min_dB {len(a['min_dB'])}; expected one limit per "
                          "frequency")
+    if req["settling"]["step"] <= 0:
+        raise BenchError(f"{path}: [settling] step = {req['settling']['step']!r}; expected "
+                         "a positive size of the reference step [m or rad]")
     if int(req["vc"]["seeds"]) != req["vc"]["seeds"] or req["vc"]["seeds"] < 1:
         raise BenchError(f"{path}: [vc] seeds = {req['vc']['seeds']!r}; expected a whole "
                          "number >= 1")

@@ -13,7 +13,6 @@ import numpy as np
 from ..core.ground import VC_CLASSES
 from ..core.parameters import AXES
 from ..run.metrics import band_rms, settling_time, vc_class_reached
-from ..run.scenarios import STEP_SIZE
 from .bench_checks import POSE_LIMIT_UNIT, Rows, pose_text
 from .bench_harness import POSE, Harness, record_interval
 
@@ -207,19 +206,20 @@ def positioning(ctx: Context) -> ScenarioResult:
     h, req = ctx.harness, ctx.req
     rows = Rows("positioning")
     rows.declare_bounded(req)
-    rows.declare("settling", f"settling time of a {STEP_SIZE:g} m step in x "
+    size = req["settling"]["step"]
+    rows.declare("settling", f"settling time of a {size:g} m step in x "
                  f"({req['settling']['band']:.0%} band)",
                  f"<= {req['settling']['max_time_s']:g} s")
     flim = req["force"]["limit_N"]
     rows.declare("force", "peak actuator force (reference steps)", f"<= {flim:g} N")
     if "r_x" not in h.iface.inputs:
         return ScenarioResult(rows.close("the controller has no reference input r_x"))
-    run = h.run(h.positioning(), "positioning")
+    run = h.run(h.positioning(size), "positioning")
     judge_stability(rows, "bounded", run, req["stability"]["max_pose"])
     if run.covers(WINDOW[1] - h.step):
         res = run.result
-        ts = settling_time(res.time, res["plant.x"], STEP_SIZE,
-                           req["settling"]["band"] * STEP_SIZE, *WINDOW)
+        ts = settling_time(res.time, res["plant.x"], size,
+                           req["settling"]["band"] * size, *WINDOW)
         rows.judge("settling", f"{ts:.3g} s", ts <= req["settling"]["max_time_s"])
     judge_force(rows, "force", run, h, flim)
     figures = []
@@ -227,7 +227,7 @@ def positioning(ctx: Context) -> ScenarioResult:
         def draw(path, res=run.result):
             from .plotting import time_response
             return time_response(res, path, f"{ctx.name}: positioning steps")
-        figures.append(("Positioning: reference steps of 0.01 m or rad",
+        figures.append((f"Positioning: reference steps of {size:g} m or rad",
                         "bench_positioning.png", draw))
     return ScenarioResult(rows.close(run.problem or "not judged"), figures)
 
