@@ -178,7 +178,7 @@ def test_sweep_on_an_existing_scheduler(fmu_dir, tmp_path):
 SCENARIO_RUNS = {          # long enough for each metric's window (the x step at 1 s, settle 1 s)
     "paper-steps": ["--stop", "1.2", "--rise-time", "0.02"],
     "positioning": ["--stop", "1.2"],
-    "sine": ["--stop", "1.4", "--freq", "8", "--axis", "x", "--amplitude", "2e-4"],
+    "sine": ["--stop", "3", "--freq", "8", "--axis", "x", "--amplitude", "2e-4"],  # 2 x 1 s
     "vc": ["--stop", "1.5", "--vc-class", "VC-B", "--vc-seed", "3"],
     "table": ["--stop", "1.3"],
 }
@@ -232,13 +232,13 @@ def test_sine_attenuation_is_relative_to_the_scenario_amplitude(fmu_dir, tmp_pat
     got = []
     for amp in ("1e-4", "2e-4"):
         out = tmp_path / amp
-        assert main(["sweep", "--scenario", "sine", "--stop", "1.4", "--amplitude", amp,
-                     "--controller", "none", "--vary", "plant.m=288", "--scheduler", "serial",
+        assert main(["sweep", "--scenario", "sine", "--stop", "3", "--amplitude", amp,
+                     "--controller", "its", "--vary", "plant.m=288", "--scheduler", "serial",
                      "--fmus", str(fmu_dir), "--out", str(out)]) == 0
         got.append(float(_rows(out / "runs.csv")[0]["attenuation_dB"]))
-    # 5 Hz is above the passive table's 2.2 Hz mode: it already isolates, by about 10 dB
+    # 5 Hz, controlled: steady by 3 s (test_sine_metric), isolated by some 60 dB
     assert got[0] == pytest.approx(got[1], abs=1e-9)
-    assert 0 < got[0] < 30
+    assert 40 < got[0] < 90
 
 
 def test_killed_workers_do_not_abort_the_sweep(fmu_dir, tmp_path):

@@ -44,13 +44,16 @@ for _a, _u in zip(AXES, POSE_UNITS, strict=True):
     COLUMNS[f"rms_{_a}"] = (_u, f"RMS of the top plate's {_a} over the whole run", _ALL)
 COLUMNS["cross_axis_ratio"] = (
     "m/m, rad/m", "paper-steps: " + _STEP_CROSS + ". positioning: the same for the r_x reference "
-    "step. sine: largest amplitude of any other axis over the excited axis's, after 1 s",
+    "step. sine: largest steady amplitude of any other axis over the excited axis's "
+    "(NaN when the run has not reached steady state, see attenuation_dB)",
     ("paper-steps", "positioning", "sine"))
 COLUMNS["attenuation_dB"] = (
     "dB", "attenuation of the ground motion by the table, 20 log10(ground / table), "
     "positive = the table moves less than the ground (the bench's sign). paper-steps: "
     "the x step's size over the peak of x in the 1-2 s window; sine: the ground's "
-    "amplitude over the excited axis's amplitude after 1 s; vc: the floor's RMS vertical "
+    "amplitude over the excited axis's steady amplitude at the sine's frequency (a "
+    "least-squares fit over the last 1 s; NaN unless the 1 s before gives it to 0.01 dB: "
+    "the passive table needs about 20 s, a controlled one 3 s); vc: the floor's RMS vertical "
     "velocity over the table's, after 1 s; table: the ground's RMS pose over the table's "
     "on the axis the ground moves most, after 1 s", ("paper-steps", "sine", "vc", "table"))
 COLUMNS["vc_band_max"] = ("m/s", "largest one-third-octave band RMS velocity of the top "

@@ -85,8 +85,8 @@ def metric_settings(scenario: str, **kw) -> dict:
     """The settings :func:`run_metrics` reads for a run of ``scenario``.
 
     ``step_size`` [m or rad] and ``window`` [s] for the step scenarios (the x
-    step at 1 s), ``amplitude`` and ``axis`` for ``sine``, ``settle`` [s] for
-    ``sine``, ``vc`` and ``table``. Unknown keys are refused.
+    step at 1 s), ``amplitude``, ``axis`` and ``freq`` [Hz] for ``sine``, ``settle``
+    [s] for ``sine``, ``vc`` and ``table``. Unknown keys are refused.
 
     Parameters
     ----------
@@ -94,7 +94,7 @@ def metric_settings(scenario: str, **kw) -> dict:
         The scenario's name.
     """
     out = {"scenario": scenario, "step_size": 0.01, "window": [1.0, 2.0],
-           "amplitude": 1e-4, "axis": "z", "settle": 1.0}
+           "amplitude": 1e-4, "axis": "z", "freq": 5.0, "settle": 1.0}
     unknown = sorted(set(kw) - set(out))
     if unknown:
         raise ValueError(f"unknown metric settings {unknown}; expected {sorted(out)}")
@@ -115,9 +115,12 @@ def run_metrics(result, settings) -> dict:
       start of ``window``): ``cross_axis_ratio`` is the largest peak of any other
       DoF in ``window`` over the peak of x there, and ``attenuation_dB`` is
       ``20 log10(peak x / step_size)``;
-    * ``sine``: from the steady state after ``settle`` s, the excited ``axis``'s
-      amplitude over the ground's ``amplitude`` (``attenuation_dB``) and the
-      largest other axis over the excited one (``cross_axis_ratio``);
+    * ``sine``: in steady state, the excited ``axis``'s amplitude at ``freq`` over the
+      ground's ``amplitude`` (``attenuation_dB``) and the largest other axis over the
+      excited one (``cross_axis_ratio``); each amplitude is the least-squares fit over
+      the last :data:`SINE_WINDOW` s (whole periods), and the run counts as steady
+      when the window before it, after ``settle`` s, gives the excited amplitude to
+      :data:`SINE_SETTLED_DB`; otherwise both are NaN (lengthen the run);
     * ``vc``: the top plate's largest one-third-octave RMS velocity over x, y, z
       (after ``settle`` s) and the class it meets; attenuation of the vertical RMS
       velocity against the floor's;
@@ -155,12 +158,12 @@ def run_metrics(result, settings) -> dict:
                 out["cross_axis_ratio"] = float(pk[1:].max() / pk[0])
                 out["attenuation_dB"] = float(20 * np.log10(pk[0] / settings["step_size"]))
     elif scenario == "sine":
-        sel = t >= settle
-        amps = np.abs(P[sel] - P[sel].mean(axis=0)).max(axis=0)
-        k = AXES.index(settings["axis"])
-        others = np.delete(amps, k)
-        out["cross_axis_ratio"] = float(others.max() / amps[k]) if amps[k] > 0 else np.nan
-        out["attenuation_dB"] = float(20 * np.log10(amps[k] / settings["amplitude"]))
+        amps = _steady_amplitudes(t, P, settings["freq"], settle, settings["axis"])
+        if amps is not None:
+            k = AXES.index(settings["axis"])
+            others = np.delete(amps, k)
+            out["cross_axis_ratio"] = float(others.max() / amps[k]) if amps[k] > 0 else np.nan
+            out["attenuation_dB"] = float(20 * np.log10(amps[k] / settings["amplitude"]))
     elif scenario == "vc":
         sel = t >= settle
         levels = []
@@ -184,6 +187,28 @@ def run_metrics(result, settings) -> dict:
                 top = np.sqrt(np.mean(P[sel, k] ** 2))
                 out["attenuation_dB"] = float(20 * np.log10(top / g_rms[k]))
     return out
+
+
+#: Window of a sine run's steady-state fit [s], rounded up to whole periods.
+SINE_WINDOW = 1.0
+#: Largest change of the excited amplitude between the last two windows of a steady
+#: sine run [dB]: a transient decaying at rate s leaves at most that change times
+#: e^(-s W) / (1 - e^(-s W)) in the last window, 0.01 dB for the passive table's 0.7 /s.
+SINE_SETTLED_DB = 0.01
+
+
+def _steady_amplitudes(t, P, freq, settle, axis):
+    """Steady amplitudes of the six pose columns at ``freq``, or None when the run is
+    too short for two windows after ``settle`` or the excited axis has not settled."""
+    sel = t >= settle - 1e-9
+    try:
+        est = [steady_sine(t[sel], P[sel, i], [freq], window_s=SINE_WINDOW,
+                           tol_dB=SINE_SETTLED_DB)[0] for i in range(P.shape[1])]
+    except ValueError:
+        return None
+    if not est[AXES.index(axis)].settled:
+        return None
+    return np.array([e.amplitude for e in est])
 
 
 # --- the bench's measurements: steady-state sines, H1 spectra, settling ------------------

@@ -277,7 +277,7 @@ def scenario(name: str, fmu_dir=None, controller="noninteracting",
         name, amplitude=_number(src.get(f"amplitude[{i}]"), amplitude), axis=axis,
         step_size=STEP_SIZE if name == "positioning"        # the reference steps
         else _number(src.get("step_amplitude[1]"), STEP_SIZE), window=[1.0, 2.0],
-        settle=1.0)
+        freq=_number(src.get(f"frequency[{i}]"), freq), settle=1.0)
     return SystemSpec(instances, step=step, stop=stop, events=events, record=record,
                       output_interval=output_interval, metrics=metrics,
                       connections=connections)
