@@ -192,10 +192,10 @@ def test_a_modal_controller_runs_through_R_and_Ba(fmu_dir, tmp_path):
     assert "Variant modal (pose and rate formed by R⁺" in text, r.stderr[-2000:]
     rows = _rows(tmp_path / "out" / "report.md")
     assert [row[0] for row in rows if row[4] == "n/a"] == ["real time"]
-    # our law asks several kN of an actuator for the 0.01 m reference step
-    assert [row[1] for row in rows if row[4] == "FAIL"] == [
-        "peak actuator force (reference steps)"], text
-    assert r.returncode == 1
+    # our law, in modal coordinates: it passes as our controller FMU does (the 1 mm
+    # reference step asks about 400 N of an actuator)
+    assert [row[1] for row in rows if row[4] == "FAIL"] == [], text
+    assert r.returncode == 0
 
 
 def test_a_controller_that_turns_nan_gets_a_complete_report(fmu_dir, tmp_path):
