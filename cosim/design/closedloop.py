@@ -10,7 +10,7 @@ from ..core.gains import GainSet
 from ..core.model import AvisModel
 
 __all__ = ["worst_decoupling", "ClosedLoop", "closed_loop", "open_loop", "performance_channel",
-           "freqresp", "decoupling_ratio", "time_scaled"]
+           "ground_disturbance", "freqresp", "decoupling_ratio", "time_scaled"]
 
 
 @dataclass(frozen=True)
@@ -88,21 +88,40 @@ def closed_loop(model: AvisModel, gains: GainSet, feedforward: bool = True) -> C
     return ClosedLoop(Acl, Br, Bgc[:, :6], Bgc[:, 6:], Cy, Cu, Kff[:, :6], Kff[:, 6:])
 
 
+def ground_disturbance(model: AvisModel) -> np.ndarray:
+    """``Bw`` (12x12) of ``dX/dt`` for the ground disturbance ``w = [e; Ω⁻¹ de]``.
+
+    The ground acts through the springs and the dampers, ``M ddq = ... + K e +
+    D de``, cross terms included (``x_b -> phi_y``, ``y_b -> phi_x``). The rate enters
+    scaled by ``Ω = diag(K_ii / D_ii)``, each axis's damper corner (22.6 Hz with
+    Table 1): below it the spring path dominates, above it the damper path, which
+    drives the force peak of an ideal ground step. Both parts are treated as
+    independent inputs, so a bound on this channel bounds the response to any
+    ground motion with ``|e|^2 + |de / Ω|^2`` bounded.
+
+    Parameters
+    ----------
+    model : AvisModel
+        The table.
+    """
+    K, D, Minv = np.array(model.K), np.array(model.D), np.array(model.Minv)
+    dK, dD = np.diag(K), np.diag(D)
+    corner = np.where(dD > 0, dK / np.where(dD > 0, dD, 1.0), 1.0)
+    return np.vstack([np.zeros((6, 12)), np.hstack([Minv @ K, Minv @ D @ np.diag(corner)])])
+
+
 def performance_channel(model: AvisModel, gains: GainSet, effort_weight: float,
                         effort_corner: float):
-    """Closed loop from the generalised disturbance ``e`` to ``z`` (the LMI's channel).
+    """Continuous closed loop from the ground disturbance ``w`` to ``z`` (the LMI's channel).
 
-    ``e`` is a ground-induced generalised force in units of the passive
-    stiffness, ``d = diag(K) e`` (so ``e`` reads as an equivalent ground
-    displacement per axis). ``z = [Y; rho W(s) diag(K)^-1 U]`` with the
-    high-pass ``W(s) = s / (s + a)``, ``a = effort_corner`` [rad/s]: the pose
-    (its mid-band level is the isolation between the slow and the fast
-    closed-loop poles) and the transient actuator effort. The static force that
-    integral action needs against a constant ``e`` is the same for every
-    design, so it is not weighed; weighed, it would decide the norm at DC for
-    all of them alike. Feedforward does not enter. The state is
-    ``[X; v; zeta]`` with the filter ``zeta' = -a zeta + diag(K)^-1 U``.
-    Returns ``(A, Bw, Cz)``.
+    ``w = [e; Ω⁻¹ de]`` is the ground motion through the springs and the dampers
+    (:func:`ground_disturbance`). ``z = [Y; rho W(s) diag(K)^-1 U]`` with the
+    high-pass ``W(s) = s / (s + a)``, ``a = effort_corner`` [rad/s]: the pose and the
+    transient actuator effort in units of the passive stiffness. The static force that
+    integral action needs against a constant ``e`` is the same for every design, so
+    it is not weighed; weighed, it would decide the norm at DC for all of them alike.
+    Feedforward does not enter. The state is ``[X; v; zeta]`` with the filter
+    ``zeta' = -a zeta + diag(K)^-1 U``. Returns ``(A, Bw, Cz)``.
 
     Parameters
     ----------
@@ -113,14 +132,13 @@ def performance_channel(model: AvisModel, gains: GainSet, effort_weight: float,
     effort_weight : float
         ``rho``, the weight on the effort.
     effort_corner : float
-        Corner of the effort's high-pass [Hz].
+        Corner of the effort's high-pass [rad/s].
     """
-    Kd = np.diag(np.diag(model.K))
     Kdi = np.diag(1.0 / np.diag(model.K))
     cl = closed_loop(model, gains, feedforward=False)
     a = float(effort_corner)
     A = np.block([[cl.A, np.zeros((18, 6))], [Kdi @ cl.Cu, -a * np.eye(6)]])
-    Bw = np.vstack([np.array(model.B) @ Kd, np.zeros((12, 6))])
+    Bw = np.vstack([ground_disturbance(model), np.zeros((12, 12))])
     Cz = np.block([[cl.Cy, np.zeros((6, 6))],
                    [effort_weight * Kdi @ cl.Cu, -effort_weight * a * np.eye(6)]])
     return A, Bw, Cz

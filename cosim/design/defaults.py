@@ -2,11 +2,19 @@
 
 from ..core.parameters import CONTROLLER_STEP
 
-__all__ = ["CONTROLLER_STEP", "EFFORT_WEIGHT", "EFFORT_CORNER_HZ", "DELAY_MARGIN_TARGET",
-           "GAIN_MARGIN_TARGET", "ALPHA", "OMEGA_MAX", "ZETA_MIN"]
+__all__ = ["CONTROLLER_STEP", "CONTROLLER_DELAY", "EFFORT_WEIGHT", "EFFORT_CORNER_HZ",
+           "EFFORT_LIMIT", "ISOLATION_BAND_HZ", "MARGIN_DECAY", "DELAY_MARGIN_TARGET",
+           "GAIN_MARGIN_TARGET", "GAIN_PROBES", "ALPHA", "OMEGA_MAX", "ZETA_MIN"]
 
-#: Default pole region: decay rate ``Re s <= -ALPHA`` [rad/s], disc ``|s| <= OMEGA_MAX``
-#: [rad/s] and damping ratio ``>= ZETA_MIN`` of every closed-loop pole.
+#: Steps of computation delay of the controller FMU: its forces over
+#: ``[t_k, t_k+1)`` come from its inputs at ``t_k-1``. The default delay a design
+#: is made and certified for.
+CONTROLLER_DELAY = 1
+
+#: Default pole region: decay rate ``Re s <= -ALPHA`` [rad/s] and damping ratio
+#: ``>= ZETA_MIN`` of every closed-loop pole (of the sampled loop, as
+#: ``s = ln(z) / h``, for the discrete design); the disc ``|s| <= OMEGA_MAX``
+#: [rad/s] bounds the continuous-time LMI designs (the ITS) only.
 ALPHA = 15.0
 OMEGA_MAX = 800.0
 ZETA_MIN = 0.7
@@ -15,7 +23,20 @@ ZETA_MIN = 0.7
 EFFORT_WEIGHT = 0.002
 #: Default corner of the effort high-pass [Hz]: the bottom of the VC band.
 EFFORT_CORNER_HZ = 1.0
-#: Margins every LMI design must have at its controller step, with the controller's
-#: own delay: extra communication delay [steps], and uniform actuator-gain range.
+#: Default effort limit of the discrete design: the peak generalised force of an axis
+#: after an ideal step of its own ground coordinate, in units of the static spring
+#: force of that step (``K_ii`` times the step).
+EFFORT_LIMIT = 8.0
+#: Band over which the discrete design averages the isolation (dB) [Hz].
+ISOLATION_BAND_HZ = (1.0, 100.0)
+#: Decay rate [rad/s] the sampled loop must keep at its margins (one more step of
+#: delay, the ends of the gain range): margins with room, not at the edge.
+MARGIN_DECAY = 1.0
+#: Margins every design must have at its controller step, with its delay: extra
+#: communication delay [steps], and uniform actuator-gain range.
 DELAY_MARGIN_TARGET = 1
 GAIN_MARGIN_TARGET = (0.5, 2.0)
+#: Actuator gains at which a design and the largest-step scan require the target gain
+#: range to hold: its ends and their geometric midpoints towards 1 (the certificate's
+#: gain margin is then found by its own search).
+GAIN_PROBES = (0.5, 0.5 ** 0.5, 2.0 ** 0.5, 2.0)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
@@ -10,19 +9,40 @@ from scipy.linalg import expm
 
 from ..core.gains import GainSet
 from ..core.model import AvisModel
+from .defaults import CONTROLLER_DELAY
 
-__all__ = ["CONTROLLER_DELAY", "SampledMargins", "plant_zoh", "delayed_loop_matrix",
-           "predictor_loop_matrix",
-           "spectral_radius", "delay_margin_steps", "gain_margin", "max_stable_step",
-           "sampled_margins"]
-
-#: Steps of computation delay of the controller FMU: its forces over
-#: ``[t_k, t_k+1)`` come from its inputs at ``t_k-1``.
-CONTROLLER_DELAY = 1
+__all__ = ["CONTROLLER_DELAY", "plant_zoh", "delayed_loop_matrix", "predictor_loop_matrix",
+           "spectral_radius", "delay_margin_steps", "gain_margin", "max_stable_step"]
 
 
-@lru_cache(maxsize=64)
+#: Largest condition number of the plant's eigenvectors for which the step maps are
+#: computed modally (error about that times the machine epsilon); above it, expm.
+MODAL_COND = 1e6
+
+
+@lru_cache(maxsize=16)
+def _modal(A_bytes: bytes, B_bytes: bytes, n: int, m: int):
+    """``(lam, V, V^-1 B, V^-1)`` of a diagonalisable, invertible ``A``; ``None`` otherwise."""
+    A = np.frombuffer(A_bytes).reshape(n, n)
+    B = np.frombuffer(B_bytes).reshape(n, m)
+    lam, V = np.linalg.eig(A)
+    if np.linalg.cond(V) > MODAL_COND or np.min(np.abs(lam)) < 1e-9 * np.abs(A).max():
+        return None
+    Vi = np.linalg.inv(V)
+    return lam, V, Vi @ B, Vi
+
+
+@lru_cache(maxsize=1024)
 def _zoh(A_bytes: bytes, B_bytes: bytes, n: int, m: int, h: float):
+    """``exp(A h)`` and ``int_0^h exp(A s) ds B``: modally when ``A`` allows it (the margin
+    and step scans evaluate hundreds of steps), else by the augmented exponential."""
+    modal = _modal(A_bytes, B_bytes, n, m)
+    if modal is not None:
+        lam, V, ViB, Vi = modal
+        e = np.exp(lam * h)
+        Phi = ((V * e) @ Vi).real
+        Gam = ((V * ((e - 1.0) / lam)) @ ViB).real
+        return Phi, Gam
     A = np.frombuffer(A_bytes).reshape(n, n)
     B = np.frombuffer(B_bytes).reshape(n, m)
     S = np.zeros((n + m, n + m))
@@ -287,58 +307,3 @@ def max_stable_step(model: AvisModel, gains: GainSet, delay: int = CONTROLLER_DE
             return float(_boundary(stable, h, nxt, iters=30))
         h = nxt
     return float(h_max)
-
-
-@dataclass(frozen=True)
-class SampledMargins:
-    """Certificate of the loop as co-simulated at step ``h`` with the controller's delay.
-
-    Parameters
-    ----------
-    h : float
-        Controller step [s].
-    delay : int
-        The controller's own computation delay [steps].
-    spectral_radius : float
-        Of the sampled loop at ``h``.
-    delay_margin_steps : int
-        Extra communication delay that keeps the loop stable [steps].
-    gain_margin : (float, float)
-        Uniform actuator-gain range that keeps it stable.
-    max_step : float
-        Largest stable step [s].
-    """
-
-    h: float
-    delay: int
-    spectral_radius: float
-    delay_margin_steps: int
-    gain_margin: tuple
-    max_step: float
-
-    def to_dict(self) -> dict:
-        return {"controller_step": self.h, "controller_delay_steps": self.delay,
-                "sampled_spectral_radius": self.spectral_radius,
-                "delay_margin_steps": self.delay_margin_steps,
-                "gain_margin": list(self.gain_margin), "max_step": self.max_step}
-
-
-def sampled_margins(model: AvisModel, gains: GainSet, h: float,
-                    delay: int = CONTROLLER_DELAY) -> SampledMargins:
-    """All figures of :class:`SampledMargins` for one gain set.
-
-    Parameters
-    ----------
-    model : AvisModel
-        The table.
-    gains : GainSet
-        The gain set.
-    h : float
-        Controller step [s].
-    delay : int
-        The controller's own delay [steps].
-    """
-    return SampledMargins(h, delay, spectral_radius(model, gains, h, delay),
-                          delay_margin_steps(model, gains, h, delay),
-                          gain_margin(model, gains, h, delay),
-                          max_stable_step(model, gains, delay))
