@@ -4,7 +4,8 @@ from ..core.parameters import CONTROLLER_STEP
 
 __all__ = ["CONTROLLER_STEP", "CONTROLLER_DELAY", "EFFORT_WEIGHT", "EFFORT_CORNER_HZ",
            "EFFORT_LIMIT", "ISOLATION_BAND_HZ", "MARGIN_DECAY", "DELAY_MARGIN_TARGET",
-           "GAIN_MARGIN_TARGET", "GAIN_PROBES", "ALPHA", "OMEGA_MAX", "ZETA_MIN"]
+           "GAIN_MARGIN_TARGET", "GAIN_PROBES", "FAST_POLE_RADIUS", "ALPHA", "OMEGA_MAX",
+           "ZETA_MIN"]
 
 #: Steps of computation delay of the controller FMU: its forces over
 #: ``[t_k, t_k+1)`` come from its inputs at ``t_k-1``. The default delay a design
@@ -18,6 +19,12 @@ CONTROLLER_DELAY = 1
 ALPHA = 15.0
 OMEGA_MAX = 800.0
 ZETA_MIN = 0.7
+
+#: Poles of a sampled loop inside this radius decay at least e-fold per step: they are
+#: over within the controller's own delay, so the damping requirement exempts them
+#: (their equivalent damping, at up to the Nyquist frequency, means no visible ringing).
+#: The decay requirement holds for every pole.
+FAST_POLE_RADIUS = 0.36787944117144233
 
 #: Default effort weight ``rho`` of the performance channel.
 EFFORT_WEIGHT = 0.002

@@ -8,7 +8,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from ..core.errors import DesignError
-from .defaults import DELAY_MARGIN_TARGET, GAIN_MARGIN_TARGET, GAIN_PROBES
+from .defaults import DELAY_MARGIN_TARGET, FAST_POLE_RADIUS, GAIN_MARGIN_TARGET, GAIN_PROBES
 
 __all__ = ["Chain", "ChainDesign", "chain_plant", "chain_loop", "chain_response",
            "chain_step_peak", "chain_checks", "search_chain"]
@@ -178,12 +178,15 @@ def _spectral_radius(M):
 
 
 def chain_checks(chain: Chain, h: float, gains, delay: int, alpha: float, zeta_min: float,
-                 margin_decay: float, plant=None) -> np.ndarray:
+                 margin_decay: float, plant=None,
+                 fast_radius: float = FAST_POLE_RADIUS) -> np.ndarray:
     """Which candidates meet the hard requirements (boolean per row of ``gains``).
 
     Every pole ``z`` of the nominal loop decays at least at ``alpha`` (``|z| <=
     exp(-alpha h)``) with an equivalent damping ``-Re s / |s| >= zeta_min``,
-    ``s = ln(z) / h``; with one more step of delay, and with every actuator gain of
+    ``s = ln(z) / h``, unless it lies within ``fast_radius`` (by default
+    :data:`~cosim.design.defaults.FAST_POLE_RADIUS`: it decays e-fold per step);
+    with one more step of delay, and with every actuator gain of
     :data:`~cosim.design.defaults.GAIN_PROBES`, the loop still decays at
     ``margin_decay`` [rad/s]: the margins hold with room, not at the edge of stability.
 
@@ -205,6 +208,8 @@ def chain_checks(chain: Chain, h: float, gains, delay: int, alpha: float, zeta_m
         Decay rate of the loop at the margins [rad/s].
     plant : tuple, optional
         :func:`chain_plant` at ``h``.
+    fast_radius : float
+        Poles within it need not meet ``zeta_min``.
     """
     g = np.atleast_2d(np.asarray(gains, float))
     plant = chain_plant(chain, h) if plant is None else plant
@@ -212,8 +217,8 @@ def chain_checks(chain: Chain, h: float, gains, delay: int, alpha: float, zeta_m
     r = np.abs(z)
     ok = r.max(axis=1) <= np.exp(-alpha * h)
     with np.errstate(divide="ignore", invalid="ignore"):
-        s = np.log(np.where(r > 1e-300, z, 1.0).astype(complex)) / h
-        zeta = np.where(r > 1e-300, -s.real / np.abs(s), 1.0)
+        s = np.log(np.where(r > fast_radius, z, 1.0).astype(complex)) / h
+        zeta = np.where(r > fast_radius, -s.real / np.abs(s), 1.0)
     ok &= zeta.min(axis=1) >= zeta_min
     edge = np.exp(-margin_decay * h)
     idx = np.flatnonzero(ok)
@@ -269,8 +274,8 @@ def _to_gains(chain: Chain, p: np.ndarray) -> np.ndarray:
 
 def search_chain(chain: Chain, h: float, delay: int, *, alpha: float, zeta_min: float,
                  margin_decay: float, effort_limit: float, band_hz=(1.0, 100.0),
-                 levels: int = 7, name: str = "axis",
-                 step_duration: float = 0.05) -> ChainDesign:
+                 levels: int = 7, name: str = "axis", step_duration: float = 0.05,
+                 fast_radius: float = FAST_POLE_RADIUS) -> ChainDesign:
     """The chain's gains with the best isolation that meet every requirement.
 
     Minimises the mean of ``20 log10 |T(f)|`` over 21 log-spaced frequencies of
@@ -305,6 +310,8 @@ def search_chain(chain: Chain, h: float, delay: int, *, alpha: float, zeta_min: 
         The axis's name, for messages.
     step_duration : float
         Length of the step response searched for the peak force [s].
+    fast_radius : float
+        Poles within it need not meet ``zeta_min`` (:func:`chain_checks`).
     """
     plant = chain_plant(chain, h)
     nyq = 0.5 / h
@@ -319,7 +326,8 @@ def search_chain(chain: Chain, h: float, delay: int, *, alpha: float, zeta_min: 
         P = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
         g = _to_gains(chain, P)
         evaluated += len(g)
-        ok = chain_checks(chain, h, g, delay, alpha, zeta_min, margin_decay, plant)
+        ok = chain_checks(chain, h, g, delay, alpha, zeta_min, margin_decay, plant,
+                          fast_radius)
         if ok.any():
             gi = g[ok]
             T, _ = chain_response(chain, h, gi, delay, fb, plant)

@@ -7,6 +7,7 @@ import numpy as np
 from ..core.gains import GainSet
 from ..core.model import AvisModel
 from ..core.parameters import AXES
+from .defaults import FAST_POLE_RADIUS
 from .discrete import Chain, search_chain
 from .margins import meets_targets
 from .noninteracting import ground_feedforward
@@ -17,11 +18,12 @@ __all__ = ["axis_chains", "noninteracting_gains", "design_noninteracting_discret
            "REGION_MARGINS"]
 
 #: The search asks each chain for a damping ``margin`` above ``zeta_min``, a decay
-#: ``(1 + margin) alpha`` and a decay at the margins ``4 margin alpha`` above
-#: ``margin_decay``: the full loop's poles move a little from the chains' (the coupled
-#: axes' cross terms are cancelled one step late) and must meet what the certificate
-#: checks. The margins tried, in order, until the full loop does.
-REGION_MARGINS = (0.0025, 0.01, 0.03, 0.08)
+#: ``(1 + margin) alpha``, a decay at the margins ``4 margin alpha`` above
+#: ``margin_decay``, and damping from poles down to ``(1 - 2 margin)`` times the fast-pole
+#: radius: the full loop's poles move a little from the chains' (the coupled axes' cross
+#: terms are cancelled one step late) and must meet what the certificate checks. The
+#: margins tried, in order, until the full loop does.
+REGION_MARGINS = (0.01, 0.03, 0.08)
 
 
 def axis_chains(model: AvisModel) -> list[Chain]:
@@ -94,7 +96,8 @@ def design_noninteracting_discrete(model: AvisModel, spec: DesignSpec = DEFAULT_
                     zeta_min=min(r.zeta_min + margin, 0.999),
                     margin_decay=spec.margin_decay + 4 * margin * r.alpha,
                     effort_limit=spec.effort_limit,
-                    band_hz=spec.isolation_band_hz, name=axis)
+                    band_hz=spec.isolation_band_hz, name=axis,
+                    fast_radius=FAST_POLE_RADIUS * (1 - 2 * margin))
             d = found[chain]
             rows.append(d.gains)
             figures[axis] = {"Fq": float(d.gains[0]), "Fv": float(d.gains[1]),

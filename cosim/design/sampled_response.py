@@ -9,6 +9,7 @@ import numpy as np
 from ..core.discretize import PlantDiscretizer
 from ..core.gains import GainSet
 from ..core.model import AvisModel
+from .defaults import FAST_POLE_RADIUS
 
 __all__ = ["SampledSystem", "sampled_system", "sampled_poles", "sampled_freqresp", "lever_arms",
            "normalised", "worst_sampled_decoupling", "sampled_transmissibility"]
@@ -108,9 +109,10 @@ def sampled_system(model: AvisModel, gains: GainSet, h: float, delay: int = 1,
 
 
 def sampled_poles(sys: SampledSystem):
-    """``(z, decay, damping)``: the loop's eigenvalues and, over those off the origin, the
-    smallest decay rate ``-ln|z| / h`` [rad/s] and equivalent damping ``-Re s / |s|``,
-    ``s = ln(z) / h``.
+    """``(z, decay, damping)``: the loop's eigenvalues, the smallest decay rate
+    ``-ln|z| / h`` [rad/s] over all of them, and the least equivalent damping
+    ``-Re s / |s|``, ``s = ln(z) / h``, over those outside
+    :data:`~cosim.design.defaults.FAST_POLE_RADIUS` (1 if none is).
 
     Parameters
     ----------
@@ -118,9 +120,11 @@ def sampled_poles(sys: SampledSystem):
         The loop.
     """
     z = np.linalg.eigvals(sys.A)
-    nz = z[np.abs(z) > 1e-12]
-    s = np.log(nz.astype(complex)) / sys.h
-    return z, float(np.min(-s.real)), float(np.min(-s.real / np.abs(s)))
+    r = np.abs(z)
+    decay = float(-np.log(r.max()) / sys.h) if r.max() > 0 else float("inf")
+    slow = z[r > FAST_POLE_RADIUS]
+    s = np.log(slow.astype(complex)) / sys.h
+    return z, decay, float(np.min(-s.real / np.abs(s), initial=1.0))
 
 
 def sampled_freqresp(sys: SampledSystem, freqs_hz, channel: str = "ground",
