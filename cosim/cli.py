@@ -12,8 +12,10 @@ from .core.errors import CosimError
 from .core.ground import VC_CLASSES
 from .design.defaults import (
     ALPHA,
+    CONTROLLER_DELAY,
     CONTROLLER_STEP,
     EFFORT_CORNER_HZ,
+    EFFORT_LIMIT,
     EFFORT_WEIGHT,
     OMEGA_MAX,
     ZETA_MIN,
@@ -26,27 +28,38 @@ __all__ = ["main", "build_parser"]
 
 
 def _add_design_options(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("LMI design")
+    g = p.add_argument_group("design (docs/design.md)")
     g.add_argument("--alpha", type=float, default=ALPHA,
-                   help=f"pole region: minimum decay rate, Re s <= -alpha [rad/s] (default "
-                        f"{ALPHA:g})")
+                   help=f"pole region: minimum decay rate of every pole, Re s <= -alpha "
+                        f"[rad/s], of the sampled loop as s = ln(z)/h (default {ALPHA:g})")
     g.add_argument("--omega-max", type=float, default=OMEGA_MAX,
-                   help=f"pole region: disc radius, |s| <= omega_max [rad/s] (default "
-                        f"{OMEGA_MAX:g})")
+                   help=f"pole region of the ITS LMI (continuous): disc radius, |s| <= "
+                        f"omega_max [rad/s], narrowed to the controller step if needed "
+                        f"(default {OMEGA_MAX:g})")
     g.add_argument("--zeta-min", type=float, default=ZETA_MIN,
-                   help=f"pole region: minimum damping ratio of every pole (default "
+                   help=f"pole region: minimum damping ratio of every pole (of the sampled "
+                        f"loop: every pole that does not decay e-fold per step) (default "
                         f"{ZETA_MIN:g})")
+    g.add_argument("--effort-limit", type=POSITIVE, default=EFFORT_LIMIT, metavar="RATIO",
+                   help="noninteracting design: largest force of an axis after an ideal "
+                        "step of its own ground, in units of the step's static spring force "
+                        f"(default {EFFORT_LIMIT:g})")
     g.add_argument("--effort-weight", type=float, default=EFFORT_WEIGHT,
                    help="rho, weight on the transient actuator effort W(s) diag(K)^-1 U in "
-                        f"the L2-gain objective (default {EFFORT_WEIGHT:g})")
+                        f"the ITS LMI's L2-gain objective and the hinf figures (default "
+                        f"{EFFORT_WEIGHT:g})")
     g.add_argument("--effort-corner", type=float, default=EFFORT_CORNER_HZ, metavar="HZ",
                    help="corner of the high-pass W(s) = s/(s+a) on the effort: the static "
                         "force integral action needs is not weighed (default "
                         f"{EFFORT_CORNER_HZ:g} Hz)")
     g.add_argument("--controller-step", type=float, default=CONTROLLER_STEP,
-                   help="controller sample time [s] at which the sampled loop, with the "
-                        "controller's one step of delay, is certified: margins and the "
-                        f"largest stable step (default {CONTROLLER_STEP:g})")
+                   help="controller sample time h [s] the noninteracting set is designed "
+                        "for and every set is certified at (margins, max_step) (default "
+                        f"{CONTROLLER_STEP:g})")
+    g.add_argument("--delay-steps", type=POSITIVE_INT, default=CONTROLLER_DELAY, metavar="N",
+                   help="steps from a sample to its force in the loop designed and "
+                        "certified: 1 is the controller FMU's own computation delay, more "
+                        f"adds a communication delay (default {CONTROLLER_DELAY})")
 
 
 #: Exit code of ``simulate`` for a run that diverged (its rows up to there are written).
@@ -137,7 +150,8 @@ def _spec(args):
     from .design.synthesis import DesignSpec
     return DesignSpec(PoleRegion(args.alpha, args.omega_max, args.zeta_min),
                       args.effort_weight, SolverOptions(),
-                      args.controller_step, effort_corner_hz=args.effort_corner)
+                      args.controller_step, effort_corner_hz=args.effort_corner,
+                      delay_steps=args.delay_steps, effort_limit=args.effort_limit)
 
 
 def _add_scenario_options(p: argparse.ArgumentParser, seed_alias: bool = False) -> None:

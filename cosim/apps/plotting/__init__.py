@@ -1,4 +1,4 @@
-"""Matplotlib figures, one module per kind: design (Bode grids, Fig. 4), runs, bench."""
+"""Matplotlib figures, one module per kind: design (Bode grids, Fig. 4), runs, bench, trade-off."""
 
 from ._common import STYLES
 from .bench import (
@@ -10,7 +10,8 @@ from .bench import (
 )
 from .design import bode_grid, step_figure
 from .runs import robustness_figure, time_response
+from .tradeoff import tradeoff_figure
 
 __all__ = ["STYLES", "bode_grid", "step_figure", "time_response", "robustness_figure",
            "interface_layout", "vc_chart", "transmissibility_chart", "bench_time_response",
-           "fault_bars"]
+           "fault_bars", "tradeoff_figure"]
