@@ -12,7 +12,8 @@ from .closedloop import closed_loop, performance_channel, time_scaled, worst_dec
 from .continuous import channel_scaling
 from .defaults import DELAY_MARGIN_TARGET, GAIN_MARGIN_TARGET
 from .lmi import hinf_analysis
-from .margins import sampled_margins
+from .margins import SampledMargins, step_limits
+from .sampled import delay_margin_steps, gain_margin
 from .sampled_response import (
     SampledSystem,
     lever_arms,
@@ -113,15 +114,21 @@ def _sampled(model, gains, spec, cert, arms):
     sys_nf = sampled_system(model, gains, h, N, feedforward=False)
     z, decay, damping = sampled_poles(sys)
     rho = float(np.max(np.abs(z)))
+    max_step, stability_step = step_limits(model, gains, N, spec.margin_decay)
     cert.update({"controller_step": h, "controller_delay_steps": N,
                  "sampled_spectral_radius": rho,
                  "sampled_pole_region": {"decay": decay, "damping": damping},
                  "in_sampled_pole_region": bool(
                      rho < 1 and decay >= spec.region.alpha * (1 - REGION_RTOL)
-                     and damping >= spec.region.zeta_min * (1 - REGION_RTOL))})
+                     and damping >= spec.region.zeta_min * (1 - REGION_RTOL)),
+                 # always there: the controller FMU refuses steps above max_step
+                 "max_step": max_step, "stability_step": stability_step,
+                 "max_step_margin_decay": float(spec.margin_decay)})
     if rho >= 1.0:
         return None
-    sm = sampled_margins(model, gains, h, N, spec.margin_decay)
+    sm = SampledMargins(h, N, rho, delay_margin_steps(model, gains, h, N),
+                        gain_margin(model, gains, h, N), max_step, stability_step,
+                        float(spec.margin_decay))
     cert.update(sm.to_dict())
     nyq = 0.5 / h
     lim = min(DECOUPLING_LIMIT_HZ, nyq)
@@ -152,7 +159,8 @@ def certify(model: AvisModel, gains: GainSet, spec: DesignSpec = DEFAULT_SPEC,
     at ``spec.controller_step`` with ``spec.delay_steps``): spectral radius, the
     decay and equivalent damping of its poles, ``hinf_sampled`` (ab13dd on
     :func:`sampled_channel`), the margins and ``max_step``
-    (:func:`~cosim.design.margins.sampled_margins`).
+    (:func:`~cosim.design.margins.step_limits`; both are there even when the
+    loop is unstable at ``h``, so the FMU never runs a step above them).
 
     Decoupling, unit-normalised (:data:`NORMALISATION`): the continuous loop over
     0.01-1000 Hz, the sampled loop up to the Nyquist frequency and below 100 Hz, for
@@ -202,6 +210,9 @@ def certify(model: AvisModel, gains: GainSet, spec: DesignSpec = DEFAULT_SPEC,
         if not (lo <= GAIN_MARGIN_TARGET[0] and hi >= GAIN_MARGIN_TARGET[1]):
             misses.append(f"gain margin ({lo:.3g}, {hi:.3g}) does not cover the target "
                           f"{GAIN_MARGIN_TARGET}")
+        if sm.max_step < h:
+            misses.append(f"the margin targets do not hold up to h = {h:g} s: max_step "
+                          f"{sm.max_step:.4g} s")
     if discrete:
         if sm is not None and not cert["in_sampled_pole_region"]:
             pr = cert["sampled_pole_region"]
