@@ -73,9 +73,19 @@ def sampled_channel(sys: SampledSystem, model: AvisModel, effort_weight: float,
     return A, B, C
 
 
-def _norm(A, B, C, dt=None) -> float:
-    sys = control.ss(A, B, C, 0) if dt is None else control.ss(A, B, C, 0, dt=dt)
-    return float(control.norm(sys, p="inf", tol=1e-10, method="slycot"))
+def _norm(A, B, C, discrete: bool = False) -> float:
+    """H-infinity norm by SLICOT ab13dd (continuous); a discrete system goes through the
+    bilinear map ``z = (1 + s) / (1 - s)``, which takes the unit circle onto the imaginary
+    axis and keeps the norm (ab13dd's discrete mode misses the peak of a system with poles
+    at the origin, such as the ground-pose states of the sampled loop)."""
+    if discrete:
+        n = A.shape[0]
+        Mi = np.linalg.inv(A + np.eye(n))
+        A, B, C, D = Mi @ (A - np.eye(n)), np.sqrt(2) * Mi @ B, np.sqrt(2) * C @ Mi, \
+            -C @ Mi @ B
+    else:
+        D = np.zeros((C.shape[0], B.shape[1]))
+    return float(control.norm(control.ss(A, B, C, D), p="inf", tol=1e-10, method="slycot"))
 
 
 def _continuous(model, gains, spec, cert, arms):
@@ -140,7 +150,7 @@ def _sampled(model, gains, spec, cert, arms):
         cert[f"decoupling_{key}_sampled_below_{DECOUPLING_LIMIT_HZ:g}Hz"] = \
             worst if f <= lim else worst_sampled_decoupling(s, arms, channel, lim)[0]
     cert["hinf_sampled"] = _norm(*sampled_channel(sys_nf, model, spec.effort_weight,
-                                                  spec.effort_corner), dt=h)
+                                                  spec.effort_corner), discrete=True)
     return sm
 
 

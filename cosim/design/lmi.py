@@ -264,9 +264,20 @@ def hinf_state_feedback(A, Bu, Bw, Cz, Dz, region: PoleRegion,
     nr = n if n_region is None else int(n_region)
     cons += pole_region_lmis(Mq[:nr, :nr], Q[:nr, :nr], region, eps)
     prob = cp.Problem(cp.Minimize(mu), cons)
-    solve(prob, options, what,
-          "relax the pole region (smaller alpha, larger omega_max, smaller zeta_min) "
-          "or raise the effort weight")
+    relax = ("relax the pole region (smaller alpha, larger omega_max, smaller zeta_min) "
+             "or raise the effort weight")
+    try:
+        solve(prob, options, what, relax)
+    except DesignError:
+        # Clarabel stops 'optimal_inaccurate' on some large coupled groups at 1e-9; the
+        # result is certified independently anyway, so one try at ten times the
+        # tolerance (and strictness margin) is honest; a second failure is raised.
+        if prob.status != cp.OPTIMAL_INACCURATE or options.tol >= 1e-7:
+            raise
+        looser = SolverOptions(options.solver, 10 * options.tol, 10 * options.margin,
+                               options.max_iters)
+        return hinf_state_feedback(A, Bu, Bw, Cz, Dz, region, looser, q_blocks, z_blocks,
+                                   what, n_region)
     Qv, Zv = Q.value, Z.value
     K = np.linalg.solve(Qv.T, Zv.T).T
     return SynthesisResult(K, float(np.sqrt(mu.value)), Qv, prob.status)
