@@ -221,8 +221,9 @@ def design_its(model: AvisModel, spec: DesignSpec = DEFAULT_SPEC,
     The ITS is the paper's continuous-time baseline (:func:`its_lmi`). A
     continuous design is only as good as its sampled loop, so the disc
     ``|s| <= omega_max`` is narrowed until the loop as co-simulated, at
-    ``spec.controller_step`` with ``spec.delay_steps`` of delay, meets the margin
-    targets with room (:func:`~cosim.design.margins.meets_targets`). The disc
+    ``spec.controller_step`` and up to ``spec.cover_step`` with ``spec.delay_steps``
+    of delay, meets the margin targets with room
+    (:func:`~cosim.design.margins.meets_targets`). The disc
     tried first is ``spec.region``'s, or the narrower :data:`DISC_GUESS` one;
     then a bisection on ``log omega_max`` (``steps`` iterations) towards the given
     disc if it passed, towards ``2 alpha`` if it did not. Every iterate is designed
@@ -253,9 +254,11 @@ def design_its(model: AvisModel, spec: DesignSpec = DEFAULT_SPEC,
 
     def attempt(omega):
         g = its_lmi(model, spec, PoleRegion(region.alpha, float(omega), region.zeta_min))
-        return g, meets_targets(model, g, h, N, decay)
+        return g, all(meets_targets(model, g, step, N, decay)
+                      for step in (h,) + spec.cover_steps)
 
-    w0 = min(region.omega_max, max(2.2 * region.alpha, DISC_GUESS / (h * (N + 0.5))))
+    w0 = min(region.omega_max,
+             max(2.2 * region.alpha, DISC_GUESS / (spec.cover_step * (N + 0.5))))
     g, ok = attempt(w0)
     if ok and w0 == region.omega_max:
         return g

@@ -3,7 +3,8 @@
 from ..core.parameters import CONTROLLER_STEP
 
 __all__ = ["CONTROLLER_STEP", "CONTROLLER_DELAY", "EFFORT_WEIGHT", "EFFORT_CORNER_HZ",
-           "EFFORT_LIMIT", "ISOLATION_BAND_HZ", "MARGIN_DECAY", "DELAY_MARGIN_TARGET",
+           "EFFORT_LIMIT", "ISOLATION_BAND_HZ", "MARGIN_DECAY", "MAX_STEP_TARGET",
+           "DELAY_MARGIN_TARGET",
            "GAIN_MARGIN_TARGET", "GAIN_PROBES", "FAST_POLE_RADIUS", "ALPHA", "OMEGA_MAX",
            "ZETA_MIN"]
 
@@ -39,6 +40,10 @@ ISOLATION_BAND_HZ = (1.0, 100.0)
 #: Decay rate [rad/s] the sampled loop must keep at its margins (one more step of
 #: delay, the ends of the gain range): margins with room, not at the edge.
 MARGIN_DECAY = 1.0
+#: Step [s] up to which a design must also meet its margin targets (when it is longer than
+#: the controller step): the controller may be run, or compared, at up to twice the
+#: default step (the demo compares 0.5, 0.25 and 0.125 ms).
+MAX_STEP_TARGET = 5e-4
 #: Margins every design must have at its controller step, with its delay: extra
 #: communication delay [steps], and uniform actuator-gain range.
 DELAY_MARGIN_TARGET = 1

@@ -177,9 +177,22 @@ def _spectral_radius(M):
     return np.abs(np.linalg.eigvals(M)).max(axis=-1)
 
 
+def _margins_hold(chain, h, g, idx, delay, margin_decay, plant):
+    """The rows ``idx`` of ``g`` whose loop at ``h`` decays at ``margin_decay`` with one
+    more step of delay, with every gain of ``GAIN_PROBES``, and nominally."""
+    edge = np.exp(-margin_decay * h)
+    checks = [(delay + extra, 1.0) for extra in range(1, DELAY_MARGIN_TARGET + 1)]
+    checks += [(delay, beta) for beta in GAIN_PROBES] + [(delay, 1.0)]
+    for d, beta in checks:
+        if idx.size:
+            keep = _spectral_radius(chain_loop(chain, h, g[idx], d, beta, plant=plant)) <= edge
+            idx = idx[keep]
+    return idx
+
+
 def chain_checks(chain: Chain, h: float, gains, delay: int, alpha: float, zeta_min: float,
-                 margin_decay: float, plant=None,
-                 fast_radius: float = FAST_POLE_RADIUS) -> np.ndarray:
+                 margin_decay: float, plant=None, fast_radius: float = FAST_POLE_RADIUS,
+                 also_at=()) -> np.ndarray:
     """Which candidates meet the hard requirements (boolean per row of ``gains``).
 
     Every pole ``z`` of the nominal loop decays at least at ``alpha`` (``|z| <=
@@ -189,6 +202,7 @@ def chain_checks(chain: Chain, h: float, gains, delay: int, alpha: float, zeta_m
     with one more step of delay, and with every actuator gain of
     :data:`~cosim.design.defaults.GAIN_PROBES`, the loop still decays at
     ``margin_decay`` [rad/s]: the margins hold with room, not at the edge of stability.
+    At every step of ``also_at`` the same gains must meet those margins too.
 
     Parameters
     ----------
@@ -210,6 +224,8 @@ def chain_checks(chain: Chain, h: float, gains, delay: int, alpha: float, zeta_m
         :func:`chain_plant` at ``h``.
     fast_radius : float
         Poles within it need not meet ``zeta_min``.
+    also_at : sequence of float
+        Other steps [s] at which the margins must hold.
     """
     g = np.atleast_2d(np.asarray(gains, float))
     plant = chain_plant(chain, h) if plant is None else plant
@@ -220,18 +236,9 @@ def chain_checks(chain: Chain, h: float, gains, delay: int, alpha: float, zeta_m
         s = np.log(np.where(r > fast_radius, z, 1.0).astype(complex)) / h
         zeta = np.where(r > fast_radius, -s.real / np.abs(s), 1.0)
     ok &= zeta.min(axis=1) >= zeta_min
-    edge = np.exp(-margin_decay * h)
-    idx = np.flatnonzero(ok)
-    for extra in range(1, DELAY_MARGIN_TARGET + 1):
-        if idx.size:
-            keep = _spectral_radius(chain_loop(chain, h, g[idx], delay + extra,
-                                               plant=plant)) <= edge
-            idx = idx[keep]
-    for beta in GAIN_PROBES:
-        if idx.size:
-            keep = _spectral_radius(chain_loop(chain, h, g[idx], delay, beta,
-                                               plant=plant)) <= edge
-            idx = idx[keep]
+    idx = _margins_hold(chain, h, g, np.flatnonzero(ok), delay, margin_decay, plant)
+    for h2 in also_at:
+        idx = _margins_hold(chain, h2, g, idx, delay, margin_decay, chain_plant(chain, h2))
     out = np.zeros(g.shape[0], bool)
     out[idx] = True
     return out
@@ -275,7 +282,7 @@ def _to_gains(chain: Chain, p: np.ndarray) -> np.ndarray:
 def search_chain(chain: Chain, h: float, delay: int, *, alpha: float, zeta_min: float,
                  margin_decay: float, effort_limit: float, band_hz=(1.0, 100.0),
                  levels: int = 7, name: str = "axis", step_duration: float = 0.05,
-                 fast_radius: float = FAST_POLE_RADIUS) -> ChainDesign:
+                 fast_radius: float = FAST_POLE_RADIUS, also_at=()) -> ChainDesign:
     """The chain's gains with the best isolation that meet every requirement.
 
     Minimises the mean of ``20 log10 |T(f)|`` over 21 log-spaced frequencies of
@@ -312,6 +319,8 @@ def search_chain(chain: Chain, h: float, delay: int, *, alpha: float, zeta_min: 
         Length of the step response searched for the peak force [s].
     fast_radius : float
         Poles within it need not meet ``zeta_min`` (:func:`chain_checks`).
+    also_at : sequence of float
+        Other steps [s] at which the margins must hold (:func:`chain_checks`).
     """
     plant = chain_plant(chain, h)
     nyq = 0.5 / h
@@ -329,14 +338,19 @@ def search_chain(chain: Chain, h: float, delay: int, *, alpha: float, zeta_min: 
         ok = chain_checks(chain, h, g, delay, alpha, zeta_min, margin_decay, plant,
                           fast_radius)
         if ok.any():
-            gi = g[ok]
+            gi, Pi = g[ok], P[ok]
             T, _ = chain_response(chain, h, gi, delay, fb, plant)
             eff = chain_step_peak(chain, h, gi, delay, step_duration, plant)
             J = np.mean(20 * np.log10(np.abs(T)), axis=1)
             J[eff > effort_limit] = np.inf
-            j = int(np.argmin(J))
-            if J[j] < best:
-                best, best_p, best_eff = float(J[j]), P[ok][j], float(eff[j])
+            # the other steps' margins, for the candidates that would improve
+            idx = np.flatnonzero(np.isfinite(J) & (J < best))
+            for h2 in also_at:
+                idx = _margins_hold(chain, h2, gi, idx, delay, margin_decay,
+                                    chain_plant(chain, h2))
+            if idx.size:
+                j = idx[np.argmin(J[idx])]
+                best, best_p, best_eff = float(J[j]), Pi[j], float(eff[j])
         if best_p is None:
             if level == 0:
                 raise DesignError(

@@ -23,7 +23,7 @@ __all__ = ["axis_chains", "noninteracting_gains", "design_noninteracting_discret
 #: radius: the full loop's poles move a little from the chains' (the coupled axes' cross
 #: terms are cancelled one step late) and must meet what the certificate checks. The
 #: margins tried, in order, until the full loop does.
-REGION_MARGINS = (0.01, 0.03, 0.08)
+REGION_MARGINS = (0.03, 0.08, 0.15)
 
 
 def axis_chains(model: AvisModel) -> list[Chain]:
@@ -73,9 +73,11 @@ def design_noninteracting_discrete(model: AvisModel, spec: DesignSpec = DEFAULT_
     (decay ``alpha``, damping ``zeta_min`` of every sampled pole), the margin
     targets kept with ``spec.margin_decay`` and the effort limit. Axes with the same
     mass, stiffness and damping share one search (x, y and z with Table 1). The
-    chains are asked for slightly more (:data:`REGION_MARGINS`): the smallest margin
+    chains are asked for the margins at ``spec.cover_step`` too, and for slightly more
+    (:data:`REGION_MARGINS`): the smallest margin
     with which the assembled loop's sampled poles are inside the region and its
-    margins meet the targets (:func:`~cosim.design.margins.meets_targets`); if none
+    margins meet the targets (:func:`~cosim.design.margins.meets_targets`) at the step
+    and at every one of ``spec.cover_steps``; if none
     does, the last design is returned and its certificate says what it misses.
 
     Parameters
@@ -97,7 +99,8 @@ def design_noninteracting_discrete(model: AvisModel, spec: DesignSpec = DEFAULT_
                     margin_decay=spec.margin_decay + 4 * margin * r.alpha,
                     effort_limit=spec.effort_limit,
                     band_hz=spec.isolation_band_hz, name=axis,
-                    fast_radius=FAST_POLE_RADIUS * (1 - 2 * margin))
+                    fast_radius=FAST_POLE_RADIUS * (1 - 2 * margin),
+                    also_at=spec.cover_steps[-1:])
             d = found[chain]
             rows.append(d.gains)
             figures[axis] = {"Fq": float(d.gains[0]), "Fv": float(d.gains[1]),
@@ -106,8 +109,9 @@ def design_noninteracting_discrete(model: AvisModel, spec: DesignSpec = DEFAULT_
         F, G, Kff = noninteracting_gains(model, rows)
         probe = GainSet("probe", F, G, Kff)
         _, decay, damping = sampled_poles(sampled_system(model, probe, h, N))
-        if decay >= r.alpha and damping >= r.zeta_min and \
-                meets_targets(model, probe, h, N, spec.margin_decay):
+        if decay >= r.alpha and damping >= r.zeta_min and all(
+                meets_targets(model, probe, step, N, spec.margin_decay)
+                for step in (h,) + spec.cover_steps):
             break
     gs = GainSet("noninteracting", F, G, Kff,
                  f"noninteracting law (Eq. 18, 26) with each axis designed on the sampled "

@@ -15,6 +15,7 @@ from .defaults import (
     EFFORT_WEIGHT,
     ISOLATION_BAND_HZ,
     MARGIN_DECAY,
+    MAX_STEP_TARGET,
 )
 from .lmi import PoleRegion, SolverOptions
 
@@ -58,6 +59,10 @@ class DesignSpec:
     margin_decay : float
         Decay rate [rad/s] the sampled loop must keep at its margins (one more step
         of delay; actuator gains 0.5 and 2), so that they hold with room.
+    max_step_target : float
+        The designs must meet the margin targets at every step up to
+        :attr:`cover_step` ``= max(controller_step, max_step_target)`` [s], so that
+        the certificate's ``max_step`` reaches it.
     """
 
     region: PoleRegion = field(default_factory=PoleRegion)
@@ -70,9 +75,11 @@ class DesignSpec:
     effort_limit: float = EFFORT_LIMIT
     isolation_band_hz: tuple = ISOLATION_BAND_HZ
     margin_decay: float = MARGIN_DECAY
+    max_step_target: float = MAX_STEP_TARGET
 
     def __post_init__(self):
-        for name in ("effort_weight", "controller_step", "effort_corner_hz", "effort_limit"):
+        for name in ("effort_weight", "controller_step", "effort_corner_hz", "effort_limit",
+                     "max_step_target"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
                 raise ParameterError(f"{name} must be positive, got {v!r}")
@@ -91,6 +98,21 @@ class DesignSpec:
             raise ParameterError(f"isolation_band_hz must be (low, high) with 0 < low < high "
                                  f"[Hz], got {self.isolation_band_hz!r}")
         object.__setattr__(self, "isolation_band_hz", band)
+
+    @property
+    def cover_step(self) -> float:
+        """The step [s] up to which the margin targets must hold."""
+        return max(self.controller_step, self.max_step_target)
+
+    @property
+    def cover_steps(self) -> tuple:
+        """Steps [s] above the controller step at which the designs check the targets: up
+        to :attr:`cover_step` a factor 2^(1/4) apart at most (empty if it is the step)."""
+        h, top = self.controller_step, self.cover_step
+        if top <= h * (1 + 1e-12):
+            return ()
+        n = int(np.ceil(4 * np.log2(top / h)))
+        return tuple(float(x) for x in np.geomspace(h, top, n + 1)[1:])
 
     @property
     def effort_corner(self) -> float:
