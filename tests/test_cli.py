@@ -36,10 +36,10 @@ def test_gains_json_schema(design_dir):
         assert np.array(e["Kff"]).shape == (6, 12)
         assert np.array(e["poles"]).shape == (18, 2)
         assert isinstance(e["hinf"], float)
-        if name.startswith("paper"):
-            assert e["gamma_bound"] is None
-        else:
+        if name == "its":                 # the LMI design; the others have no LMI bound
             assert isinstance(e["gamma_bound"], float)
+        else:
+            assert e["gamma_bound"] is None
         assert AvisParameters.from_dict(e["model"]) == AvisParameters()
     assert np.any(np.array(data["noninteracting"]["Kff"]) != 0)
     for name in ("its", "paper-noninteracting", "paper-its"):
@@ -65,16 +65,19 @@ def test_independent_recheck_from_json(design_dir):
         np.testing.assert_allclose(np.sort_complex(poles),
                                    np.sort_complex([complex(*x) for x in e["poles"]]),
                                    rtol=1e-8)
-        # gamma: z = [Y; rho W(s) diag(K)^-1 U], W = s / (s + a), from d = diag(K) e,
-        # with W and the stacking done by python-control
+        # gamma: z = [Y; rho W(s) diag(K)^-1 U], W = s / (s + a), from the ground
+        # w = [e; de / (K_ii/D_ii)] through K and D, with W and the stacking done by
+        # python-control
         rho, a = EFFORT_WEIGHT, 2 * np.pi * EFFORT_CORNER_HZ
         Kd = np.diag(np.diag(m.K))
-        Bw = np.vstack([B @ Kd, np.zeros((6, 6))])
+        corner = np.diag(np.diag(m.K) / np.diag(m.D))
+        Bw = np.vstack([np.zeros((6, 12)), np.hstack([Mi @ m.K, Mi @ m.D @ corner]),
+                        np.zeros((6, 12))])
         Cy18 = np.hstack([C, np.zeros((6, 6))])
         effort = control.ss(Acl, Bw, np.linalg.inv(Kd) @ np.hstack([-F, G]), 0)
         W = control.ss(-a * np.eye(6), np.eye(6), -rho * a * np.eye(6), rho * np.eye(6))
         pose = control.ss(Acl, Bw, Cy18, 0)
-        split = control.ss([], [], [], np.vstack([np.eye(6), np.eye(6)]))   # same e to both
+        split = control.ss([], [], [], np.vstack([np.eye(12), np.eye(12)]))  # same w to both
         Z = control.series(split, control.append(pose, control.series(effort, W)))
         hinf = control.norm(Z, p="inf", tol=1e-10)
         assert hinf == pytest.approx(e["hinf"], rel=1e-6)
@@ -93,8 +96,11 @@ def test_independent_recheck_from_json(design_dir):
         radius = np.abs(np.linalg.eigvals(Md)).max()
         assert radius < 1
         assert radius == pytest.approx(e["sampled_spectral_radius"], rel=1e-9)
-        # decoupling r -> Y and ground -> Y (with dq_b = s q_b)
+        # decoupling r -> Y and ground -> Y (with dq_b = s q_b), rotations in metres at
+        # the radius of gyration
         w = 2j * np.pi * np.logspace(-2, 3, 300)
+        arm = np.sqrt(np.diag(m.M) / p.m)
+        norm = arm[:, None] / arm[None, :]
         Bq = np.vstack([np.zeros((6, 6)), Mi @ m.K + Mi @ Kff[:, :6], np.zeros((6, 6))])
         Bv = np.vstack([np.zeros((6, 6)), Mi @ m.D + Mi @ Kff[:, 6:], np.zeros((6, 6))])
         Br = np.vstack([np.zeros((12, 6)), np.eye(6)])
@@ -102,7 +108,8 @@ def test_independent_recheck_from_json(design_dir):
         worst_r = worst_g = 0.0
         for wk in w:
             X = np.linalg.solve(wk * np.eye(18) - Acl, np.hstack([Br, Bq + wk * Bv]))
-            for H, key in ((np.abs(Cy @ X[:, :6]), "r"), (np.abs(Cy @ X[:, 6:]), "g")):
+            for H, key in ((np.abs(Cy @ X[:, :6]) * norm, "r"),
+                           (np.abs(Cy @ X[:, 6:]) * norm, "g")):
                 off = (H - np.diag(np.diag(H))).max(axis=0) / np.diag(H)
                 if key == "r":
                     worst_r = max(worst_r, off.max())

@@ -187,10 +187,21 @@ def _cross_ratio(fmu_dir, controller, h, rise):
     return np.abs(res["plant.phi_y"]).max() / np.abs(res["plant.x"]).max()
 
 
+def _cross_peak(fmu_dir, controller, h, rise):
+    res = simulate(scenario("paper-steps", fmu_dir, controller, step=h, stop=1.6,
+                            rise_time=rise, record=["plant.phi_y"]))
+    return np.abs(res["plant.phi_y"]).max()
+
+
 def test_cross_axis_noninteracting_below_its(fmu_dir):
+    """The tilt an x ground step causes is smaller under the noninteracting set. With ideal
+    steps the damper impulse moves it under any sampled controller, and the noninteracting
+    set isolates x itself better, so there the comparison is of the tilt itself."""
     for rise in (0.0, 0.02):
-        assert _cross_ratio(fmu_dir, "noninteracting", H, rise) < \
-            _cross_ratio(fmu_dir, "its", H, rise)
+        assert _cross_peak(fmu_dir, "noninteracting", H, rise) < \
+            _cross_peak(fmu_dir, "its", H, rise)
+    assert _cross_ratio(fmu_dir, "noninteracting", H, 0.02) < \
+        _cross_ratio(fmu_dir, "its", H, 0.02)
 
 
 def test_cross_axis_residue_shrinks_with_step(fmu_dir):
@@ -199,7 +210,8 @@ def test_cross_axis_residue_shrinks_with_step(fmu_dir):
     q = np.array(r[:-1]) / np.array(r[1:])
     assert np.all((q > 1.6) & (q < 2.5)), r
     # with ideal steps the damper impulse moves the tilt under any sampled controller
-    assert _cross_ratio(fmu_dir, "noninteracting", 5e-4, 0.0) > 10 * r[0]
+    assert _cross_peak(fmu_dir, "noninteracting", 5e-4, 0.0) > \
+        10 * _cross_peak(fmu_dir, "noninteracting", 5e-4, 0.02)
 
 
 def test_failure_names_where_and_keeps_results(fmu_dir):

@@ -19,9 +19,11 @@ def _rows(path):
 
 
 def test_sweep_on_local_cluster(fmu_dir, tmp_path):
+    # 20 ms rises: with ideal steps the damper impulse moves the tilts under any sampled
+    # controller, and the ratio to an x the noninteracting set isolates better says little
     sweep = SweepSpec("paper-steps", ["noninteracting", "its"],
                       sample={"plant.m": ("uniform", 250.0, 350.0)}, runs=3, seed=4,
-                      scenario_kwargs={"stop": 1.5})
+                      scenario_kwargs={"stop": 1.5, "rise_time": 0.02})
     rows, failed = run_sweep(sweep, fmu_dir, tmp_path, workers=2, chunk_size=2,
                              progress=False)
     assert failed == 0 and len(rows) == 6
