@@ -74,7 +74,9 @@ def tradeoff_grid(model: AvisModel, spec: DesignSpec = DEFAULT_SPEC, rates=GRID_
                   delays=GRID_DELAYS, duration: float = 0.3) -> list[GridRow]:
     """Design the noninteracting set at every rate and latency and measure each.
 
-    Every other option of ``spec`` (pole region, effort limit, band) is kept. The
+    Every other option of ``spec`` (pole region, effort limit, band) is kept, except
+    ``max_step_target``: each row is designed for its own step only (a row shows what
+    its rate and latency allow). The
     figures are recomputed on the sampled loop, not taken from the search: the
     transmissibility from its frequency response, the peak forces from the
     monolithic loop of the FMUs' cores, the margins from the loop's eigenvalues.
@@ -96,7 +98,7 @@ def tradeoff_grid(model: AvisModel, spec: DesignSpec = DEFAULT_SPEC, rates=GRID_
     for delay in delays:
         for rate in rates:
             h = 1.0 / rate
-            s = spec.replace(controller_step=h, delay_steps=delay)
+            s = spec.replace(controller_step=h, delay_steps=delay, max_step_target=h)
             try:
                 g = design_noninteracting_discrete(model, s)
             except DesignError as exc:
@@ -134,8 +136,9 @@ def grid_markdown(rows: list[GridRow], spec: DesignSpec = DEFAULT_SPEC) -> list[
            "and latency (steps from a sample to its force; 1 is the controller FMU's own "
            f"delay), with the same specification: effort limit {spec.effort_limit:g}, "
            f"decay >= {spec.region.alpha:g} rad/s, damping >= {spec.region.zeta_min:g}, "
-           f"margins kept with {spec.margin_decay:g} rad/s of decay. Isolation: the "
-           f"sampled transmissibility |q_b,i -> y_i| in dB at {freqs} Hz per axis. Peak "
+           f"margins kept with {spec.margin_decay:g} rad/s of decay, each for its own step "
+           "only (max_step_target = h; the default design also covers 0.5 ms). Isolation: "
+           f"the sampled transmissibility |q_b,i -> y_i| in dB at {freqs} Hz per axis. Peak "
            "force: the largest actuator force for a 0.01 m ground step along x, y or z "
            "(ideal / 20 ms rise), from the monolithic loop of the FMUs' cores. Delay "
            "margin: extra steps the loop tolerates; gain margin: the uniform actuator "
