@@ -17,13 +17,14 @@ from .spec import DEFAULT_SPEC, DesignSpec
 __all__ = ["axis_chains", "noninteracting_gains", "design_noninteracting_discrete",
            "REGION_MARGINS"]
 
-#: The search asks each chain for a damping ``margin`` above ``zeta_min``, a decay
-#: ``(1 + margin) alpha``, a decay at the margins ``4 margin alpha`` above
-#: ``margin_decay``, and damping from poles down to ``(1 - 2 margin)`` times the fast-pole
-#: radius: the full loop's poles move a little from the chains' (the coupled axes' cross
-#: terms are cancelled one step late) and must meet what the certificate checks. The
-#: margins tried, in order, until the full loop does.
-REGION_MARGINS = (0.03, 0.08, 0.15)
+#: ``(margin, slack)``: the search asks each chain for a damping ``margin`` above
+#: ``zeta_min``, a decay ``(1 + margin) alpha``, damping from poles down to
+#: ``(1 - 2 margin)`` times the fast-pole radius, and a decay at the margins ``slack``
+#: [rad/s] above ``margin_decay``: the full loop's poles move a little from the chains'
+#: (the coupled axes' cross terms are cancelled one step late; the loop with one more
+#: step of delay moves most) and must meet what the certificate checks. Tried in order,
+#: until the full loop does.
+REGION_MARGINS = ((0.005, 1.2), (0.01, 2.4), (0.03, 4.8), (0.08, 7.2))
 
 
 def axis_chains(model: AvisModel) -> list[Chain]:
@@ -88,7 +89,7 @@ def design_noninteracting_discrete(model: AvisModel, spec: DesignSpec = DEFAULT_
         The step, its delay, the pole region, the effort limit and the band.
     """
     h, N, r = spec.controller_step, spec.delay_steps, spec.region
-    for margin in REGION_MARGINS:
+    for margin, slack in REGION_MARGINS:
         found: dict[Chain, object] = {}
         rows, figures = [], {}
         for axis, chain in zip(AXES, axis_chains(model), strict=True):
@@ -96,7 +97,7 @@ def design_noninteracting_discrete(model: AvisModel, spec: DesignSpec = DEFAULT_
                 found[chain] = search_chain(
                     chain, h, N, alpha=r.alpha * (1 + margin),
                     zeta_min=min(r.zeta_min + margin, 0.999),
-                    margin_decay=spec.margin_decay + 4 * margin * r.alpha,
+                    margin_decay=spec.margin_decay + slack,
                     effort_limit=spec.effort_limit,
                     band_hz=spec.isolation_band_hz, name=axis,
                     fast_radius=FAST_POLE_RADIUS * (1 - 2 * margin),
