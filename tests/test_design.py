@@ -213,8 +213,10 @@ def test_infeasible_discrete_design_says_what_to_relax(model):
                       controller_step=1e-3)
     with pytest.raises(DesignError, match=r"noninteracting chain x: no gains meet the "
                                           r"requirements at h = 0.001 s with 1 step\(s\) of "
-                                          r"delay \(decay >= 3030 rad/s.*relax the pole "
-                                          r"region, raise the effort limit"):
+                                          r"delay \(decay >= 3000 rad/s, damping >= 0.7, "
+                                          r"delay margin 1 step and gain margin 0.5..2 up to "
+                                          r"0.001 s, effort <= 8\); relax the pole region, "
+                                          r"raise the effort limit"):
         design_noninteracting(model, spec)
 
 

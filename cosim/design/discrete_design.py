@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..core.errors import DesignError
 from ..core.gains import GainSet
 from ..core.model import AvisModel
 from ..core.parameters import AXES
-from .defaults import FAST_POLE_RADIUS
+from .defaults import DELAY_MARGIN_TARGET, FAST_POLE_RADIUS, GAIN_MARGIN_TARGET
 from .discrete import Chain, search_chain
 from .margins import meets_targets
 from .noninteracting import ground_feedforward
@@ -94,14 +95,24 @@ def design_noninteracting_discrete(model: AvisModel, spec: DesignSpec = DEFAULT_
         rows, figures = [], {}
         for axis, chain in zip(AXES, axis_chains(model), strict=True):
             if chain not in found:
-                found[chain] = search_chain(
-                    chain, h, N, alpha=r.alpha * (1 + margin),
-                    zeta_min=min(r.zeta_min + margin, 0.999),
-                    margin_decay=spec.margin_decay + slack,
-                    effort_limit=spec.effort_limit,
-                    band_hz=spec.isolation_band_hz, name=axis,
-                    fast_radius=FAST_POLE_RADIUS * (1 - 2 * margin),
-                    also_at=spec.cover_steps[-1:])
+                try:
+                    found[chain] = search_chain(
+                        chain, h, N, alpha=r.alpha * (1 + margin),
+                        zeta_min=min(r.zeta_min + margin, 0.999),
+                        margin_decay=spec.margin_decay + slack,
+                        effort_limit=spec.effort_limit,
+                        band_hz=spec.isolation_band_hz, name=axis,
+                        fast_radius=FAST_POLE_RADIUS * (1 - 2 * margin),
+                        also_at=spec.cover_steps[-1:])
+                except DesignError:
+                    raise DesignError(
+                        f"noninteracting chain {axis}: no gains meet the requirements at "
+                        f"h = {h:g} s with {N} step(s) of delay (decay >= {r.alpha:g} rad/s, "
+                        f"damping >= {r.zeta_min:g}, delay margin {DELAY_MARGIN_TARGET} step "
+                        f"and gain margin {GAIN_MARGIN_TARGET[0]:g}..{GAIN_MARGIN_TARGET[1]:g}"
+                        f" up to {spec.cover_step:g} s, effort <= {spec.effort_limit:g}); "
+                        "relax the pole region, raise the effort limit, lower "
+                        "max_step_target or shorten the step") from None
             d = found[chain]
             rows.append(d.gains)
             figures[axis] = {"Fq": float(d.gains[0]), "Fv": float(d.gains[1]),
