@@ -64,10 +64,15 @@ def test_delay_matrix_reduces_to_undelayed_loop(model, designed):
 
 @pytest.mark.parametrize("name", SETS)
 def test_delay_margin(model, designed, name):
+    """Stable with every extra delay up to the margin; unstable one step beyond, unless
+    the certificate says it stopped looking (``delay_margin_capped``, at 10 steps)."""
     c = designed[name].certificate
     h, d, m = c["controller_step"], c["controller_delay_steps"], c["delay_margin_steps"]
-    assert radius(model, designed[name], h, d + m) < 1.0
-    assert radius(model, designed[name], h, d + m + 1) >= 1.0
+    for extra in range(m + 1):
+        assert radius(model, designed[name], h, d + extra) < 1.0
+    assert c["delay_margin_capped"] == (m == 10)
+    if not c["delay_margin_capped"]:
+        assert radius(model, designed[name], h, d + m + 1) >= 1.0
 
 
 @pytest.mark.parametrize("name", SETS)

@@ -34,6 +34,9 @@ DECOUPLING_LIMIT_HZ = 100.0
 #: Relative tolerance of "the LMI bound is not below the norm": both are computed to
 #: about 1e-9 (solver tolerance, ab13dd's tol=1e-10), so 1e-7 is well above round-off.
 BOUND_RTOL = 1e-7
+#: Largest extra delay [steps] the certificate tries: a loop stable with it has a delay
+#: margin of at least this (``delay_margin_capped``); the search grows as its cube.
+DELAY_MARGIN_CAP = 10
 #: Relative tolerance of the sampled pole-region test (round-off of the eigenvalues).
 REGION_RTOL = 1e-6
 
@@ -136,19 +139,21 @@ def _sampled(model, gains, spec, cert, arms):
                  "max_step_margin_decay": float(spec.margin_decay)})
     if rho >= 1.0:
         return None
-    sm = SampledMargins(h, N, rho, delay_margin_steps(model, gains, h, N),
-                        gain_margin(model, gains, h, N), max_step, stability_step,
-                        float(spec.margin_decay))
+    dm = delay_margin_steps(model, gains, h, N, max_extra=DELAY_MARGIN_CAP)
+    sm = SampledMargins(h, N, rho, dm, gain_margin(model, gains, h, N), max_step,
+                        stability_step, float(spec.margin_decay))
     cert.update(sm.to_dict())
+    cert["delay_margin_capped"] = dm == DELAY_MARGIN_CAP
     nyq = 0.5 / h
     lim = min(DECOUPLING_LIMIT_HZ, nyq)
     for key, s, channel in (("r_to_Y", sys, "r"), ("ground_to_Y_feedforward", sys, "ground"),
                             ("ground_to_Y_no_feedforward", sys_nf, "ground")):
-        worst, f = worst_sampled_decoupling(s, arms, channel, nyq)
+        worst, f = worst_sampled_decoupling(s, arms, channel, nyq, n=300, peaks=3)
         cert[f"decoupling_{key}_sampled"] = worst
         cert[f"decoupling_{key}_sampled_at_hz"] = f
         cert[f"decoupling_{key}_sampled_below_{DECOUPLING_LIMIT_HZ:g}Hz"] = \
-            worst if f <= lim else worst_sampled_decoupling(s, arms, channel, lim)[0]
+            worst if f <= lim else \
+            worst_sampled_decoupling(s, arms, channel, lim, n=300, peaks=3)[0]
     cert["hinf_sampled"] = _norm(*sampled_channel(sys_nf, model, spec.effort_weight,
                                                   spec.effort_corner), discrete=True)
     return sm

@@ -215,7 +215,7 @@ DISC_GUESS = 0.39
 
 
 def design_its(model: AvisModel, spec: DesignSpec = DEFAULT_SPEC,
-               include_reference: bool = False, steps: int = 3) -> GainSet:
+               include_reference: bool = False, steps: int = 2) -> GainSet:
     """ITS gains from LMI (34), with the disc of the pole region fitted to the controller step.
 
     The ITS is the paper's continuous-time baseline (:func:`its_lmi`). A

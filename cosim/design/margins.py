@@ -61,7 +61,7 @@ def step_limits(model: AvisModel, gains: GainSet, delay: int = CONTROLLER_DELAY,
 
     ``max_step`` is the largest ``h`` such that every step in ``[h_min, h]`` passes
     :func:`meets_targets` (on a logarithmic grid of 5 % steps from ``h_min``, then
-    by bisection to a relative 1e-7 below the first grid point that misses; 0 if
+    by bisection to a relative 1e-6 below the first grid point that misses; 0 if
     ``h_min`` misses): the step the controller FMU enforces. ``stability_step``
     is the same for plain stability with the delay (the edge): the scan goes on
     from the last grid point that met the targets, which is stable too.
@@ -88,9 +88,9 @@ def step_limits(model: AvisModel, gains: GainSet, delay: int = CONTROLLER_DELAY,
     if not stable(h_min):
         return 0.0, 0.0
     if not targets(h_min):
-        return 0.0, _scan(stable, h_min, h_max, 20)[0]
-    max_step, last = _scan(targets, h_min, h_max, 20)
-    return max_step, _scan(stable, last, h_max, 20)[0]
+        return 0.0, _scan(stable, h_min, h_max, 16)[0]
+    max_step, last = _scan(targets, h_min, h_max, 16)
+    return max_step, _scan(stable, last, h_max, 16)[0]
 
 
 def targets_max_step(model: AvisModel, gains: GainSet, delay: int = CONTROLLER_DELAY,
