@@ -283,3 +283,16 @@ def test_tradeoff_grid_files(model, tmp_path):
     assert text.count("\n| ") == 5                           # header and four rows
     csv = write_grid_csv(rows, tmp_path / "t.csv").read_text().splitlines()
     assert len(csv) == 5 and csv[0].startswith("rate_hz,delay_steps,T_x_1Hz_dB")
+
+
+@pytest.mark.parametrize("h", [1e-4, 5e-4, 2e-3])
+def test_certified_across_the_step_range(model, h):
+    """Issue 24: certified at every step from 0.1 to 2 ms (the ends and one between; 1 and
+    0.25 ms above), and independently stable with one more step and gains x0.5 .. x2."""
+    from cosim.design.certify import certify
+    spec = DesignSpec(controller_step=h)
+    g = certify(model, design_noninteracting_discrete(model, spec), spec)
+    c = g.certificate
+    assert c["certified"] and c["failed_checks"] == [], c["failed_checks"]
+    assert c["max_step"] >= max(h, spec.max_step_target)
+    assert meets_targets_independently(model, g, h, 1)

@@ -37,7 +37,7 @@ class TradeoffRow:
         Gain set.
     T_dB : numpy.ndarray
         Sampled-loop transmissibility ``|q_b,i -> y_i|`` at :data:`TRADEOFF_FREQS_HZ`,
-        shape (nf, 6) [dB].
+        shape (nf, 6) [dB]; NaN when the loop is unstable (it has no steady state).
     bandwidth_hz, settling_s : float or None
         Positioning ``r -> Y`` of the sampled loop: smallest -3 dB bandwidth [Hz] and
         largest 2 % settling time [s] over the axes.
@@ -165,10 +165,10 @@ def tradeoff_row(model: AvisModel, g: GainSet, h: float, delay: int = CONTROLLER
     """
     sys = sampled_system(model, g, h, delay)
     rho = spectral_radius(model, g, h, delay)
+    if rho >= 1.0:             # no steady state: no transmissibility, no margins
+        return TradeoffRow(g.name, np.full((len(TRADEOFF_FREQS_HZ), 6), np.nan), None, None,
+                           None, None, None, None, g.certificate.get("max_step"), rho, None)
     T = _diag_db(sampled_freqresp(sys, TRADEOFF_FREQS_HZ, "ground"))
-    if rho >= 1.0:
-        return TradeoffRow(g.name, T, None, None, None, None, None, None,
-                           g.certificate.get("max_step"), rho, None)
     bw, ts = positioning_figures(sys)
     return TradeoffRow(
         g.name, T, bw, ts, peak_force(model, g, h, 0.0, duration, delay),
@@ -291,7 +291,8 @@ def tradeoff_markdown(rows: list[TradeoffRow], steps: list[dict], routes: list[d
         "delay margin | gain margin | max_step [ms] | spectral radius | objective |"
     out += [head, "|" + "---|" * (len(AXES) + 9)]
     for r in rows:
-        cells = [" / ".join(f"{v:.1f}" for v in r.T_dB[:, i]) for i in range(6)]
+        cells = [" / ".join(f"{v:.1f}" for v in r.T_dB[:, i]) if np.all(np.isfinite(
+            r.T_dB[:, i])) else "unstable" for i in range(6)]
         force = "n/a" if r.peak_force_ideal is None else \
             f"{r.peak_force_ideal:.0f} / {r.peak_force_rise:.0f}"
         out.append(f"| {r.name} | " + " | ".join(cells) +
