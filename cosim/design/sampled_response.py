@@ -131,6 +131,8 @@ def sampled_freqresp(sys: SampledSystem, freqs_hz, channel: str = "ground",
                      output: str = "Y") -> np.ndarray:
     """Frequency response at the samples, shape ``(nf, 6, 6)``, ``z = exp(j w h)``.
 
+    It is the steady state only of a stable loop (check its spectral radius first).
+
     ``channel="ground"``: from the ground pose with ``v_b = j w q_b`` (the FMUs'
     ramp); ``"r"``: from the references. ``output`` is ``"Y"`` (pose) or ``"U"``
     (the generalised force the plant holds).
