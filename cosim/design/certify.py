@@ -34,6 +34,11 @@ DECOUPLING_LIMIT_HZ = 100.0
 #: Relative tolerance of "the LMI bound is not below the norm": both are computed to
 #: about 1e-9 (solver tolerance, ab13dd's tol=1e-10), so 1e-7 is well above round-off.
 BOUND_RTOL = 1e-7
+#: What ``max_step`` and ``stability_step`` are, stored with them in gains.json.
+MAX_STEP_MEANING = ("the controller FMU refuses a step above max_step: the largest step up "
+                    "to which every step keeps a delay margin of 1 step and a gain margin "
+                    "covering 0.5..2, still decaying at max_step_margin_decay [rad/s]; "
+                    "stability_step is the edge of stability, for information")
 #: Largest extra delay [steps] the certificate tries: a loop stable with it has a delay
 #: margin of at least this (``delay_margin_capped``); the search grows as its cube.
 DELAY_MARGIN_CAP = 10
@@ -136,7 +141,8 @@ def _sampled(model, gains, spec, cert, arms):
                      and damping >= spec.region.zeta_min * (1 - REGION_RTOL)),
                  # always there: the controller FMU refuses steps above max_step
                  "max_step": max_step, "stability_step": stability_step,
-                 "max_step_margin_decay": float(spec.margin_decay)})
+                 "max_step_margin_decay": float(spec.margin_decay),
+                 "max_step_meaning": MAX_STEP_MEANING})
     if rho >= 1.0:
         return None
     dm = delay_margin_steps(model, gains, h, N, max_extra=DELAY_MARGIN_CAP)
