@@ -17,6 +17,7 @@ from .design.defaults import (
     EFFORT_CORNER_HZ,
     EFFORT_LIMIT,
     EFFORT_WEIGHT,
+    MAX_STEP_TARGET,
     OMEGA_MAX,
     ZETA_MIN,
 )
@@ -60,6 +61,10 @@ def _add_design_options(p: argparse.ArgumentParser) -> None:
                    help="steps from a sample to its force in the loop designed and "
                         "certified: 1 is the controller FMU's own computation delay, more "
                         f"adds a communication delay (default {CONTROLLER_DELAY})")
+    g.add_argument("--max-step-target", type=POSITIVE, default=MAX_STEP_TARGET, metavar="S",
+                   help="the designs also meet their margin targets at every step up to this "
+                        "one [s] (if longer than the controller step), so that the FMUs' "
+                        f"max_step reaches it (default {MAX_STEP_TARGET:g})")
 
 
 #: Exit code of ``simulate`` for a run that diverged (its rows up to there are written).
@@ -151,7 +156,8 @@ def _spec(args):
     return DesignSpec(PoleRegion(args.alpha, args.omega_max, args.zeta_min),
                       args.effort_weight, SolverOptions(),
                       args.controller_step, effort_corner_hz=args.effort_corner,
-                      delay_steps=args.delay_steps, effort_limit=args.effort_limit)
+                      delay_steps=args.delay_steps, effort_limit=args.effort_limit,
+                      max_step_target=args.max_step_target)
 
 
 def _add_scenario_options(p: argparse.ArgumentParser, seed_alias: bool = False) -> None:

@@ -40,14 +40,16 @@ def _spec_lines(spec: DesignSpec) -> list[str]:
         f"with equivalent damping >= {r.zeta_min:g} (poles that decay e-fold per step "
         f"exempt from the damping); delay margin >= {DELAY_MARGIN_TARGET} step and gain "
         f"margin covering {GAIN_MARGIN_TARGET[0]:g}..{GAIN_MARGIN_TARGET[1]:g}, both "
-        f"still decaying at {spec.margin_decay:g} rad/s; peak force after an ideal step "
+        f"still decaying at {spec.margin_decay:g} rad/s, at every step up to "
+        f"{spec.cover_step:g} s; peak force after an ideal step "
         f"of the axis's own ground <= {spec.effort_limit:g} times its static spring force",
         f"- ITS (continuous LMI, Eq. 33-34): L2 gain from the ground w = [e; de / "
         f"(K_ii/D_ii)] (springs and dampers, cross terms included) to z = [Y; rho W(s) "
         f"diag(K)^-1 U], rho = {spec.effort_weight:g}, W(s) = s / (s + a), a = 2 pi "
         f"{spec.effort_corner_hz:g} Hz; pole region Re s <= -{r.alpha:g} rad/s, damping >= "
         f"{r.zeta_min:g}, |s| <= omega_max = {r.omega_max:g} rad/s, narrowed until its "
-        "sampled loop meets the margin targets (design_region in gains.json)",
+        f"sampled loop meets the margin targets up to {spec.cover_step:g} s "
+        "(design_region in gains.json)",
         f"- solver: {spec.solver.solver}, tolerance {spec.solver.tol:g}, strictness "
         f"margin {spec.solver.margin:g}", ""]
 
