@@ -15,7 +15,9 @@ def _spec(args):
     from ..design.synthesis import DesignSpec
     return DesignSpec(PoleRegion(args.alpha, args.omega_max, args.zeta_min),
                       args.effort_weight, SolverOptions(),
-                      args.controller_step, effort_corner_hz=args.effort_corner)
+                      args.controller_step, effort_corner_hz=args.effort_corner,
+                      delay_steps=args.delay_steps, effort_limit=args.effort_limit,
+                      max_step_target=args.max_step_target)
 
 
 def _wrote(paths) -> None:
