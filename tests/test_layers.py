@@ -70,3 +70,57 @@ def test_the_check_sees_an_upward_import(tmp_path):
         assert ("run", "master") in found and RANK[_layer(rel)] < RANK["run"]
     finally:
         bad.unlink()
+
+
+def _module_graph():
+    """Module -> the cosim modules it imports (function bodies too), by dotted name."""
+    names = {".".join(rel) for _, rel in _modules()}
+    graph = {}
+    for path, rel in _modules():
+        deps = set()
+        for _, t in _imports(path):
+            for k in range(len(t), 0, -1):       # `from .x import name`: the module x
+                if ".".join(t[:k]) in names:
+                    deps.add(".".join(t[:k]))
+                    break
+        graph[".".join(rel)] = deps - {".".join(rel)}
+    return graph
+
+
+def _cycles(graph):
+    """The strongly connected components with more than one module (Tarjan)."""
+    index, low, stack, on, out = {}, {}, [], set(), []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in graph.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_no_import_circle():
+    assert _cycles(_module_graph()) == []
+
+
+def test_the_circle_check_sees_a_circle():
+    assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]

@@ -12,7 +12,8 @@ from ..run.start_values import out_of_range, parse_assignments
 from .controllers import resolve_controller
 from .fmus import ensure_fmus
 from .paths import UsageError, writable_dir
-from .sweep import (
+from .sweep_run import run_sweep, run_system
+from .sweep_spec import (
     SweepSpec,
     definition,
     expand_runs,
@@ -21,7 +22,6 @@ from .sweep import (
     parse_vary,
     robustness_study,
 )
-from .sweep_run import run_sweep, run_system
 
 __all__ = ["sweep_job", "sweep_from_options", "rerun_row", "preflight", "SCENARIO_OPTIONS"]
 

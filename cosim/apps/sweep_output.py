@@ -117,7 +117,7 @@ def _write_parquet(rows, cols, path, sweep, params):
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from .sweep import definition
+    from .sweep_spec import definition
     fields, data = [], {}
     for c in cols:
         vals = [r.get(c, "") for r in rows]

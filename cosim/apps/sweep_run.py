@@ -126,7 +126,7 @@ def run_chunk(runs, sweep, fmus, trajectories: str | None = None,
 
 # --- driver -----------------------------------------------------------------------------
 def _check_resume(out: Path, sweep) -> None:
-    from .sweep import _DEFINITION_DEFAULTS, definition
+    from .sweep_spec import _DEFINITION_DEFAULTS, definition
     stored = out / "sweep.json"
     if not stored.exists():
         raise ParameterError(f"--resume: {out} has a runs.csv but no sweep.json, so it "
@@ -233,7 +233,7 @@ def run_sweep(sweep, fmu_dir, out_dir, scheduler: str | None = None,
     plot : bool
         Also draw ``spread.png`` (matplotlib).
     """
-    from .sweep import definition, expand_runs
+    from .sweep_spec import definition, expand_runs
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     csv_path = out / "runs.csv"
