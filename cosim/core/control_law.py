@@ -8,6 +8,7 @@ from .gains import check_shape
 from .linalg import matvec, state_buffer
 from .model import AvisModel
 from .parameters import N_ACT, N_CHANNELS, N_DOF, N_SENS
+from .program import StepProgram, region, slot, value
 
 #: [d; s; q_b; v_b]: the sensors and the ground pose and rate the law samples.
 N_X = N_CHANNELS + 2 * N_DOF
@@ -52,6 +53,14 @@ class SampledController:
         :func:`~cosim.core.linalg.ordered_matvec` (the controller FMUs do), not BLAS's.
     """
 
+    #: The native block of :meth:`program`: the state ``[v; f]``, ``[x; v]``, ``f+``,
+    #: ``r``, ``R⁺d``, ``r - R⁺d``, ``h (r - R⁺d)``, the stacked gain ``K`` and ``R⁺``.
+    PROGRAM_REGIONS = {"state": STATE_SIZE, "xv": N_X + N_DOF, "fn": N_ACT, "r": N_DOF,
+                       "ry": N_DOF, "e": N_DOF, "he": N_DOF, "K": N_ACT * (N_X + N_DOF),
+                       "Rp": N_DOF * N_SENS}
+    #: The value ranges of :meth:`program`: ``x = [d; s; q_b; v_b]``, ``r`` and ``f``.
+    PROGRAM_VALUES = {"x": N_X, "r": N_DOF, "f": N_ACT}
+
     def __init__(self, model: AvisModel, F, G, Kff, ground_feedforward: bool = True,
                  force_limit: float = 0.0, state: np.ndarray | None = None,
                  ordered: bool = False):
@@ -64,7 +73,8 @@ class SampledController:
         self.state = state
         self._v, self._f = state[:N_DOF], state[N_DOF:]
         self.saturated = False
-        self._mv = matvec(ordered)
+        self.ordered = bool(ordered)
+        self._mv = matvec(self.ordered)
 
     @property
     def v(self) -> np.ndarray:
@@ -85,6 +95,13 @@ class SampledController:
         self._f[:] = value
 
     def set_gains(self, F, G, Kff):
+        """Change the gains (checked as in the constructor); the state is kept.
+
+        Parameters
+        ----------
+        F, G, Kff : array_like
+            State feedback (6x12), integral gain (6x6) and ground feedforward (6x12).
+        """
         self.F = check_shape("F", F, (N_DOF, 2 * N_DOF))
         self.G = check_shape("G", G, (N_DOF, N_DOF))
         self.Kff = check_shape("Kff", Kff, (N_DOF, 2 * N_DOF))
@@ -136,3 +153,48 @@ class SampledController:
             self.v = self.v + h * (np.asarray(r) - self._mv(self.R_pinv, x[:N_SENS]))
         self.f = f
         return f
+
+    def program(self, h: float, h_max: float = np.inf) -> StepProgram | None:
+        """:meth:`step` as a program, for any step up to ``h_max`` (``h`` only scales the
+        integration); None with a force limit (saturation and anti-windup are not linear)
+        or when the products are not summed in the fixed order.
+
+        ``f+ = K [x; v]``, ``v+ = v + h (r - R⁺d)``, ``f = f+``: the stacked gain of
+        :meth:`stacked_gain` and :attr:`R_pinv`, as :meth:`step` applies them.
+
+        Parameters
+        ----------
+        h : float
+            The step size it is built at [s].
+        h_max : float
+            The largest step it accepts [s].
+        """
+        if self.force_limit > 0.0 or not self.ordered:
+            return None
+        v, f, xv, nxv = region("state"), region("state", N_DOF), region("xv"), N_X + N_DOF
+        ops = (("LOAD", xv, value("x"), N_X),
+               ("COPY", xv.at(N_X), v, N_DOF),
+               ("GEMV", region("fn"), region("K"), xv, N_ACT, nxv),
+               ("LOAD", region("r"), value("r"), N_DOF),
+               ("GEMV", region("ry"), region("Rp"), xv, N_DOF, N_SENS),
+               ("SUB", region("e"), region("r"), region("ry"), N_DOF),
+               ("SCALE", region("he"), region("e"), N_DOF, slot("H")),
+               ("ADD", v, v, region("he"), N_DOF),
+               ("COPY", f, region("fn"), N_ACT),
+               ("STORE", value("f"), f, N_ACT))
+        return StepProgram(ops, {"K": self.stacked_gain(), "Rp": self.R_pinv}, float(h),
+                           np.inf, float(h_max))
+
+    def state_dict(self) -> dict:
+        """The state to save (the FMU state's ``internal``): ``v``, ``f``, ``saturated``."""
+        return {"v": self.v.copy(), "f": self.f.copy(), "saturated": self.saturated}
+
+    def set_state_dict(self, state: dict) -> None:
+        """Restore a state of :meth:`state_dict`.
+
+        Parameters
+        ----------
+        state : dict
+            ``v``, ``f`` and ``saturated``.
+        """
+        self.v, self.f, self.saturated = state["v"], state["f"], state["saturated"]

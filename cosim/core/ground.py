@@ -9,6 +9,7 @@ import numpy as np
 
 from .errors import ParameterError
 from .parameters import GROUND_POSE, GROUND_RATE
+from .program import StepProgram, region, value
 
 __all__ = ["PAPER_STEPS", "step_schedule", "GroundSignal", "Steps", "Sine", "Chirp",
            "VCFloor", "Table", "VC_CLASSES", "GROUND_NAMES", "third_octave_bands",
@@ -86,6 +87,11 @@ def step_schedule(t, steps=PAPER_STEPS, rise_time: float = 0.0):
 class GroundSignal:
     """A ground motion ``(q_b(t), dq_b(t))`` with ``dq_b`` the exact derivative."""
 
+    #: The native block of :meth:`program`: at most 6 thresholds, their 7 rows, the output.
+    PROGRAM_REGIONS = {"thr": 6, "rows": 7 * 12, "y": 12}
+    #: The value range of :meth:`program`: ``[q_b; dq_b]``.
+    PROGRAM_VALUES = {"y": 12}
+
     def __call__(self, t: float):
         """Return ``(q_b, dq_b)`` at time ``t``, two arrays of shape (6,)."""
         raise NotImplementedError
@@ -98,6 +104,23 @@ class GroundSignal:
         ``k`` the number of thresholds ``<= t``, bit for bit.
         """
         return None
+
+    def program(self, h: float) -> StepProgram | None:
+        """The signal at the time after a step, looked up in :meth:`tabulated`, as a
+        program for any step (None when the signal is not a table).
+
+        Parameters
+        ----------
+        h : float
+            The step size it is built at [s].
+        """
+        table = self.tabulated()
+        if table is None:
+            return None
+        thr, rows = table
+        ops = (("TABLE", region("y"), region("thr"), thr.size, region("rows"), rows.shape[1]),
+               ("STORE", value("y"), region("y"), rows.shape[1]))
+        return StepProgram(ops, {"thr": thr, "rows": rows}, float(h), np.inf)
 
 
 class Steps(GroundSignal):

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from .discretize import PlantStepper
+from .discretize import STATE_SIZE, PlantStepper
 from .errors import ParameterError
 from .faults import FAULT_MODES, SensorFaults
 from .linalg import matvec
 from .model import AvisModel
 from .parameters import ACTUATORS, AXES, RATES, SENSORS_D, SENSORS_S, AvisParameters
+from .program import StepProgram, region, slot, value
 
 __all__ = ["Plant", "N_INPUTS", "N_OUTPUTS"]
 
@@ -18,6 +19,7 @@ _NA, _NQ, _NS = len(ACTUATORS), len(AXES), len(SENSORS_D)
 N_INPUTS = _NA + 2 * _NQ
 #: ``y = [q; dq; d; s]``: pose, rate, displacement and velocity sensors.
 N_OUTPUTS = len(AXES) + len(RATES) + len(SENSORS_D) + len(SENSORS_S)
+_NZ = 2 * _NQ
 
 
 class Plant:
@@ -63,6 +65,14 @@ class Plant:
         Sum the step's and the outputs' products in the fixed order of
         :func:`~cosim.core.linalg.ordered_matvec` (the plant FMU does), not BLAS's.
     """
+
+    #: The native block of :meth:`program`: the state ``[z; q_b,end]``, the workspace
+    #: ``[z; u]``, ``z+``, ``h v_b``, the outputs, ``[Phi Gu]`` and ``C``.
+    PROGRAM_REGIONS = {"state": STATE_SIZE, "zu": _NZ + N_INPUTS, "zn": _NZ, "hv": _NQ,
+                       "y": N_OUTPUTS, "PhiGu": _NZ * (_NZ + N_INPUTS),
+                       "C": N_OUTPUTS * STATE_SIZE}
+    #: The value ranges of :meth:`program`: the inputs ``u = [f; q_b; v_b]``, the outputs.
+    PROGRAM_VALUES = {"u": N_INPUTS, "y": N_OUTPUTS}
 
     def __init__(self, params: AvisParameters | None = None, force_limit: float = 0.0,
                  actuator_gain=None, sensor_noise=(0.0, 0.0), noise_seed: int = 0,
@@ -151,6 +161,36 @@ class Plant:
         if self.noise_on:
             self.noise = self.sig * self.rng.standard_normal(2 * _NS)
         self.faults.advance()
+
+    def program(self, h: float) -> StepProgram | None:
+        """:meth:`step` by ``h`` and then :meth:`outputs`, as a program (None when the step
+        is not linear: noise, a sensor fault, saturation, an actuator gain, a payload still
+        to come; or not summed in the fixed order).
+
+        ``z+ = [Phi Gu] [z; u]``, ``q_b,end = q_b + h v_b``, ``y = C [z; q_b,end]``, with
+        the step map of :attr:`stepper` for ``h``; it accepts the steps that map is
+        reused for (the discretiser's tolerance around its step).
+
+        Parameters
+        ----------
+        h : float
+            The step size [s].
+        """
+        if (self.noise_on or self.faults.active or self.force_limit > 0.0 or self.gain_on
+                or (self.model_after is not None and not self.payload_done)
+                or not self.ordered):
+            return None
+        d = self.stepper.disc(h)
+        st, zu = region("state"), region("zu")
+        ops = (("COPY", zu, st, _NZ),
+               ("LOAD", zu.at(_NZ), value("u"), N_INPUTS),
+               ("GEMV", region("zn"), region("PhiGu"), zu, _NZ, _NZ + N_INPUTS),
+               ("COPY", st, region("zn"), _NZ),
+               ("SCALE", region("hv"), zu.at(_NZ + _NA + _NQ), _NQ, slot("H")),    # h v_b
+               ("ADD", st.at(_NZ), zu.at(_NZ + _NA), region("hv"), _NQ),
+               ("GEMV", region("y"), region("C"), st, N_OUTPUTS, STATE_SIZE),
+               ("STORE", value("y"), region("y"), N_OUTPUTS))
+        return StepProgram(ops, {"PhiGu": d.PhiGu, "C": self.C}, d.h, self.stepper.disc.rtol)
 
     def _switch_payload(self) -> None:
         q, dq = self.stepper.outputs()

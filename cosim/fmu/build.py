@@ -13,24 +13,13 @@ from pathlib import Path
 from ..core.errors import CosimError
 from ..core.gains import GainSet, load_gains
 from ..core.parameters import AvisParameters
-from .slave import BAKED_FILE
+from .declare import BAKED_FILE
+from .gateway import install_gateway
+from .sources import FMU_SRC
 
 __all__ = ["build_all", "build_fmu", "CORE_MODULES", "FMU_NAMES", "BAKED_GAINS",
-           "FmuBuildError"]
+           "FmuBuildError", "FMU_SRC"]
 
-
-
-def _fmu_src() -> Path:
-    """The slave shells and the C source of their binary: ``fmu_src/`` in a checkout, the package
-    data ``cosim/_fmu_src`` in an installed wheel."""
-    package = Path(__file__).resolve().parent.parent
-    for folder in (package.parent / "fmu_src", package / "_fmu_src"):
-        if (folder / "avis_plant.py").is_file():
-            return folder
-    return package.parent / "fmu_src"          # named in the error that follows
-
-
-FMU_SRC = _fmu_src()
 #: Modules of ``cosim`` bundled into every FMU: numpy/scipy only, no cvxpy or plotting.
 CORE_MODULES = {"core": ("lazy", "errors", "parameters", "linalg", "model", "discretize",
                          "gains", "plant", "control_law", "ground", "faults"),
@@ -179,7 +168,6 @@ def build_fmu(identifier: str, out_dir, baked: dict, gateway: bool = True) -> Pa
         raise FmuBuildError(f"{path.name}: pythonfmu did not name the model {identifier!r}")
     _bake_guid(path)
     if gateway:
-        from .gateway import install_gateway
         install_gateway(path, identifier)
     return path
 

@@ -1,4 +1,10 @@
-"""Compile the FMUs' own linux64 binary (FMI over the Python C API) and put it in an FMU."""
+"""Compile the FMUs' own linux64 binary (FMI over the Python C API) and put it in an FMU.
+
+The binary's C sources are ``fmu_src/gateway/*.c`` with their headers; ``avis_abi.h``,
+the contract with the slaves, is generated from :mod:`cosim.fmu.abi` into the build
+folder first, so the binary cannot be compiled against another contract than the
+slaves it is put next to.
+"""
 
 from __future__ import annotations
 
@@ -12,12 +18,14 @@ import warnings
 import zipfile
 from pathlib import Path
 
-from .build import FMU_SRC
+from .abi import c_header
+from .sources import GATEWAY_DIR
 
-__all__ = ["compile_gateway", "install_gateway", "GATEWAY_SOURCE", "GLIBC_TARGET",
-           "glibc_versions"]
+__all__ = ["compile_gateway", "compile_c", "install_gateway", "gateway_sources", "GLIBC_TARGET",
+           "glibc_versions", "ABI_HEADER"]
 
-GATEWAY_SOURCE = FMU_SRC / "gateway" / "fmi2_gateway.c"
+#: The generated header's name, as the C sources include it.
+ABI_HEADER = "avis_abi.h"
 #: The oldest glibc the binary must run on: the manylinux2014 baseline.
 GLIBC_TARGET = (2, 17)
 
@@ -39,23 +47,40 @@ def _compilers() -> list[tuple[list[str], bool]]:
     return out
 
 
-@functools.lru_cache(maxsize=1)
-def compile_gateway() -> Path | None:
-    """Compile the binary for linux64; ``None`` (with a warning) where that cannot be done."""
+def gateway_sources() -> list[Path]:
+    """The binary's C units, ``fmu_src/gateway/*.c``, sorted."""
+    return sorted(GATEWAY_DIR.glob("*.c"))
+
+
+def compile_c(sources, out: Path, shared_flags=(), portable_only: bool = False) -> Path | None:
+    """Compile C ``sources`` with the generated ``avis_abi.h`` into the shared library
+    ``out``; ``None`` (with a warning) when no compiler succeeds.
+
+    Parameters
+    ----------
+    sources : sequence of Path
+        The C files.
+    out : Path
+        The library to write; ``avis_abi.h`` is generated next to it.
+    shared_flags : sequence of str
+        More compiler flags.
+    portable_only : bool
+        Only zig's compiler for glibc 2.17 (else the system compiler after it).
+    """
     import fmpy
 
-    if not GATEWAY_SOURCE.exists() or os.name != "posix" or sys.platform != "linux":
-        warnings.warn("cannot compile the FMU binary here (linux only): the FMUs keep "
-                      "pythonfmu's binary", stacklevel=2)
-        return None
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    (out.parent / ABI_HEADER).write_text(c_header())
     include = Path(fmpy.__file__).parent / "c-code"
-    out = Path(tempfile.mkdtemp(prefix="avis_gateway_")) / "gateway.so"
     failures = []
     for cmd, portable in _compilers():
+        if portable_only and not portable:
+            continue
         # no FMA contraction: the native steps round as the Python path does, op by op
         full = cmd + ["-shared", "-fPIC", "-O2", "-ffp-contract=off", "-Wall",
-                      f"-I{include}", "-o", str(out), str(GATEWAY_SOURCE), "-ldl", "-lm",
-                      "-lpthread"]
+                      *shared_flags, f"-I{out.parent}", f"-I{GATEWAY_DIR}", f"-I{include}",
+                      "-o", str(out), *map(str, sources), "-ldl", "-lm", "-lpthread"]
         proc = subprocess.run(full, capture_output=True, text=True)
         if proc.returncode == 0:
             if not portable:
@@ -63,10 +88,24 @@ def compile_gateway() -> Path | None:
                               "this machine's glibc or newer (install the 'ziglang' package "
                               "for a binary that runs on glibc 2.17)", stacklevel=2)
             return out
-        failures.append(f"{' '.join(full)}: {proc.stderr.strip()[-500:]}")
+        failures.append(f"{' '.join(full)}: {proc.stderr.strip()[-1500:]}")
     warnings.warn("compiling the FMU binary failed (" + "; ".join(failures or ["no C compiler"])
                   + "); the FMUs keep pythonfmu's binary", stacklevel=2)
     return None
+
+
+@functools.lru_cache(maxsize=1)
+def compile_gateway() -> Path | None:
+    """Compile the binary for linux64; ``None`` (with a warning) where that cannot be done.
+
+    It exports the fmi2 functions alone (``-fvisibility=hidden``: the units' own
+    functions stay inside the library)."""
+    if not gateway_sources() or os.name != "posix" or sys.platform != "linux":
+        warnings.warn("cannot compile the FMU binary here (linux only): the FMUs keep "
+                      "pythonfmu's binary", stacklevel=2)
+        return None
+    out = Path(tempfile.mkdtemp(prefix="avis_gateway_")) / "gateway.so"
+    return compile_c(gateway_sources(), out, ["-fvisibility=hidden"])
 
 
 def glibc_versions(path) -> list[tuple[int, ...]]:

@@ -1,159 +1,171 @@
-"""Step programs that the FMUs' C binary runs natively, and a numpy interpreter of them.
+"""Native step programs: a slave's native block, placing a core program in it, its checker, its interpreter.
 
-A slave whose step is purely linear publishes it as a short *program*: a few
-vector operations over two arrays of doubles, the slave's value array (its FMI
-Real variables) and its *native block* (its state, workspace and step maps).
-The C binary's ``fmi2DoStep`` runs the program without entering Python while
-the slave keeps it valid; the slave drops it as soon as anything happens that
-the program does not cover (a parameter set, a state restored, an error).
-
-The block starts with a header of :data:`HEADER` doubles: the instance's time
-(slot :data:`TIME`), the step size the program was built for (:data:`STEP`), the
-relative tolerance around it (:data:`STEP_RTOL`), the largest step it allows
-(:data:`STEP_MAX`) and the size of the step being run (:data:`H`). The C binary runs
-the program only for a ``doStep`` at the instance's time (as the slave checks it)
-with a positive finite step ``h`` such that ``|h - STEP| <= STEP_RTOL * STEP`` and
-``h <= STEP_MAX``, the same floating-point test the slave's Python makes; it writes
-``h`` into :data:`H` and ``t + h`` into :data:`TIME` first, so a program may read
-both.
-
-Operations (one row of :data:`OP_WIDTH` int64 in the code array; ``W`` is the
-block, ``V`` the value array, offsets are element indices):
-
-============  ==========================  =============================================
-op            fields                      effect
-============  ==========================  =============================================
-``COPY``      dst, src, n                 ``W[dst:dst+n] = W[src:src+n]``
-``LOAD``      dst, v, n                   ``W[dst:dst+n] = V[v:v+n]``
-``STORE``     v, src, n                   ``V[v:v+n] = W[src:src+n]``
-``GEMV``      dst, mat, src, rows, cols   ``W[dst:dst+rows] = M @ W[src:src+cols]``,
-                                          ``M`` row-major at ``W[mat]``, every row
-                                          summed left to right (``ordered_matvec``)
-``ADD``       dst, a, b, n                ``W[dst:] = W[a:] + W[b:]`` (n elements)
-``SUB``       dst, a, b, n                ``W[dst:] = W[a:] - W[b:]``
-``SCALE``     dst, src, n, s              ``W[dst:] = W[s] * W[src:]``
-``TABLE``     dst, thr, m, rows, n        ``k = #{j < m : W[TIME] >= W[thr+j]}``,
-                                          ``W[dst:dst+n] = W[rows+k*n : rows+(k+1)*n]``
-============  ==========================  =============================================
-
-The code array starts with ``[CODE_VERSION, number of operations]``. The C
-binary checks every field against the array sizes before it runs anything, and
-marks the slave's outputs fresh after the program: a program stores every output
-(the slave publishes no other).
-:func:`run_program` is the same semantics in numpy, for tests.
+The numerical core emits its step as plain data (:class:`cosim.core.program.StepProgram`:
+operations over named regions, value ranges and header slots). A slave keeps a
+:class:`NativeBlock` of those regions (its core's state lives in one of them, so their
+addresses never change) and *places* the program: the names become offsets, the
+operations rows of the code array (:mod:`cosim.fmu.abi`), the constants are written
+into their regions, and the result is checked by :func:`check_program`, the twin of the
+C binary's checker (the same rules, the same messages), before it is published. The C
+binary's ``fmi2DoStep`` runs a published program without Python for a ``doStep`` at the
+instance's time with a positive finite step ``h`` that the header accepts
+(:func:`accepts`); it writes ``h`` into slot ``H`` and ``t + h`` into ``TIME`` first.
+:func:`run_program` is the same semantics in numpy, checked the same way.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Mapping
+from typing import NamedTuple
+
 import numpy as np
 
 from ..core.linalg import ordered_matvec
+from . import abi
+from .abi import CODE_HEADER, CODE_VERSION, HEADER, MAX_OPS, OP_WIDTH, STEP, STEP_MAX, STEP_RTOL
 
-__all__ = ["NativeBlock", "run_program", "accepts", "OPS", "OP_WIDTH", "HEADER", "TIME", "STEP",
-           "STEP_RTOL", "STEP_MAX", "H", "CODE_VERSION", "CODE_HEADER", "MAX_OPS"]
-
-#: Version of the program format (checked by the C binary).
-CODE_VERSION = 1
-#: Header of the code array: version, number of operations.
-CODE_HEADER = 2
-#: int64 fields per operation: the opcode and up to five operands.
-OP_WIDTH = 6
-#: Operations a program may hold.
-MAX_OPS = 32
-#: Header of the native block: the instance's time, the steps the program accepts
-#: (its step size, the relative tolerance around it, the largest step) and the size of
-#: the step being run.
-HEADER = 5
-TIME, STEP, STEP_RTOL, STEP_MAX, H = 0, 1, 2, 3, 4
-#: Opcodes, as in the C binary.
-OPS = {"COPY": 1, "LOAD": 2, "STORE": 3, "GEMV": 4, "ADD": 5, "SUB": 6, "SCALE": 7,
-       "TABLE": 8}
+__all__ = ["NativeBlock", "Placed", "check_program", "run_program", "accepts", "SEMANTICS",
+           "ProgramError"]
 
 
-class NativeBlock:
-    """A slave's native block and code array, with an allocator and a program builder.
+class ProgramError(ValueError):
+    """A step program that cannot be placed or run: its message says which operation and
+    field, and what was expected."""
 
-    Regions are allocated once, when the slave is constructed (the state of the
-    numerical core lives in them, so their addresses never change); a program is
-    rebuilt from :meth:`begin` to :meth:`commit` whenever the slave publishes it.
+
+class Placed(NamedTuple):
+    """A placed program, ready to commit.
 
     Parameters
     ----------
-    size : int
-        Number of doubles after the header.
+    rows : numpy.ndarray
+        Its operations, ``(n, OP_WIDTH)`` int64.
+    stores : frozenset of int
+        The indices of the value array that it writes.
     """
 
-    def __init__(self, size: int):
-        self.block = np.zeros(HEADER + int(size))
+    rows: np.ndarray
+    stores: frozenset
+
+
+class NativeBlock:
+    """A slave's native block (header and named regions) and its code array.
+
+    Parameters
+    ----------
+    regions : mapping of str to int
+        The doubles of each region, in the order they are laid out after the header.
+    """
+
+    def __init__(self, regions: Mapping[str, int]):
+        self.offsets, used = {}, HEADER
+        for name, n in regions.items():
+            self.offsets[name] = used
+            used += int(n)
+        self.sizes = {name: int(n) for name, n in regions.items()}
+        self.block = np.zeros(used)
         self.code = np.zeros(CODE_HEADER + MAX_OPS * OP_WIDTH, dtype=np.int64)
         self.code[0] = CODE_VERSION
-        self._used = HEADER
-        self._ops: list[list[int]] | None = None
 
-    def alloc(self, n: int) -> int:
-        """Reserve ``n`` doubles; return their offset in the block."""
-        n = int(n)
-        if self._used + n > self.block.size:
-            raise ValueError(f"native block of {self.block.size} doubles is full: "
-                             f"{self._used} used, {n} more requested")
-        off = self._used
-        self._used += n
-        return off
+    def region(self, name: str) -> np.ndarray:
+        """The doubles of region ``name`` (a view of the block).
 
-    def view(self, off: int, n: int) -> np.ndarray:
-        """The doubles ``[off, off + n)`` of the block (a view)."""
-        return self.block[off:off + n]
+        Parameters
+        ----------
+        name : str
+            A region of the block.
+        """
+        off = self.offsets[name]
+        return self.block[off:off + self.sizes[name]]
 
-    # --- building a program -----------------------------------------------------------
-    def begin(self, h: float) -> None:
-        """Start a program for steps of exactly ``h`` (see :meth:`accept`); it is not
-        visible until committed."""
-        self.code[1] = 0
-        self.block[STEP] = 0.0
-        self._ops = []
-        self._accept = (float(h), 0.0, np.inf)
+    def place(self, program, values: Mapping[str, slice]) -> Placed:
+        """Translate ``program`` into rows, write its constants, and check it.
 
-    def accept(self, step: float, rtol: float = 0.0, h_max: float = np.inf) -> None:
-        """The steps ``h`` the program is valid for: ``|h - step| <= rtol * step`` and
-        ``h <= h_max`` (``rtol = inf``: any step up to ``h_max``)."""
-        self._accept = (float(step), float(rtol), float(h_max))
+        Raises :class:`ProgramError` (nothing published) when an operation names a region,
+        value range or slot that does not exist, leaves its region, or fails
+        :func:`check_program`.
 
-    def put(self, off: int, values) -> None:
-        """Write ``values`` (a matrix is written row-major) at ``off``."""
-        a = np.ascontiguousarray(values, dtype=float).reshape(-1)
-        self.block[off:off + a.size] = a
+        Parameters
+        ----------
+        program : cosim.core.program.StepProgram
+            The core's program.
+        values : mapping of str to slice
+            Where each value range the program names lies in the value array.
+        """
+        self.clear()
+        n_values = max((s.stop for s in values.values()), default=0)
+        rows = np.zeros((len(program.ops), OP_WIDTH), dtype=np.int64)
+        for i, (name, *fields) in enumerate(program.ops):
+            op = abi.OP_BY_NAME.get(name)
+            if op is None or len(fields) != len(op.fields):
+                raise ProgramError(f"operation {i}: {name!r} with {len(fields)} fields is not "
+                                   f"an operation of {sorted(abi.OP_BY_NAME)}")
+            rows[i, 0] = op.code
+            rows[i, 1:1 + len(fields)] = [self._field(f, values, i, name) for f in fields]
+            self._within_regions(op, fields, rows[i], values, i)
+        for region, value in program.constants.items():
+            a = np.ascontiguousarray(value, dtype=float).reshape(-1)
+            if region not in self.sizes or a.size > self.sizes[region]:
+                raise ProgramError(f"constant {region!r} of {a.size} doubles does not fit a "
+                                   f"region of this block ({self.sizes.get(region)})")
+            self.region(region)[:a.size] = a
+        code = np.zeros(CODE_HEADER + rows.size, dtype=np.int64)
+        code[0], code[1], code[CODE_HEADER:] = CODE_VERSION, len(rows), rows.reshape(-1)
+        msg = check_program(code, self.block.size, n_values)
+        if msg is not None:
+            raise ProgramError(msg)
+        stores = frozenset(int(k) for r in rows if r[0] == abi.OP_BY_NAME["STORE"].code
+                           for k in range(r[1], r[1] + r[3]))
+        return Placed(rows, stores)
 
-    def op(self, name: str, *fields: int) -> None:
-        """Append the operation ``name`` with its fields (see the module docstring)."""
-        if len(fields) > OP_WIDTH - 1:
-            raise ValueError(f"{name}: {len(fields)} fields, at most {OP_WIDTH - 1}")
-        self._ops.append([OPS[name], *(int(f) for f in fields)])
+    def _field(self, f, values, i, name) -> int:
+        if isinstance(f, (int, np.integer)) and not isinstance(f, bool):
+            return int(f)
+        kind, target, offset = f
+        if kind == "block" and target in self.offsets:
+            return self.offsets[target] + offset
+        if kind == "value" and target in values:
+            return values[target].start + offset
+        if kind == "slot" and target in dict(abi.HEADER_SLOTS):
+            return [n for n, _ in abi.HEADER_SLOTS].index(target) + offset
+        raise ProgramError(f"operation {i} ({name}): no {kind} {target!r} in this slave")
 
-    def commit(self) -> None:
-        """Make the program visible to the C binary."""
-        ops = self._ops
-        if len(ops) > MAX_OPS:
-            raise ValueError(f"a program of {len(ops)} operations; at most {MAX_OPS}")
-        rows = np.zeros((len(ops), OP_WIDTH), dtype=np.int64)
-        for i, o in enumerate(ops):
-            rows[i, :len(o)] = o
+    def _within_regions(self, op, fields, row, values, i) -> None:
+        """Every operand that names a region or a value range stays inside it."""
+        for o in op.operands:
+            ref = fields[o.offset - 1]
+            if isinstance(ref, (int, np.integer)) or ref[0] == "slot":
+                continue
+            n = math.prod(int(row[f]) + p for f, p in o.size)
+            lo, hi = ((self.offsets[ref[1]], self.offsets[ref[1]] + self.sizes[ref[1]])
+                      if ref[0] == "block" else (values[ref[1]].start, values[ref[1]].stop))
+            if not (lo <= row[o.offset] and row[o.offset] + n <= hi):
+                raise ProgramError(f"operation {i} ({op.name}): "
+                                   f"{op.fields[o.offset - 1]} = {ref[1]}[{ref[2]}:"
+                                   f"{ref[2] + n}] leaves its {ref[0]} range of {hi - lo}")
+
+    def commit(self, placed: Placed, step: float, rtol: float, h_max: float) -> None:
+        """Publish a placed program for the steps ``h`` with ``|h - step| <= rtol * step``
+        and ``h <= h_max``; the step last, so a half-written header accepts nothing.
+
+        Parameters
+        ----------
+        placed : Placed
+            From :meth:`place`.
+        step, rtol, h_max : float
+            The steps it accepts.
+        """
+        rows = placed.rows
         self.code[CODE_HEADER:CODE_HEADER + rows.size] = rows.reshape(-1)
-        self.block[STEP_RTOL], self.block[STEP_MAX] = self._accept[1:]
-        self.block[STEP] = self._accept[0]
-        self.code[1] = len(ops)
-        self._ops = None
+        self.block[STEP_RTOL], self.block[STEP_MAX] = rtol, h_max
+        self.block[STEP] = step
+        self.code[1] = len(rows)
 
     def clear(self) -> None:
-        """Withdraw the program."""
+        """Withdraw the program (no step is accepted)."""
         self.code[1] = 0
-
-    def stores(self) -> set[int]:
-        """Indices of the value array that the program being built writes (STORE)."""
-        out = set()
-        for o in self._ops or []:
-            if o[0] == OPS["STORE"]:
-                out.update(range(o[1], o[1] + o[3]))
-        return out
+        self.block[STEP] = 0.0
 
 
 def accepts(block: np.ndarray, h: float) -> bool:
@@ -172,9 +184,99 @@ def accepts(block: np.ndarray, h: float) -> bool:
             and abs(h - step) <= rtol * step)
 
 
+_SPACE = {"W": "block", "V": "value array"}
+
+
+def _check_op(i: int, o, nw: int, nv: int) -> str | None:
+    op = abi.OP_BY_CODE.get(int(o[0]))
+    if op is None:
+        return f"operation {i}: unknown opcode {int(o[0])}"
+    head = f"operation {i} ({op.name})"
+    for k in range(len(op.fields) + 1, OP_WIDTH):
+        if o[k] != 0:
+            return f"{head}: field {k} = {int(o[k])} is not one of {op.name}'s; expected 0"
+    extent = []
+    for x in op.operands:
+        limit = nw if x.space == "W" else nv
+        name, n = op.fields[x.offset - 1], 1
+        for f, plus in x.size:
+            v = int(o[f])
+            if v < 0:
+                return f"{head}: {op.fields[f - 1]} = {v} is negative"
+            # v <= limit first, so v + plus cannot overflow; then n * (v + plus) <= limit
+            if v > limit or (n != 0 and v + plus > limit // n):
+                return (f"{head}: {name} spans more elements than the {_SPACE[x.space]} "
+                        f"of {limit} holds")
+            n *= v + plus
+        off = int(o[x.offset])
+        if not (0 <= off <= limit and n <= limit - off):
+            return (f"{head}: {name} = {off} with {n} elements is outside the "
+                    f"{_SPACE[x.space]} of {limit}")
+        if x.write and x.space == "W" and off < HEADER:
+            return f"{head}: {name} = {off} writes into the block's header of {HEADER}"
+        extent.append((off, n))
+    dst = op.operands[0]
+    d0, dn = extent[0]
+    for x, (a, n) in zip(op.operands[1:], extent[1:], strict=True):
+        apart = a + n <= d0 or d0 + dn <= a
+        if x.space == dst.space and not (x.overlap == "any" or apart
+                                         or (x.overlap == "elementwise" and a == d0)):
+            return (f"{head}: {op.fields[x.offset - 1]} overlaps the destination "
+                    f"{op.fields[dst.offset - 1]}")
+    return None
+
+
+def check_program(code: np.ndarray, n_block: int, n_values: int) -> str | None:
+    """Why a code array may not run over a block and a value array of these sizes, or None.
+
+    The rules of the C binary's checker, in its order and with its messages: the version,
+    the number of operations, a known opcode with no fields past its own, every operand
+    inside its array (sizes computed without overflow), no destination in the block's
+    header, and no source overlapping the destination unless the operation allows it.
+
+    Parameters
+    ----------
+    code : numpy.ndarray
+        The code array (int64).
+    n_block, n_values : int
+        Doubles in the native block and in the value array.
+    """
+    if code.size < CODE_HEADER or int(code[0]) != CODE_VERSION:
+        return f"code version {int(code[0]) if code.size else None}; expected {CODE_VERSION}"
+    n, cap = int(code[1]), (code.size - CODE_HEADER) // OP_WIDTH
+    if not 1 <= n <= cap:
+        return f"{n} operations; expected 1 to {cap}"
+    for i in range(n):
+        msg = _check_op(i, code[CODE_HEADER + i * OP_WIDTH:CODE_HEADER + (i + 1) * OP_WIDTH],
+                        n_block, n_values)
+        if msg is not None:
+            return msg
+    return None
+
+
+def _table(W, V, a, b, c, d, e):
+    k = int(np.count_nonzero(W[abi.TIME] >= W[b:b + c]))
+    W[a:a + e] = W[d + k * e:d + (k + 1) * e]
+
+
+#: What each opcode does, in numpy (fields a to e; the C binary's program_run.c in C).
+SEMANTICS = {
+    1: lambda W, V, a, b, c, d, e: W.__setitem__(slice(a, a + c), W[b:b + c].copy()),
+    2: lambda W, V, a, b, c, d, e: W.__setitem__(slice(a, a + c), V[b:b + c]),
+    3: lambda W, V, a, b, c, d, e: V.__setitem__(slice(a, a + c), W[b:b + c]),
+    4: lambda W, V, a, b, c, d, e: W.__setitem__(
+        slice(a, a + d), ordered_matvec(W[b:b + d * e].reshape(d, e), W[c:c + e])),
+    5: lambda W, V, a, b, c, d, e: W.__setitem__(slice(a, a + d), W[b:b + d] + W[c:c + d]),
+    6: lambda W, V, a, b, c, d, e: W.__setitem__(slice(a, a + d), W[b:b + d] - W[c:c + d]),
+    7: lambda W, V, a, b, c, d, e: W.__setitem__(slice(a, a + c), W[d] * W[b:b + c]),
+    8: _table,
+}
+
+
 def run_program(code: np.ndarray, block: np.ndarray, values: np.ndarray) -> None:
-    """Run a committed program once, as the C binary does after setting the time and
-    the step size (:data:`TIME`, :data:`H`).
+    """Run a committed program once, as the C binary does after setting the time and the
+    step size (slots ``TIME`` and ``H``); :class:`ProgramError` if :func:`check_program`
+    refuses it (nothing runs).
 
     Parameters
     ----------
@@ -185,28 +287,9 @@ def run_program(code: np.ndarray, block: np.ndarray, values: np.ndarray) -> None
     values : numpy.ndarray
         The slave's value array, changed in place.
     """
-    if int(code[0]) != CODE_VERSION:
-        raise ValueError(f"code version {int(code[0])}, expected {CODE_VERSION}")
-    W, V = block, values
+    msg = check_program(code, block.size, values.size)
+    if msg is not None:
+        raise ProgramError(msg)
     for i in range(int(code[1])):
-        op, a, b, c, d, e = (int(x) for x in code[CODE_HEADER + i * OP_WIDTH:
-                                                  CODE_HEADER + (i + 1) * OP_WIDTH])
-        if op == OPS["COPY"]:
-            W[a:a + c] = W[b:b + c].copy()
-        elif op == OPS["LOAD"]:
-            W[a:a + c] = V[b:b + c]
-        elif op == OPS["STORE"]:
-            V[a:a + c] = W[b:b + c]
-        elif op == OPS["GEMV"]:
-            W[a:a + d] = ordered_matvec(W[b:b + d * e].reshape(d, e), W[c:c + e])
-        elif op == OPS["ADD"]:
-            W[a:a + d] = W[b:b + d] + W[c:c + d]
-        elif op == OPS["SUB"]:
-            W[a:a + d] = W[b:b + d] - W[c:c + d]
-        elif op == OPS["SCALE"]:
-            W[a:a + c] = W[d] * W[b:b + c]
-        elif op == OPS["TABLE"]:
-            k = int(np.count_nonzero(W[TIME] >= W[b:b + c]))
-            W[a:a + e] = W[d + k * e:d + (k + 1) * e]
-        else:
-            raise ValueError(f"unknown opcode {op} in operation {i}")
+        o = [int(x) for x in code[CODE_HEADER + i * OP_WIDTH:CODE_HEADER + (i + 1) * OP_WIDTH]]
+        SEMANTICS[o[0]](block, values, *o[1:])
