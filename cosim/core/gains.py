@@ -10,7 +10,8 @@ import numpy as np
 
 from .errors import ParameterError
 
-__all__ = ["GainSet", "GAIN_SET_NAMES", "load_gains", "save_gains", "check_shape"]
+__all__ = ["GainSet", "GAIN_SET_NAMES", "load_gains", "read_gains", "save_gains", "check_shape",
+           "controller_parameters", "element_names", "start_values"]
 
 #: Names of the gain sets in ``gains.json``, in the order they are written.
 GAIN_SET_NAMES = ("noninteracting", "its", "paper-noninteracting", "paper-its")
@@ -132,6 +133,18 @@ def load_gains(path) -> dict[str, GainSet]:
     path : str or Path
         A gains.json file.
     """
+    return read_gains(path)[0]
+
+
+def read_gains(path) -> tuple[dict[str, GainSet], dict | None]:
+    """Read ``gains.json`` once: ``({name: GainSet}, model)``, with ``model`` the model
+    parameters stored with its first entry (None if it has none).
+
+    Parameters
+    ----------
+    path : str or Path
+        A gains.json file.
+    """
     path = Path(path)
     try:
         data = json.loads(path.read_text())
@@ -144,4 +157,54 @@ def load_gains(path) -> dict[str, GainSet]:
     if bad:
         raise ParameterError(f"gains file {str(path)!r}: the entries {bad} are not objects "
                              "with F, G and Kff")
-    return {name: GainSet.from_dict(name, entry) for name, entry in data.items()}
+    sets = {name: GainSet.from_dict(name, entry) for name, entry in data.items()}
+    return sets, next(iter(data.values()), {}).get("model")
+
+
+def controller_parameters(g: GainSet, feedforward: bool) -> dict:
+    """The controller FMU's parameters that load gain set ``g``: ``F``, ``G``, ``Kff``
+    (arrays), ``ground_feedforward`` and ``max_step``, the step limit certified for these
+    gains (0, no limit, when it is unknown). Baked into a controller FMU by the build and
+    given as start values by the scenarios (:func:`start_values`).
+
+    Parameters
+    ----------
+    g : GainSet
+        The gains.
+    feedforward : bool
+        Ground feedforward on or off.
+    """
+    return {"F": g.F, "G": g.G, "Kff": g.Kff, "ground_feedforward": bool(feedforward),
+            "max_step": float(g.certificate.get("max_step", 0.0))}
+
+
+def element_names(name: str, shape) -> list[str]:
+    """The FMI names of a matrix's elements, row by row: ``F[1,1]``, ``F[1,2]``, ...
+
+    Parameters
+    ----------
+    name : str
+        The matrix.
+    shape : tuple of int
+        Its rows and columns.
+    """
+    return [f"{name}[{i + 1},{j + 1}]" for i in range(shape[0]) for j in range(shape[1])]
+
+
+def start_values(parameters: dict) -> dict:
+    """``parameters`` as FMI start values: a matrix by its elements (:func:`element_names`,
+    floats), anything else as it is.
+
+    Parameters
+    ----------
+    parameters : dict
+        Names to values, matrices among them (:func:`controller_parameters`).
+    """
+    out = {}
+    for key, value in parameters.items():
+        if isinstance(value, np.ndarray) and value.ndim == 2:
+            out.update(zip(element_names(key, value.shape), map(float, value.ravel()),
+                           strict=True))
+        else:
+            out[key] = value
+    return out

@@ -76,68 +76,47 @@ class ValueAccess:
     def set_string(self, vrs, values):
         self._set_typed("fmi2SetString", vrs, values, String)
 
-    def _set_other(self, name, attr, kind, value):
-        if self.initialised and not self._sett_run[self._names.index(name)]:
+    def _set_other(self, name, attr, value):
+        if self.initialised and not self.variables.by_name[name].settable_run:
             return self.fail(f"set: variable {name!r} cannot be set after initialisation")
         msg = self.check_other(name, value)
         if msg is not None:
             return self.fail(msg)
         setattr(self, attr, value)
         self._stale = True
-        self._params_dirty = True
+        self.invalidate_parameters()
 
     # --- Real: the value array ------------------------------------------------------------
-    def _plan(self, vrs):
-        """Per value-reference tuple: indices and checks, computed once (hot path); None for
-        a tuple with a reference that is not a Real variable (not kept)."""
-        key = tuple(vrs)
-        plan = self._plans.get(key)
-        if plan is None:
-            v = np.asarray(vrs, dtype=np.int64)
-            if v.size and (v.min() < 0 or v.max() >= self._ridx.size):
-                return None                          # unknown value references
-            idx = self._ridx[v]
-            if idx.size and idx.min() < 0:
-                return None                          # a variable of another type
-            if idx.size and np.array_equal(idx, np.arange(idx[0], idx[0] + idx.size)):
-                idx = slice(int(idx[0]), int(idx[0]) + idx.size)   # contiguous: no gather
-            lo = self._lo[idx]
-            ok_init, ok_run = self._sett_init[v], self._sett_run[v]
-            plan = (v, idx, ok_init, ok_run, lo, self._lo_open[idx],
-                    bool(np.isfinite(lo).any()), bool(self._is_param[idx].any()),
-                    bool(ok_init.all()), bool(ok_run.all()))
-            self._plans[key] = plan
-        return plan
-
     def get_real(self, vrs):
         if self._stale:
             with np.errstate(all="ignore"):
                 self._refresh("fmi2GetReal")
-        plan = self._plan(vrs)
+        plan = self.variables.plan(vrs)
         if plan is None:
             self.refuse(self._wrong_reference("fmi2GetReal", vrs, Real, "read"))
             return [0.0] * len(vrs)
-        values = self.real[plan[1]]
+        values = self.real[plan.index]
         if self.error_message is not None and not np.isfinite(values).all():
             # the values of a failed step: never handed out as if they were good
             k = int(np.argmax(~np.isfinite(values)))
-            self.refuse(f"fmi2GetReal: {self._names[plan[0][k]]} = {float(values[k])!r} is "
+            self.refuse(f"fmi2GetReal: {self.variables.names[plan.vrs[k]]} = "
+                        f"{float(values[k])!r} is "
                         f"not finite; this instance failed: {self.error_message}")
         return values.tolist()
 
     def set_real(self, vrs, values):
         if self._fmi_state == "terminated":
             return self.refuse("setReal: illegal call sequence: the instance is terminated")
-        plan = self._plan(vrs)
+        plan = self.variables.plan(vrs)
         if plan is None:
             return self.refuse(self._wrong_reference("fmi2SetReal", vrs, Real, "set"))
-        v, idx, ok_init, ok_run, lo, lo_open, has_lo, is_param, all_init, all_run = plan
+        v, idx, names = plan.vrs, plan.index, self.variables.names
         if len(values) != v.size:
             return self.refuse(f"fmi2SetReal: {v.size} value references but {len(values)} "
                                "values")
-        if not (all_run if self.initialised else all_init):
-            allowed = ok_run if self.initialised else ok_init
-            name = self._names[v[~allowed][0]]
+        if not (plan.all_run if self.initialised else plan.all_init):
+            allowed = plan.settable_run if self.initialised else plan.settable_init
+            name = names[v[~allowed][0]]
             return self.fail(f"setReal: variable {name!r} cannot be set "
                              f"{'after initialisation' if self.initialised else 'at all'}")
         # a finite sum means every value is finite (NaN and Inf both poison it); only
@@ -146,25 +125,26 @@ class ValueAccess:
             finite_sum = math.isfinite(math.fsum(values))
         except (OverflowError, ValueError):     # fsum raises on inf - inf and on overflow
             finite_sum = False
-        if finite_sum and not has_lo:
+        if finite_sum and not plan.has_lower:
             self.real[idx] = values
             self._stale = True
-            if is_param:
-                self._params_dirty = True
+            if plan.has_parameter:
+                self.invalidate_parameters()
             return None
         vals = np.array(values, dtype=float)
         if not np.isfinite(vals).all():
             k = int(np.argmax(~np.isfinite(vals)))
-            name, x = self._names[v[k]], float(vals[k])
+            name, x = names[v[k]], float(vals[k])
             return self.fail(f"setReal: {name} = {x!r} is not finite; expected a finite number")
-        if has_lo:
-            below = np.where(lo_open, vals <= lo, vals < lo)
+        if plan.has_lower:
+            lo = plan.lower
+            below = np.where(plan.lower_open, vals <= lo, vals < lo)
             if below.any():
                 k = int(np.argmax(below))
-                need = f"> {lo[k]:g}" if lo_open[k] else f">= {lo[k]:g}"
-                name, x = self._names[v[k]], float(vals[k])
+                need = f"> {lo[k]:g}" if plan.lower_open[k] else f">= {lo[k]:g}"
+                name, x = names[v[k]], float(vals[k])
                 return self.fail(f"setReal: {name} = {x!r} is out of range; expected {need}")
         self.real[idx] = vals
         self._stale = True
-        if is_param:
-            self._params_dirty = True
+        if plan.has_parameter:
+            self.invalidate_parameters()

@@ -11,7 +11,7 @@ import tempfile
 from pathlib import Path
 
 from ..core.errors import CosimError
-from ..core.gains import GainSet, load_gains
+from ..core.gains import controller_parameters, read_gains
 from ..core.parameters import AvisParameters
 from .declare import BAKED_FILE
 from .gateway import install_gateway
@@ -21,10 +21,10 @@ __all__ = ["build_all", "build_fmu", "CORE_MODULES", "FMU_NAMES", "BAKED_GAINS",
            "FmuBuildError", "FMU_SRC"]
 
 #: Modules of ``cosim`` bundled into every FMU: numpy/scipy only, no cvxpy or plotting.
-CORE_MODULES = {"core": ("lazy", "errors", "parameters", "linalg", "model", "discretize",
-                         "gains", "plant", "control_law", "ground", "faults"),
-                "fmu": ("layout", "state", "native", "snapshot", "description", "access",
-                        "declare", "slave")}
+CORE_MODULES = {"core": ("lazy", "errors", "parameters", "linalg", "program", "model",
+                         "discretize", "gains", "plant", "control_law", "ground", "faults"),
+                "fmu": ("abi", "state", "native", "snapshot", "description", "variables",
+                        "access", "declare", "machine", "link", "interfaces", "slave")}
 #: The four FMUs: model identifier -> (template script, module name)
 FMU_NAMES = {
     "AvisPlant": ("avis_plant.py", "avis_plant"),
@@ -184,10 +184,11 @@ def _bake_guid(fmu: Path) -> None:
         z.writestr(f"resources/{GUID_FILE}", guid + "\n")
 
 
-def _controller_baked(g: GainSet, params: dict, feedforward: bool) -> dict:
-    return {"F": g.F.tolist(), "G": g.G.tolist(), "Kff": g.Kff.tolist(),
-            "ground_feedforward": feedforward, "params": params, "gain_set": g.name,
-            "max_step": float(g.certificate.get("max_step", 0.0))}
+def _controller_baked(g, params: dict, feedforward: bool) -> dict:
+    """A controller FMU's baked.json: the gain set's parameters, and the model's."""
+    baked = {k: v.tolist() if hasattr(v, "tolist") else v
+             for k, v in controller_parameters(g, feedforward).items()}
+    return {**baked, "params": params, "gain_set": g.name}
 
 
 def build_all(out_dir, gains_path, gateway: bool = True,
@@ -237,10 +238,9 @@ def _build_all(stage: Path, out_dir: Path, gains_path, gateway: bool) -> list[Pa
     if gains_path is None:
         raise FmuBuildError("build_all needs a gains.json (cosim design writes one; "
                             "cosim.apps.fmus.build_fmus designs first when there is none)")
-    gains = load_gains(gains_path)
-    entry = json.loads(Path(gains_path).read_text())
-    params = next(iter(entry.values()), {}).get("model", AvisParameters().to_dict())
-    params = AvisParameters.from_dict(params).to_dict()   # refused here, not in pythonfmu
+    gains, model = read_gains(gains_path)
+    # refused here, not in pythonfmu
+    params = AvisParameters.from_dict(model or AvisParameters().to_dict()).to_dict()
     # the FMU folder carries the gains it was built from
     shutil.copy2(gains_path, stage / "gains.json")
     for name, _ in BAKED_GAINS.values():

@@ -20,8 +20,9 @@ from pythonfmu import (
 
 from ..core.errors import CosimError
 from ..core.parameters import CONTROLLER_STEP
-from .layout import FAST_INPUT, FAST_STALES, FLAG_NATIVE_STEPS
+from .abi import FLAG_NATIVE_STEPS
 from .snapshot import short_repr
+from .variables import Variable
 
 __all__ = ["Declarations", "BakedValuesError", "BAKED_FILE", "DEFAULT_STOP_TIME",
            "MAX_DEFAULT_STEPS"]
@@ -52,58 +53,106 @@ class Declarations:
     """Mixin of :class:`~cosim.fmu.slave.ArraySlave`: :meth:`add_real` and
     :meth:`add_other` in the subclass's ``__init__``, then :meth:`finalize`, which freezes
     them into the arrays the FMI calls (and the C binary) work on; and the baked values.
+
+    The records live in ``self.variables`` (:class:`~cosim.fmu.variables.VariableTable`).
     """
 
     # --- declaration ----------------------------------------------------------------
-    def _register(self, var, name, settable_init, settable_run, unit=None, depends=None):
+    def _declare(self, var, kind, index=-1, **record) -> Variable:
         self.register_variable(var, nested=False)
-        vr = var.value_reference
-        self._names.append(name)
-        self._settable_init.append(settable_init)
-        self._settable_run.append(settable_run)
-        if unit is not None:
-            self._units[vr] = unit
-        if depends is not None:
-            self._depends[vr] = list(depends)
-        return vr
+        return self.variables.add(Variable(var.name, var.value_reference, kind, index,
+                                           var.causality, **record))
 
     def add_real(self, name, start, causality, unit, description, variability=None,
                  lower=None, lower_open=False, depends=None) -> int:
-        """Declare a Real; return its index in the value array ``self.real``."""
-        i = len(self._real_list)
-        self._real_list.append(float(start))
-        param = causality == _C.parameter
+        """Declare a Real; return its index in the value array ``self.real``.
+
+        Parameters
+        ----------
+        name, unit, description : str
+            Its name, unit and description.
+        start : float
+            Its start value.
+        causality : pythonfmu.Fmi2Causality
+            Its causality.
+        variability : pythonfmu.Fmi2Variability, optional
+            Default: continuous for inputs and outputs, fixed for the others.
+        lower : float, optional
+            Its lower bound.
+        lower_open : bool
+            Whether the bound itself is excluded.
+        depends : sequence of str, optional
+            An output's dependencies (the inputs it depends on).
+        """
+        i = len(self.variables.starts)
+        self.variables.starts.append(float(start))
         if variability is None:
             variability = _V.continuous if causality in (_C.input, _C.output) else _V.fixed
         initial = Fmi2Initial.exact if causality == _C.parameter else None
         var = Real(name, causality=causality, variability=variability, initial=initial,
                    description=description,
                    getter=lambda: float(self.real[i]), setter=lambda v: None)
-        settable_init = causality in (_C.input, _C.parameter)
-        settable_run = causality == _C.input or variability == _V.tunable
-        vr = self._register(var, name, settable_init, settable_run, unit, depends)
-        self._ridx_list.extend([-1] * (vr + 1 - len(self._ridx_list)))
-        self._ridx_list[vr] = i
-        self._lower.append(-np.inf if lower is None else float(lower))
-        self._lower_open.append(bool(lower_open))
-        self._param.append(param)
+        self._declare(var, "Real", i, unit=unit,
+                      lower=-np.inf if lower is None else float(lower),
+                      lower_open=bool(lower_open),
+                      settable_init=causality in (_C.input, _C.parameter),
+                      settable_run=causality == _C.input or variability == _V.tunable,
+                      depends=None if depends is None else tuple(depends))
         return i
 
-    def add_other(self, kind, name, attr, causality, description, variability=_V.fixed):
-        """Declare an Integer, Boolean or String parameter stored in ``self.<attr>``."""
+    def add_reals(self, names, starts, causality, units, descriptions, **options) -> list[int]:
+        """Declare Reals with :meth:`add_real`; return their indices (consecutive).
+
+        Parameters
+        ----------
+        names : sequence of str
+            Their names.
+        starts : float or sequence of float
+            Their start values (one for all, or one each).
+        causality : pythonfmu.Fmi2Causality
+            Their causality.
+        units, descriptions : str or sequence of str
+            One for all, or one each.
+        **options
+            The other keywords of :meth:`add_real`.
+        """
+        n = len(names)
+        each = [x if isinstance(x, (list, tuple, np.ndarray)) else [x] * n
+                for x in (starts, units, descriptions)]
+        return [self.add_real(name, start, causality, unit, text, **options)
+                for name, start, unit, text in zip(names, *each, strict=True)]
+
+    def add_other(self, kind, name, attr, causality, description, variability=_V.fixed,
+                  start=None) -> int:
+        """Declare an Integer, Boolean or String parameter stored in ``self.<attr>``;
+        return its value reference.
+
+        Parameters
+        ----------
+        kind : str
+            ``"integer"``, ``"boolean"`` or ``"string"``.
+        name, attr, description : str
+            Its name, the attribute holding its value, its description.
+        causality : pythonfmu.Fmi2Causality
+            Its causality.
+        variability : pythonfmu.Fmi2Variability
+            Its variability (tunable: settable after initialisation).
+        start : object, optional
+            Its start value (default: the attribute's value).
+        """
+        if start is not None:
+            setattr(self, attr, start)
         cls = {"integer": Integer, "boolean": Boolean, "string": String}[kind]
         var = cls(name, causality=causality, variability=variability,
                   initial=Fmi2Initial.exact, description=description,
                   getter=lambda: getattr(self, attr),
-                  setter=lambda v: self._set_other(name, attr, kind, v))
-        vr = self._register(var, name, True, variability == _V.tunable)
-        self._other_attrs[name] = attr
-        self._ridx_list.extend([-1] * (vr + 1 - len(self._ridx_list)))
-        return vr
+                  setter=lambda v: self._set_other(name, attr, v))
+        return self._declare(var, cls.__name__, settable_init=True,
+                             settable_run=variability == _V.tunable, attr=attr).vr
 
     def finalize(self):
         """Freeze the declarations into arrays (call at the end of ``__init__``)."""
-        if self.native_words:
+        if self.native_regions:
             self.add_other("boolean", "native_step", "native_step", _C.parameter,
                            "run purely linear steps in the FMU's C binary, without "
                            "Python (false: every step in Python, for debugging; the "
@@ -116,32 +165,13 @@ class Declarations:
                           setter=lambda v: self.refuse("setInteger: native_steps is a "
                                                        "diagnostic of this FMU and cannot "
                                                        "be set"))
-            self._register(var, "native_steps", False, False)
-            self._ridx_list.extend([-1] * (var.value_reference + 1 - len(self._ridx_list)))
-        self.real = np.array(self._real_list, dtype=float)
-        self._ridx = np.array(self._ridx_list, dtype=np.int64)
-        self._vr_of_real = np.flatnonzero(self._ridx >= 0)
-        n = len(self._names)
-        self._sett_init = np.array(self._settable_init, bool)[:n]
-        self._sett_run = np.array(self._settable_run, bool)[:n]
-        self._lo = np.array(self._lower)
-        self._lo_open = np.array(self._lower_open, bool)
-        self._is_param = np.array(self._param, bool)
-        self._fast_in = np.zeros(len(self._names), dtype=np.uint8)
-        # inputs that an output depends on (direct feedthrough): setting one makes the
-        # outputs stale; any other input leaves them as they are (they come from the state)
-        fed = {name for deps in self._depends.values() for name in deps}
-        for v in self.vars.values():
-            i = self._ridx[v.value_reference]
-            # the binary checks finiteness only: inputs with a lower bound stay in Python
-            if v.causality == _C.input and i >= 0 and not np.isfinite(self._lo[i]):
-                self._fast_in[v.value_reference] = FAST_INPUT | (
-                    FAST_STALES if v.name in fed else 0)
-        self._fast_in_all = self._fast_in.copy()
-        outs = [self._ridx[v.value_reference] for v in self.vars.values()
-                if v.causality == _C.output and self._ridx[v.value_reference] >= 0]
-        self._out_slice = slice(min(outs), max(outs) + 1) if outs else slice(0, 0)
-        self._out_set = set(range(self._out_slice.start, self._out_slice.stop))
+            self._declare(var, "Integer")
+        table = self.variables
+        table.freeze()
+        self.real = np.array(table.starts, dtype=float)
+        self._fast_in = table.fast_in                 # read by the C binary, in place
+        self._fast_in_all = table.fast_in.copy()
+        self._ridx = table.index
         self._apply_baked_start()
         self._check_start_values()
         step = self.default_step()
@@ -159,16 +189,17 @@ class Declarations:
                                    f"{type(start).__name__}; expected an object of "
                                    "name: value")
         for name, value in start.items():
-            vr = self._names.index(name) if name in self._names else -1
-            if vr <= 0 or not self._sett_init[vr]:
+            var = self.variables.by_name.get(name)
+            if var is None or not var.settable_init:
                 raise BakedValuesError(f"resources/{BAKED_FILE}: start value {name!r} is "
                                        "not a settable variable of this FMU")
-            if name in self._other_attrs:
-                kind = type(self.vars[vr]).__name__
+            vr = var.vr
+            if var.attr is not None:
+                kind = var.kind
                 if type(value) is not {"Integer": int, "Boolean": bool, "String": str}[kind]:
                     raise BakedValuesError(f"resources/{BAKED_FILE}: start value {name} = "
                                            f"{value!r} is not {kind}")
-                self._set_other(name, self._other_attrs[name], kind.lower(), value)
+                self._set_other(name, var.attr, value)
             elif isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise BakedValuesError(f"resources/{BAKED_FILE}: start value {name} = "
                                        f"{value!r} is not a number")
@@ -181,14 +212,28 @@ class Declarations:
         """Every Real's start value (the baked ones among them) is finite and within its
         lower bound, or construction fails with :class:`BakedValuesError`: a value that
         fmi2SetReal would refuse must not come in through ``baked.json`` either."""
-        r, lo = self.real, self._lo
-        bad = ~np.isfinite(r) | np.where(self._lo_open, r <= lo, r < lo)
-        if bad.any():
-            k = int(np.argmax(bad))
-            need = ("a finite number" if not np.isfinite(r[k]) else
-                    f"> {lo[k]:g}" if self._lo_open[k] else f">= {lo[k]:g}")
-            raise BakedValuesError(f"resources/{BAKED_FILE}: {self.name_of_real(k)} = "
-                                   f"{float(r[k])!r} is out of range; expected {need}")
+        msg = self.variables_out_of_range(self.real)
+        if msg is not None:
+            raise BakedValuesError(f"resources/{BAKED_FILE}: {msg}")
+
+    def variables_out_of_range(self, real) -> str | None:
+        """``"name = value is out of range; expected ..."`` for the first Real of ``real``
+        that is not finite or below its lower bound, else None.
+
+        Parameters
+        ----------
+        real : numpy.ndarray
+            Values of the value array.
+        """
+        t = self.variables
+        lo, lo_open = t.lower, t.lower_open
+        bad = ~np.isfinite(real) | np.where(lo_open, real <= lo, real < lo)
+        if not bad.any():
+            return None
+        k = int(np.argmax(bad))
+        need = ("a finite number" if not np.isfinite(real[k]) else
+                f"> {lo[k]:g}" if lo_open[k] else f">= {lo[k]:g}")
+        return f"{t.real_name(k)} = {float(real[k])!r} is out of range; expected {need}"
 
     def default_step(self) -> float:
         """stepSize of the DefaultExperiment: the controller step [s]."""

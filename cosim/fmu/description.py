@@ -54,7 +54,7 @@ class ModelDescription:
     def to_xml(self, model_options=None):
         root = super().to_xml(model_options or {})
         cs = root.find("CoSimulation")
-        units = sorted(set(self._units.values()))
+        units = sorted({v.unit for v in self.variables.records if v.unit is not None})
         ud = Element("UnitDefinitions")
         for u in units:
             unit = SubElement(ud, "Unit", name=u)
@@ -70,12 +70,12 @@ class ModelDescription:
         index_of = {}
         for pos, sv in enumerate(root.find("ModelVariables"), start=1):
             index_of[sv.get("name")] = pos
-            vr = int(sv.get("valueReference"))
-            if vr in self._units:
-                sv[0].set("unit", self._units[vr])
+            var = self.variables.records[int(sv.get("valueReference"))]
+            if var.unit is not None:
+                sv[0].set("unit", var.unit)
             if sv[0].tag == "Real" and sv[0].get("start") is not None:
                 # pythonfmu writes 16 digits; 17 (repr) are needed to round-trip a double
-                sv[0].set("start", repr(float(self.real[self._ridx[vr]])))
+                sv[0].set("start", repr(float(self.real[var.index])))
         ms = root.find("ModelStructure")
         for child in list(ms):
             ms.remove(child)
@@ -84,7 +84,8 @@ class ModelDescription:
             o = SubElement(ms, "Outputs")
             iu = SubElement(ms, "InitialUnknowns")
             for v in outs:
-                deps = " ".join(str(index_of[d]) for d in self._depends.get(v.value_reference, []))
+                deps = " ".join(str(index_of[d]) for d in
+                                self.variables.records[v.value_reference].depends or ())
                 for parent in (o, iu):
                     SubElement(parent, "Unknown", index=str(index_of[v.name]),
                                dependencies=deps)

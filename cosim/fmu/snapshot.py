@@ -89,10 +89,10 @@ class FmuSnapshot:
         return guid
 
     def _state_tree(self) -> dict:
-        if self._params_dirty:
+        if self._params_changed:
             with np.errstate(all="ignore"):
                 self._refresh("fmi2GetFMUstate")  # the internal objects exist only now
-        others = {attr: getattr(self, attr) for attr in self._other_attrs.values()}
+        others = {v.attr: getattr(self, v.attr) for v in self.variables.others.values()}
         internal = (None if self.error_message is not None
                     else copy.deepcopy(self.internal_state()))
         return {"real": self.real.copy(), "others": others, "internal": internal,
@@ -172,31 +172,28 @@ class FmuSnapshot:
         real = tree["real"]
         if not np.isfinite(real).all():
             k = int(np.argmax(~np.isfinite(real)))
-            raise StateFormatError(f"a Real value is not finite ({self.name_of_real(k)} = "
+            raise StateFormatError(f"a Real value is not finite ({self.variables.real_name(k)} = "
                                    f"{float(real[k])!r})")
-        below = np.where(self._lo_open, real <= self._lo, real < self._lo)
-        if below.any():
-            k = int(np.argmax(below))
-            need = f"> {self._lo[k]:g}" if self._lo_open[k] else f">= {self._lo[k]:g}"
-            raise StateFormatError(f"{self.name_of_real(k)} = {float(real[k])!r} is out of "
-                                   f"range; expected {need}")
+        msg = self.variables_out_of_range(real)
+        if msg is not None:
+            raise StateFormatError(msg)
         bad = nonfinite(tree["internal"], "state.internal")
         if bad is not None:
             raise StateFormatError(f"{bad} is not finite")
-        for name, attr in self._other_attrs.items():
-            msg = self.check_other(name, tree["others"][attr])
+        for name, var in self.variables.others.items():
+            msg = self.check_other(name, tree["others"][var.attr])
             if msg is not None:
                 raise StateFormatError(msg)
 
     def _apply_tree(self, tree) -> None:
-        self._native_off()            # published again after the next step in Python
+        self.withdraw_program()       # published again after the next step in Python
         self.real[:] = tree["real"]
         for attr, value in tree["others"].items():
             setattr(self, attr, value)      # valid when the state was taken
         self.error_message, self.initialised = tree["flags"]
         self._fmi_state, self._time = tree["clock"][0], float(tree["clock"][1])
         self._fast_in[:] = 0 if self._fmi_state == "terminated" else self._fast_in_all
-        self._params_dirty = False
+        self._params_changed = False
         msg = self.apply_parameters()
         if msg is not None:
             raise StateFormatError(msg)

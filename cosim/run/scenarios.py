@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..core.errors import ParameterError
-from ..core.gains import GainSet
+from ..core.gains import GainSet, controller_parameters, start_values
 from ..core.parameters import AXES, CONTROLLER_STEP, REFERENCES
 from .metrics import metric_settings
 from .start_values import group_by_instance
@@ -119,7 +119,8 @@ def _number(value, default: float) -> float:
 
 
 def gain_start_values(g: GainSet, feedforward: bool) -> dict:
-    """Start values that load gain set ``g`` into a controller FMU.
+    """Start values that load gain set ``g`` into a controller FMU (its parameters of
+    :func:`cosim.core.gains.controller_parameters`, the matrices by element).
 
     Parameters
     ----------
@@ -128,13 +129,7 @@ def gain_start_values(g: GainSet, feedforward: bool) -> dict:
     feedforward : bool
         Ground feedforward on or off.
     """
-    out = {f"{k}[{i + 1},{j + 1}]": float(M[i, j])
-           for k, M in (("F", g.F), ("G", g.G), ("Kff", g.Kff))
-           for i in range(M.shape[0]) for j in range(M.shape[1])}
-    out["ground_feedforward"] = bool(feedforward)
-    # the step limit certified for these gains; 0 (no limit) when it is unknown
-    out["max_step"] = float(g.certificate.get("max_step", 0.0))
-    return out
+    return start_values(controller_parameters(g, feedforward))
 
 
 def controller_fmu(controller: str, fmu_dir, presets: dict | None = None):
