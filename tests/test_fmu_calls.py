@@ -43,7 +43,7 @@ BAD_CALLS = [
     ("fmi2GetBoolean", lambda f, vr: f.getBoolean([vr]), "m"),          # a Real
     ("fmi2SetInteger", lambda f, vr: f.setInteger([vr], [3]), "m"),     # a Real
     ("fmi2SetBoolean", lambda f, vr: f.setBoolean([vr], [True]), "noise_seed"),  # an Integer
-    ("fmi2GetInteger", lambda f, vr: f.getInteger([vr]), "_gateway_layout"),  # the String
+    ("fmi2GetInteger", lambda f, vr: f.getInteger([vr]), "native_step"),  # a Boolean
     ("fmi2GetReal", lambda f, vr: f.getReal([vr]), "noise_seed"),       # an Integer
     ("fmi2SetReal", lambda f, vr: f.setReal([vr], [1.0]), "native_step"),  # a Boolean
 ]

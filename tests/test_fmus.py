@@ -496,18 +496,16 @@ print("ok")
         assert proc.returncode == 0 and proc.stdout.strip().endswith("ok"), proc.stderr[-500:]
 
 
-def test_gateway_layout_handshake(fmu_dir):
-    """Value reference 0 publishes the slave's memory layout for the gateway's fast path;
-    reads and writes through it agree with the Python path."""
+def test_the_slave_hands_its_arrays_to_the_binary(fmu_dir):
+    """The binary takes the slave's arrays through the buffer protocol (no variable of the
+    model description carries addresses); reads and writes through them agree with the
+    Python path, and programs run natively."""
     with _open(fmu_dir, "AvisPlant") as p:
-        assert p.md.modelVariables[0].name == "_gateway_layout"
-        text = p.fmu.getString([0])[0]
-        text = text.decode() if isinstance(text, bytes) else text
-        assert re.fullmatch(r"AVISGW2 0x[0-9a-f]+ 0x[0-9a-f]+ 0x[0-9a-f]+ \d+ 0x[0-9a-f]+ "
-                            r"8 8 1 4 \d+ 0x[0-9a-f]+ \d+ 0x[0-9a-f]+ \d+", text)
+        assert [v.name for v in p.md.modelVariables if v.name.startswith("_")] == []
+        assert p.md.modelVariables[0].name == "f_x1" and p.md.modelVariables[0].valueReference == 0
         y0 = p.get(["x", "d_x1"])
-        p.fmu.setReal(p.vr(["f_x1", "x_b"]), [12.5, 0.001])      # served by the gateway
-        # no output depends on an input: the outputs stay fresh, the gateway serves them
+        p.fmu.setReal(p.vr(["f_x1", "x_b"]), [12.5, 0.001])      # served by the binary
+        # no output depends on an input: the outputs stay fresh, the binary serves them
         assert p.get(["f_x1", "x_b"]) == [12.5, 0.001]
         assert p.get(["x", "d_x1"]) == y0
         p.fmu.doStep(0.0, 2.5e-4)                                 # Python: a new output
@@ -515,19 +513,20 @@ def test_gateway_layout_handshake(fmu_dir):
         assert p.value("native_steps") == 1 and p.get(["x"])[0] > 0.0
 
 
-def test_a_layout_of_another_version_turns_the_fast_path_off(fmu_dir, tmp_path):
-    """The C binary checks the layout's version and element sizes: a mismatch logs a
-    warning and every call goes to Python, with the same values."""
-    member = "resources/avis_plant_core/fmu/layout.py"
+def test_a_slave_of_another_contract_turns_the_fast_path_off(fmu_dir, tmp_path):
+    """The binary hands the slave its contract's digest (cosim.fmu.abi.ABI): a slave of
+    another contract refuses its arrays with a warning, and every call goes to Python,
+    with the same values."""
+    member = "resources/avis_plant_core/fmu/abi.py"
     dst = rewrite_fmu(fmu_dir / "AvisPlant.fmu", tmp_path / "AvisPlant.fmu", member,
-                      lambda b: b.replace(b"GATEWAY_LAYOUT_VERSION = 2",
-                                          b"GATEWAY_LAYOUT_VERSION = 3"))
+                      lambda b: b.replace(b"CODE_VERSION = 2", b"CODE_VERSION = 3"))
     # a process of its own: in this one, the FMU's modules are loaded already
     code = f"""
 from cosim.run.fmi import FmuInstance, fmi2Error
 inst = FmuInstance({str(dst)!r}, "v2", {{}})
-assert any("is not version 2 with 8-byte values and indices; the fast path is off" in m
-           for m in inst.messages(1)), inst.messages(0)
+assert any("the FMU's binary was built for the contract 'avis-abi-" in m and
+           "the fast path and native steps are off" in m for m in inst.messages(1)), \
+    inst.messages(0)
 inst.initialize()
 inst.fmu.setReal(inst.vr(["f_x1"]), [12.5])
 assert inst.get(["f_x1"]) == [12.5]
@@ -895,15 +894,6 @@ def test_a_table_with_a_byte_order_mark_is_read(fmu_dir, tmp_path):
         for k in range(4):
             g.fmu.doStep(k * 0.25, 0.25)
         assert g.get(["z_b"])[0] == pytest.approx(0.002)
-
-
-def test_set_string_on_the_gateway_layout_is_an_error(fmu_dir):
-    with _open(fmu_dir, "AvisPlant") as p:
-        with pytest.raises(FMICallException) as exc:
-            p.fmu.setString([0], ["0x1 0x2 0x3 4 0x5"])
-        assert exc.value.status == fmi2Error
-        assert "_gateway_layout is internal to this FMU" in " ".join(p.messages(3))
-        p.fmu.doStep(0.0, CONTROLLER_STEP)
 
 
 def test_state_restore_does_not_parse_the_table_again(fmu_dir, tmp_path):

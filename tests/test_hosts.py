@@ -206,7 +206,7 @@ def test_c_host_careless_calls_are_refused_and_the_instance_steps_on(host, unzip
                  "fmi2GetFMUstate: the FMUstate pointer is NULL",
                  "fmi2SerializedFMUstateSize: the size pointer is NULL",
                  "fmi2DeSerializeFMUstate: cannot take 4611686018427387904 bytes",
-                 "fmi2GetInteger: value reference 0 is the String variable '_gateway_layout'",
+                 "fmi2GetInteger: value reference 0 is the Real variable ",
                  "fmi2SetBoolean: value reference 99999 is not a variable of this FMU",
                  "fmi2SetFMUstate: the state is not a live FMU state of this FMU"):
         assert text in log, (text, log[-3000:])

@@ -1,25 +1,22 @@
-"""Native linear steps: the step programs, their interpreter, and the C binary against Python."""
+"""Native linear steps: the C binary's programs against the Python path, through the FMUs.
+
+The programs themselves (the core's against its steps, placing, the checker, the numpy
+interpreter) are tests/test_fmu_programs.py; the C checker and interpreter against their
+numpy twins, tests/test_abi.py.
+"""
 
 import numpy as np
 import pytest
 
-from cosim.core.control_law import SampledController
-from cosim.core.ground import STEP_TIME_TOL, Steps
+from cosim.core.ground import Steps
 from cosim.core.linalg import matvec, ordered_matvec
 from cosim.core.model import AvisModel
 from cosim.core.plant import Plant
-from cosim.fmu.native import (
-    CODE_HEADER,
-    MAX_OPS,
-    OP_WIDTH,
-    OPS,
-    STEP,
-    TIME,
-    NativeBlock,
-    accepts,
-    run_program,
-)
-from cosim.fmu.native import H as SLOT_H
+from cosim.fmu.abi import FLAG_NATIVE, FLAG_READER, TIME
+from cosim.fmu.abi import H as SLOT_H
+from cosim.fmu.native import accepts, run_program
+
+from .test_fmu_programs import MALFORMED, shell
 
 # --- the fixed summation order --------------------------------------------------------
 
@@ -46,157 +43,6 @@ def test_ordered_matvec_is_exact_on_integers():
     np.testing.assert_array_equal(ordered_matvec(M, x), M @ x)
     assert matvec(False)(M, x).tolist() == (M @ x).tolist()
     assert matvec(True) is ordered_matvec
-
-
-# --- programs and their interpreter ---------------------------------------------------
-
-
-def test_run_program_semantics_of_every_operation():
-    nb = NativeBlock(40)
-    W = nb.block
-    V = np.arange(10.0) + 0.5
-    a, b, m, y, t, tab = (nb.alloc(n) for n in (3, 3, 6, 2, 3, 2 + 3 * 2))
-    W[a:a + 3] = [1.0, 2.0, 3.0]
-    W[TIME], W[SLOT_H] = 2.0, 0.25          # as the C binary sets them before running
-    nb.begin(0.25)
-    nb.put(m, [[1.0, 2.0, 3.0], [-1.0, 0.5, 4.0]])
-    nb.put(tab, [1.0, 3.0, 10.0, 11.0, 20.0, 21.0, 30.0, 31.0])  # thresholds 1, 3; rows
-    nb.op("LOAD", b, 4, 3)                       # b = V[4:7]
-    nb.op("GEMV", y, m, a, 2, 3)                 # y = M a
-    nb.op("ADD", t, a, b, 3)
-    nb.op("SUB", a, a, b, 3)                     # in place
-    nb.op("SCALE", b, b, 3, SLOT_H)              # b *= h
-    nb.op("COPY", t + 1, y, 2)
-    nb.op("TABLE", y, tab, 2, tab + 2, 2)        # t = 2: one threshold passed, row 1
-    nb.op("STORE", 0, t, 3)
-    nb.commit()
-    assert W[STEP] == 0.25 and nb.code[1] == 8
-    run_program(nb.code, W, V)
-    np.testing.assert_array_equal(W[a:a + 3], [1.0 - 4.5, 2.0 - 5.5, 3.0 - 6.5])
-    np.testing.assert_array_equal(W[b:b + 3], [4.5 * 0.25, 5.5 * 0.25, 6.5 * 0.25])
-    np.testing.assert_array_equal(W[y:y + 2], [20.0, 21.0])
-    np.testing.assert_array_equal(V[:3], [1.0 + 4.5, 14.0, 12.0])    # t = [a0 + b0; M a]
-    np.testing.assert_array_equal(V[3:], np.arange(3.0, 10.0) + 0.5)
-
-
-def test_table_lookup_counts_thresholds_at_or_below_the_time():
-    nb = NativeBlock(20)
-    thr, rows, y = nb.alloc(2), nb.alloc(3), nb.alloc(1)
-    nb.begin(1.0)
-    nb.put(thr, [1.0, 2.0])
-    nb.put(rows, [0.0, 1.0, 2.0])
-    nb.op("TABLE", y, thr, 2, rows, 1)
-    nb.commit()
-    for t, k in ((0.5, 0), (np.nextafter(1.0, 0.0), 0), (1.0, 1), (1.5, 1), (2.0, 2), (9.0, 2)):
-        nb.block[TIME] = t
-        run_program(nb.code, nb.block, np.zeros(1))
-        assert nb.block[y] == k, t
-
-
-def test_native_block_refuses_what_does_not_fit():
-    nb = NativeBlock(4)
-    nb.alloc(3)
-    with pytest.raises(ValueError, match=r"native block of 9 doubles is full: 8 used, 2 more"):
-        nb.alloc(2)
-    nb.begin(1.0)
-    with pytest.raises(ValueError, match="COPY: 6 fields, at most 5"):
-        nb.op("COPY", 1, 2, 3, 4, 5, 6)
-    for _ in range(MAX_OPS + 1):
-        nb.op("COPY", 2, 3, 1)
-    with pytest.raises(ValueError, match=f"a program of {MAX_OPS + 1} operations; at most"):
-        nb.commit()
-    bad = nb.code.copy()
-    bad[1], bad[CODE_HEADER] = 1, 99
-    with pytest.raises(ValueError, match="unknown opcode 99 in operation 0"):
-        run_program(bad, nb.block, np.zeros(1))
-    bad[0] = 7
-    with pytest.raises(ValueError, match="code version 7, expected 1"):
-        run_program(bad, nb.block, np.zeros(1))
-    assert set(OPS.values()) == set(range(1, 9)) and OP_WIDTH == 6
-
-
-def test_the_header_accepts_the_steps_the_python_step_would_take():
-    nb = NativeBlock(8)
-    nb.begin(0.5)
-    nb.commit()
-    assert accepts(nb.block, 0.5) and not accepts(nb.block, np.nextafter(0.5, 1.0))
-    nb.begin(0.5)
-    nb.accept(0.5, 1e-9)                 # the plant: its discretiser's tolerance
-    nb.commit()
-    assert accepts(nb.block, 0.5 * (1 + 0.9e-9)) and not accepts(nb.block, 0.5 * (1 + 3e-9))
-    nb.begin(0.5)
-    nb.accept(0.5, np.inf, 0.75)         # the controller: any step up to max_step
-    nb.commit()
-    assert accepts(nb.block, 1e-6) and accepts(nb.block, 0.75)
-    assert not accepts(nb.block, 0.76)
-    for h in (0.0, -0.5, np.inf, np.nan):
-        assert not accepts(nb.block, h)
-    nb.clear()
-    nb.begin(0.5)                        # half-built: no step is accepted
-    assert not accepts(nb.block, 0.5)
-    # the discretiser tries the last map first with the same test
-    from cosim.core.discretize import PlantDiscretizer
-    disc = PlantDiscretizer(AvisModel())
-    a, b = disc(1e-3), disc(1e-3 * (1 + 1.5e-9))
-    assert b is not a                    # outside the tolerance: a map of its own
-    assert disc(1e-3 * (1 + 0.7e-9)) is b    # within both: the last one used, as in C
-
-
-def test_a_withdrawn_program_is_empty_and_a_new_one_is_invisible_until_committed():
-    nb = NativeBlock(8)
-    nb.begin(0.5)
-    nb.op("COPY", 2, 3, 1)
-    nb.commit()
-    assert nb.code[1] == 1 and nb.block[STEP] == 0.5
-    nb.begin(0.25)
-    assert nb.code[1] == 0 and nb.block[STEP] == 0.0       # half-built: nothing runs
-    nb.commit()
-    nb.clear()
-    assert nb.code[1] == 0
-
-
-# --- the tables of the ground source ----------------------------------------------------
-
-
-def test_ideal_steps_tabulate_bit_for_bit():
-    sig = Steps(time=(1.0, 2.0, 2.0, 0.5, 3.0, 1.0), amplitude=(0.01, -0.02, 0.03, 1e-3, 0.5,
-                                                                -0.25))
-    thr, rows = sig.tabulated()
-    np.testing.assert_array_equal(thr, np.unique(sig.time - STEP_TIME_TOL))
-    assert rows.shape == (thr.size + 1, 12)
-    ts = np.concatenate([thr, np.nextafter(thr, -np.inf), np.nextafter(thr, np.inf),
-                         [-1.0, 0.0, 0.75, 2.5, 100.0]])
-    for t in ts:
-        k = int(np.count_nonzero(t >= thr))
-        q, dq = sig(t)
-        # bit for bit, signs of zero included
-        assert rows[k].tobytes() == np.concatenate([q, dq]).tobytes(), t
-    assert Steps(rise_time=0.1).tabulated() is None
-
-
-# --- the cores keep their state in place ------------------------------------------------
-
-
-def test_plant_and_law_update_their_state_buffers_in_place(designed):
-    model = AvisModel()
-    buf = np.zeros(18)
-    plant = Plant(model.params, state=buf, ordered=True)
-    u = np.linspace(-1.0, 1.0, 20)
-    plant.step(0.0, 2.5e-4, u)
-    assert plant.stepper.z.base is buf and np.any(buf[:12] != 0.0)
-    np.testing.assert_array_equal(buf[12:], u[8:14] + 2.5e-4 * u[14:])
-    g = designed["noninteracting"]
-    sbuf = np.zeros(14)
-    law = SampledController(model, g.F, g.G, g.Kff, state=sbuf, ordered=True)
-    f = law.step(2.5e-4, np.linspace(0.0, 1e-3, 28), np.full(6, 1e-3))
-    np.testing.assert_array_equal(sbuf[6:], f)
-    law.v = np.ones(6)
-    assert np.all(sbuf[:6] == 1.0)
-    with pytest.raises(ValueError, match=r"state must be a contiguous float64 array of shape "
-                                         r"\(14,\), got \(3,\)"):
-        SampledController(model, g.F, g.G, g.Kff, state=np.zeros(3))
-    with pytest.raises(ValueError, match=r"shape \(18,\), got \(18, 1\)"):
-        Plant(model.params, state=np.zeros((18, 1)))
 
 
 def test_ordered_and_blas_cores_agree_to_rounding(designed):
@@ -446,46 +292,34 @@ def test_a_diverging_loop_fails_at_the_same_step_natively(fmu_dir):
 
 @pytest.mark.integration
 @pytest.mark.slow
-@pytest.mark.parametrize("name, old, new", [
-    # a store past the end of the value array (after the stores of the outputs)
-    ("AvisPlant", b'nb.op("STORE", self.sl_o.start, self.w_y, self.NY)',
-     b'nb.op("STORE", self.sl_o.start, self.w_y, self.NY); nb.op("STORE", 10**6, 0, 1)'),
-    # a product that writes over its own input
-    ("AvisPlant", b'nb.op("GEMV", self.w_zn, self.w_phigu, zu, NZ, NZ + NU)',
-     b'nb.op("GEMV", zu + 1, self.w_phigu, zu, NZ, NZ + NU)'),
-    # a product whose size overflows
-    ("AvisPlant", b'nb.op("GEMV", self.w_zn, self.w_phigu, zu, NZ, NZ + NU)',
-     b'nb.op("GEMV", self.w_zn, self.w_phigu, zu, 2**40, 2**40)'),
-    # a negative offset
-    ("AvisPlant", b'nb.op("COPY", zu, st, NZ)', b'nb.op("COPY", zu, -1, NZ)'),
-    # a write into the header (the step size the binary accepts)
-    ("AvisPlant", b'nb.op("COPY", st, self.w_zn, NZ)', b'nb.op("COPY", 1, self.w_zn, NZ)'),
-    # an unknown operation
-    ("AvisPlant", b'nb.op("COPY", st, self.w_zn, NZ)',
-     b'nb._ops.append([42, st, self.w_zn, NZ])'),
-    # a table whose rows run past the block
-    ("GroundVibration", b'nb.op("TABLE", self.w_y, self.w_thr, thr.size, self.w_rows, self.NY)',
-     b'nb.op("TABLE", self.w_y, self.w_thr, thr.size + 1, self.w_rows, 10**6)'),
-])
-def test_the_binary_refuses_a_malformed_program_and_runs_in_python(fmu_dir, tmp_path, name,
-                                                                   old, new):
-    """Every field is checked before anything runs: the instance warns once and goes on
-    in Python, with the numbers of an FMU whose native steps are off."""
+@pytest.mark.parametrize("case", list(MALFORMED))
+def test_the_binary_refuses_a_malformed_program_and_runs_in_python(fmu_dir, tmp_path, case):
+    """The cases the Python checker refuses (tests/test_fmu_programs.py), let through to the
+    binary: an FMU whose bundled copy of cosim/fmu/native.py commits the changed program
+    without checking it. The binary's checker refuses it before anything runs, with the
+    Python checker's message; the instance warns once and goes on in Python, with the
+    numbers of an FMU whose native steps are off."""
     import subprocess
     import sys
 
     from cosim.fmu.build import FMU_NAMES
 
     from .reference import rewrite_fmu
+    name, statements, message = MALFORMED[case]
+    old = b"        rows = placed.rows\n"
 
     def edit(text):
         assert text.count(old) == 1
-        return text.replace(old, new)
+        body = "".join(f"    {line.strip()}\n" for line in statements.split(";"))
+        return (text.replace(old, b"        rows = _malform(placed.rows.copy())\n")
+                + f"\n\ndef _malform(rows):\n{body}    return rows\n".encode())
     good = fmu_dir / f"{name}.fmu"
     bad = rewrite_fmu(good, tmp_path / f"{name}.fmu",
-                      f"resources/{FMU_NAMES[name][1]}_core/shell.py", edit)
+                      f"resources/{FMU_NAMES[name][1]}_core/fmu/native.py", edit)
+    h = 2.5e-4 if name == "AvisPlant" else 0.25
     # a process of its own: in this one, the FMU's modules are loaded already
     code = f"""
+import re
 import numpy as np
 from cosim.run.fmi import FmuInstance
 ys = []
@@ -496,11 +330,14 @@ for path, native in (({str(bad)!r}, True), ({str(good)!r}, False)):
     rows = []
     for k in range(20):
         inst.fmu.setReal(ins, [float(k % 3)] * len(ins))
-        inst.fmu.doStep(k * 2.5e-4, 2.5e-4)
+        inst.fmu.doStep(k * {h!r}, {h!r})
         rows.append(inst.fmu.getReal(outs))
     assert inst.value("native_steps") == 0
     warn = [m for m in inst.messages(1) if "native step program is malformed" in m]
     assert len(warn) == (1 if native else 0), inst.messages(0)
+    if native:
+        assert re.search("malformed \\(" + {message!r} + "\\); this instance runs every "
+                         "step in Python", warn[0]), warn
     ys.append(np.array(rows))
     inst.close()
 assert np.array_equal(ys[0], ys[1])
@@ -545,19 +382,6 @@ def test_jittered_steps_run_natively_with_the_same_numbers(fmu_dir):
 # --- the slaves' own programs against their Python steps, in this process -----------------
 
 
-def _shell(module, cls):
-    import importlib.util
-    from pathlib import Path
-    path = Path(__file__).resolve().parents[1] / "fmu_src" / f"{module}.py"
-    spec = importlib.util.spec_from_file_location(f"native_test_{module}", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    slave = getattr(mod, cls)(instance_name="s")
-    slave.get_string([0])      # as the C binary does: the layout read, programs have a reader
-    slave.vr_of = {v.name: vr for vr, v in slave.vars.items()}
-    return slave
-
-
 def _start(slave, **values):
     slave.setup_experiment(0.0)
     slave.enter_initialization_mode()
@@ -569,22 +393,23 @@ def _start(slave, **values):
 @pytest.mark.parametrize("module, cls, h", [("avis_plant", "AvisPlant", H),
                                             ("avis_controller", "AvisController", H),
                                             ("ground_vibration", "GroundVibration", 0.25)])
-def test_each_slaves_program_is_its_python_step(module, cls, h, designed):
+def test_each_slaves_program_is_its_python_step(module, cls, h):
     """The program a slave publishes, run by the numpy interpreter on copies of its memory,
     gives the slave's next Python step bit for bit: state, outputs and time. (In this
     process there is no C binary: every step of the slave itself runs in Python.)"""
-    from cosim.fmu.slave import FLAG_NATIVE
-    s = _shell(module, cls)
+    from cosim.core.presets import paper_noninteracting
+    s = shell(module, cls)
     start = {}
     if cls == "AvisController":
-        g = designed["noninteracting"]
+        g = paper_noninteracting()
+        g.Kff = np.random.default_rng(2).standard_normal((6, 12)) * 1e3
         start = {f"{k}[{i + 1},{j + 1}]": float(M[i, j]) for k, M in
                  (("F", g.F), ("G", g.G), ("Kff", g.Kff))
                  for i in range(M.shape[0]) for j in range(M.shape[1])}
     _start(s, **start)
     ins = [vr for vr, v in s.vars.items() if v.causality.name == "input"]
     out_vr = next(vr for vr, v in s.vars.items() if v.causality.name == "output")
-    outs = slice(s._out_slice.start, s._out_slice.stop)
+    outs = s.variables.outputs
     rng = np.random.default_rng(5)
     t = 0.0
     for k in range(40):
@@ -606,47 +431,49 @@ def test_each_slaves_program_is_its_python_step(module, cls, h, designed):
                      s.law.state if cls == "AvisController" else None)
             if state is not None:    # the core's state, which lives in the block
                 assert state.base is s.native.block
-                assert blk[s.w_state:s.w_state + state.size].tobytes() == state.tobytes(), k
+                off = s.native.offsets["state"]
+                assert blk[off:off + state.size].tobytes() == state.tobytes(), k
     assert np.abs(s.real[outs]).max() > 0.0
 
 
-def test_a_program_that_leaves_an_output_unstored_is_not_published():
+def test_a_program_that_leaves_an_output_unstored_is_refused_once():
     """The binary takes every output as fresh after a program: a partial one is refused,
-    with a warning, and the steps stay in Python."""
-    from cosim.fmu.slave import FLAG_NATIVE
-    s = _shell("avis_plant", "AvisPlant")
+    with one warning, and every later step of the instance stays in Python, as the binary
+    does with a program it refuses."""
+    from cosim.core.program import StepProgram
+    s = shell("avis_plant", "AvisPlant")
     full = s.native_program
 
     def partial(h):
-        ok = full(h)
-        s.native._ops = [o for o in s.native._ops if o[0] != OPS["STORE"]]
-        s.native.op("STORE", s.sl_o.start, s.w_y, s.NY - 1)     # one output short
-        return ok
+        p = full(h)
+        short = ("STORE",) + p.ops[-1][1:3] + (s.v.y.stop - s.v.y.start - 1,)   # one short
+        return StepProgram(p.ops[:-1] + (short,), p.constants, p.step, p.rtol, p.h_max)
     s.native_program = partial
     _start(s)
-    assert s.do_step(0.0, H)
-    assert s._flags[FLAG_NATIVE] == 0 and s.native.code[1] == 0
-    assert any("does not store every output" in m.msg for m in s._get_log_queue())
-    s.native_program = full
-    assert s.do_step(H, H)
-    assert s._flags[FLAG_NATIVE] == 1
+    for k in range(3):
+        assert s.do_step(k * H, H)
+        assert s._flags[FLAG_NATIVE] == 0 and s.native.code[1] == 0
+    warns = [m.msg for m in s._get_log_queue() if "does not store every output" in m.msg]
+    assert warns == ["native step program refused: it does not store every output; this "
+                     "instance runs every step in Python"]
 
 
 def test_no_program_is_built_without_the_binary_to_run_it():
-    """Under pythonfmu's binary (or in a process of its own) nobody reads the layout: the
+    """Under pythonfmu's binary (or in a process of its own) nobody holds the arrays: the
     Python steps do not pay for building programs."""
     import importlib.util
     from pathlib import Path
-
-    from cosim.fmu.slave import FLAG_NATIVE
     path = Path(__file__).resolve().parents[1] / "fmu_src" / "avis_plant.py"
     spec = importlib.util.spec_from_file_location("native_test_unread", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     s = mod.AvisPlant(instance_name="s")
+    calls = []
+    s.native_program = lambda h: calls.append(h)
     _start(s)
     assert s.do_step(0.0, H)
-    assert s._flags[FLAG_NATIVE] == 0 and s.native.code[1] == 0
-    s.get_string([0])                    # the binary's handshake
+    assert s._flags[FLAG_NATIVE] == 0 and s.native.code[1] == 0 and calls == []
+    s._flags[FLAG_READER] = 1                  # what the binary's handshake sets
+    del s.native_program
     assert s.do_step(H, H)
     assert s._flags[FLAG_NATIVE] == 1 and s.native.code[1] > 0

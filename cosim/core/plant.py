@@ -84,18 +84,18 @@ class Plant:
         modes = np.zeros(2 * _NS, int) if sensor_faults is None else np.array(sensor_faults)
         values = np.zeros(2 * _NS) if fault_values is None else np.array(fault_values, float)
         noise = np.array(sensor_noise, float).reshape(-1)
-        for name, value, shape in (("actuator_gain", gain, (_NA,)),
-                                   ("sensor_faults", modes, (2 * _NS,)),
-                                   ("fault_values", values, (2 * _NS,)),
-                                   ("sensor_noise", noise, (2,))):
-            if value.shape != shape:
-                raise ParameterError(f"{name} must have shape {shape}, got shape {value.shape}")
+        for name, arr, shape in (("actuator_gain", gain, (_NA,)),
+                                 ("sensor_faults", modes, (2 * _NS,)),
+                                 ("fault_values", values, (2 * _NS,)),
+                                 ("sensor_noise", noise, (2,))):
+            if arr.shape != shape:
+                raise ParameterError(f"{name} must have shape {shape}, got shape {arr.shape}")
         checks = [("force_limit", force_limit, force_limit >= 0),
                   ("payload_time", payload_time, payload_time >= 0),
                   ("payload_mass", payload_mass, params.m + payload_mass > 0)]
-        for name, value, ok in checks:
-            if not (np.isfinite(value) and ok):
-                raise ParameterError(f"{name} = {value!r} is out of range")
+        for name, x, ok in checks:
+            if not (np.isfinite(x) and ok):
+                raise ParameterError(f"{name} = {x!r} is out of range")
         if np.any(gain < 0) or not np.all(np.isfinite(gain)):
             raise ParameterError(f"actuator_gain must be finite and >= 0, got {gain.tolist()}")
         if np.any(noise < 0) or not np.all(np.isfinite(noise)):

@@ -1,4 +1,4 @@
-"""The contract between the slaves and the FMUs' C binary, in one place; the C header is made from it.
+"""The contract between the slaves and the FMUs' C binary, in one place; the C header comes from it.
 
 Everything the two sides must agree on is defined here and nowhere else: the slots
 of the flag array, the bits of the fast-input mask, the header of the native block,

@@ -1,4 +1,4 @@
-"""What a slave shares with the FMUs' C binary: its arrays, its flags, and its published step program.
+"""What a slave shares with the FMUs' C binary: its arrays, its flags, its published step program.
 
 The binary asks for the arrays once per slave object (``_gateway_buffers``) and holds
 them through the buffer protocol: each view keeps its array alive and forbids resizing

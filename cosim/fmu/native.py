@@ -1,4 +1,4 @@
-"""Native step programs: a slave's native block, placing a core program in it, its checker, its interpreter.
+"""Native step programs: the native block, placing a core program, the checker, the interpreter.
 
 The numerical core emits its step as plain data (:class:`cosim.core.program.StepProgram`:
 operations over named regions, value ranges and header slots). A slave keeps a
@@ -241,8 +241,10 @@ def check_program(code: np.ndarray, n_block: int, n_values: int) -> str | None:
     n_block, n_values : int
         Doubles in the native block and in the value array.
     """
-    if code.size < CODE_HEADER or int(code[0]) != CODE_VERSION:
-        return f"code version {int(code[0]) if code.size else None}; expected {CODE_VERSION}"
+    if code.size < CODE_HEADER:
+        return f"a code array of {code.size} entries; expected at least {CODE_HEADER}"
+    if int(code[0]) != CODE_VERSION:
+        return f"code version {int(code[0])}; expected {CODE_VERSION}"
     n, cap = int(code[1]), (code.size - CODE_HEADER) // OP_WIDTH
     if not 1 <= n <= cap:
         return f"{n} operations; expected 1 to {cap}"

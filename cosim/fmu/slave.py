@@ -15,11 +15,24 @@ import sys
 
 from pythonfmu import Fmi2Slave
 
-from .abi import FAST_INPUT, FAST_STALES, FLAG_ERRORS, FLAG_NATIVE, FLAG_NATIVE_STEPS
-from .abi import FLAG_READER, FLAG_STALE, TIME_RTOL
+from .abi import (
+    FAST_INPUT,
+    FAST_STALES,
+    FLAG_ERRORS,
+    FLAG_NATIVE,
+    FLAG_NATIVE_STEPS,
+    FLAG_READER,
+    FLAG_STALE,
+    TIME_RTOL,
+)
 from .access import ValueAccess
-from .declare import BAKED_FILE, DEFAULT_STOP_TIME, MAX_DEFAULT_STEPS, BakedValuesError
-from .declare import Declarations
+from .declare import (
+    BAKED_FILE,
+    DEFAULT_STOP_TIME,
+    MAX_DEFAULT_STEPS,
+    BakedValuesError,
+    Declarations,
+)
 from .description import UNIT_DEFINITIONS, ModelDescription, unit_ratio
 from .link import NativeLink
 from .machine import FmiMachine

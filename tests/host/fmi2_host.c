@@ -343,8 +343,8 @@ static int abuse(int argc, char **argv)
     STEP_ON("fmi2DoStep after the NULL calls");
 
     /* wrong types and unknown value references */
-    EXPECT(get_int(c, &vr0, 1, i), fmi2Error, "fmi2GetInteger of the String at vr 0");
-    STEP_ON("fmi2DoStep after fmi2GetInteger of a String");
+    EXPECT(get_int(c, &vr0, 1, i), fmi2Error, "fmi2GetInteger of the Real at vr 0");
+    STEP_ON("fmi2DoStep after fmi2GetInteger of a Real");
     EXPECT(get_str(c, &real_vr, 1, s), fmi2Error, "fmi2GetString of a Real");
     STEP_ON("fmi2DoStep after fmi2GetString of a Real");
     EXPECT(get_bool(c, &real_vr, 1, b), fmi2Error, "fmi2GetBoolean of a Real");
