@@ -1,5 +1,4 @@
-"""One source for the Python-C contract: the generated header is what the C compiles, and the
-C checker and interpreter are their numpy twins, message for message and bit for bit."""
+"""One source for the Python-C contract: the generated header, and the C programs' numpy twins."""
 
 import ctypes
 import json
@@ -14,6 +13,7 @@ from cosim.fmu.gateway import ABI_HEADER, GATEWAY_DIR, compile_c, gateway_source
 from cosim.fmu.native import SEMANTICS, check_program, run_program
 
 from .test_fmu_programs import MALFORMED, malformed_code
+
 
 def _dump_source() -> str:
     """A C function that prints the contract as the compiled C holds it (after the
