@@ -574,7 +574,7 @@ def test_error_status_without_host_logging(fmu_dir):
         fmu.freeInstance()
 
 
-@pytest.mark.parametrize("call", ["get_string_vr", "set_out_of_range", "get_non_real"])
+@pytest.mark.parametrize("call", ["get_boolean_vr", "set_out_of_range", "get_non_real"])
 def test_bad_value_references_are_errors_not_fatal(fmu_dir, call):
     inst = FmuInstance(fmu_dir / "AvisPlant.fmu", "vr").initialize()
     try:
@@ -584,7 +584,7 @@ def test_bad_value_references_are_errors_not_fatal(fmu_dir, call):
             elif call == "set_out_of_range":
                 inst.fmu.setReal([99999], [1.0])
             else:
-                inst.fmu.getReal([0])
+                inst.fmu.getReal([inst.vars["native_step"].valueReference])
         assert exc.value.status == fmi2Error
         assert "value reference" in " ".join(inst.messages(3))
         inst.fmu.doStep(0.0, 2.5e-4)               # refused, not failed: it goes on
