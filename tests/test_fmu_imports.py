@@ -1,4 +1,4 @@
-"""No import circle in the core and the FMU layers (cosim.fmu.build and .gateway imported each other)."""
+"""No import circle in the core and FMU layers (fmu.build and fmu.gateway imported each other)."""
 
 import ast
 from pathlib import Path
