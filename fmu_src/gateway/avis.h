@@ -165,6 +165,7 @@ fmi2Status settle(Instance *g, fmi2Status s, long long errors_before);
 fmi2Status null_argument(Instance *g, const char *fmi, const char *what, size_t n);
 fmi2Status plain(Instance *g, const char *method, PyObject *args, const char *fmi);
 fmi2Status unsupported(fmi2Component c, const char *what);
+fmi2Status refused_call(Instance *g, const char *fmi, int broken);
 void sync_time(Instance *g);
 
 #define G ((Instance *)c)
@@ -175,20 +176,13 @@ void sync_time(Instance *g);
     int gil_;                                                                         \
     long long errors_;                                                                \
     if ((g) == NULL) return fmi2Error;                                                \
-    if ((g)->slave == NULL) {                                                         \
-        host_log((g), fmi2Error, "logStatusError", fmi ": refused: the FMU's slave "   \
-                 "could not be created again by fmi2Reset; call fmi2Reset or "          \
-                 "fmi2FreeInstance");                                                 \
-        return fmi2Error;                                                             \
-    }                                                                                 \
+    if ((g)->slave == NULL) return refused_call((g), (fmi), 0);                       \
     gil_ = py.PyGILState_Ensure();                                                    \
     (g)->worst = fmi2OK;                                                              \
     errors_ = ERRORS(g);                                                              \
     if ((g)->broken && !(allow_broken)) {                                             \
-        host_log((g), fmi2Error, "logStatusError", fmi ": refused: the instance had an " \
-                 "unexpected Python exception; call fmi2Reset or fmi2FreeInstance");    \
         py.PyGILState_Release(gil_);                                                  \
-        return fmi2Error;                                                             \
+        return refused_call((g), (fmi), 1);                                           \
     }
 #define LEAVE(g, status)                                                              \
     do {                                                                              \

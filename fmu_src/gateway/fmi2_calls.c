@@ -25,38 +25,83 @@
 #include <stdio.h>
 #include <string.h>
 
-static PyObject *get_values(Instance *g, const char *method, const fmi2ValueReference vr[],
-                            size_t n, const char *fmi)
+/* One value of a get call's result into out[i]; 0 when it is not of the call's type. */
+typedef int convert_fn(PyObject *x, void *out, size_t i);
+
+static int to_real(PyObject *x, void *out, size_t i)
 {
-    PyObject *r = call(g, g->slave, method, tuple(1, vr_list(vr, n)), fmi);
+    double v = py.PyFloat_AsDouble(x);
+    if (py.PyErr_Occurred()) return 0;
+    ((fmi2Real *)out)[i] = v;
+    return 1;
+}
+
+static int to_integer(PyObject *x, void *out, size_t i)
+{
+    long v = py.PyLong_AsLong(x);
+    if (py.PyErr_Occurred() || v < INT_MIN || v > INT_MAX) return 0;
+    ((fmi2Integer *)out)[i] = (fmi2Integer)v;
+    return 1;
+}
+
+static int to_boolean(PyObject *x, void *out, size_t i)
+{
+    int v = py.PyObject_IsTrue(x);
+    if (v < 0) return 0;
+    ((fmi2Boolean *)out)[i] = v ? fmi2True : fmi2False;
+    return 1;
+}
+
+static int to_string(PyObject *x, void *out, size_t i)
+{
+    const char *v = py.PyUnicode_AsUTF8(x);
+    if (v == NULL) return 0;
+    ((fmi2String *)out)[i] = v;
+    return 1;
+}
+
+/* The slave's <method>(vrs), a list of n values, each converted into out: a value of
+ * another type is fmi2Error, not a guess. The strings of fmi2GetString stay valid until
+ * its next call (the list is kept). */
+static fmi2Status get_values(Instance *g, const char *fmi, const char *method,
+                             const fmi2ValueReference vr[], size_t n, void *out,
+                             convert_fn *convert, const char *expected)
+{
+    PyObject *r;
+    size_t i;
     char msg[256];
-    if (r != NULL && (py_ssize)n != py.PyList_Size(r)) {
+    fmi2Status st = fmi2OK;
+    ENTER(g, fmi, 1)
+    r = call(g, g->slave, method, tuple(1, vr_list(vr, n)), fmi);
+    if (r == NULL) LEAVE(g, fmi2Error);
+    if ((py_ssize)n != py.PyList_Size(r)) {
         if (py.PyErr_Occurred()) py.PyErr_Clear();
         snprintf(msg, sizeof msg, "%s: the slave returned a wrong number of values", fmi);
         log_error(g, msg);
         DECREF(r);
-        return NULL;
+        LEAVE(g, fmi2Error);
     }
-    return r;
-}
-
-/* A value the slave returned that is not of the call's type: fmi2Error, not a guess. */
-static fmi2Status bad_value(Instance *g, const char *fmi, size_t i, fmi2ValueReference vr,
-                            const char *expected)
-{
-    char msg[256];
-    if (py.PyErr_Occurred()) py.PyErr_Clear();
-    snprintf(msg, sizeof msg, "%s: the value of value reference %u (item %zu) is not %s",
-             fmi, (unsigned)vr, i, expected);
-    log_error(g, msg);
-    return fmi2Error;
+    for (i = 0; i < n && st == fmi2OK; i++)
+        if (!convert(py.PyList_GetItem(r, (py_ssize)i), out, i)) {
+            if (py.PyErr_Occurred()) py.PyErr_Clear();
+            snprintf(msg, sizeof msg, "%s: the value of value reference %u (item %zu) is not "
+                     "%s", fmi, (unsigned)vr[i], i, expected);
+            log_error(g, msg);
+            st = fmi2Error;
+        }
+    if (convert == to_string) {
+        DECREF(g->strings);
+        g->strings = r;
+    } else {
+        DECREF(r);
+    }
+    LEAVE(g, st);
 }
 
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                        fmi2Real v[])
 {
     Instance *g = G;
-    PyObject *r;
     size_t i;
     ARRAYS(g, "fmi2GetReal", vr, v, n)
     if (g->values != NULL && !g->pending && g->flags[FLAG_STALE] == 0) {
@@ -69,116 +114,91 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
             return fmi2OK;
         }
     }
-    {
-        fmi2Status st = fmi2OK;
-        ENTER(g, "fmi2GetReal", 1)
-        r = get_values(g, "get_real", vr, n, "fmi2GetReal");
-        if (r == NULL) LEAVE(g, fmi2Error);
-        for (i = 0; i < n && st == fmi2OK; i++) {
-            v[i] = py.PyFloat_AsDouble(py.PyList_GetItem(r, (py_ssize)i));
-            if (py.PyErr_Occurred()) st = bad_value(g, "fmi2GetReal", i, vr[i], "a number");
-        }
-        DECREF(r);
-        LEAVE(g, st);
-    }
+    return get_values(g, "fmi2GetReal", "get_real", vr, n, v, to_real, "a number");
 }
 
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                           fmi2Integer v[])
 {
-    Instance *g = G;
-    PyObject *r;
-    size_t i;
-    fmi2Status st = fmi2OK;
-    ARRAYS(g, "fmi2GetInteger", vr, v, n)
-    {
-        ENTER(g, "fmi2GetInteger", 1)
-        r = get_values(g, "get_integer", vr, n, "fmi2GetInteger");
-        if (r == NULL) LEAVE(g, fmi2Error);
-        for (i = 0; i < n && st == fmi2OK; i++) {
-            long x = py.PyLong_AsLong(py.PyList_GetItem(r, (py_ssize)i));
-            if (py.PyErr_Occurred() || x < INT_MIN || x > INT_MAX)
-                st = bad_value(g, "fmi2GetInteger", i, vr[i], "an fmi2Integer (32 bits)");
-            else v[i] = (fmi2Integer)x;
-        }
-        DECREF(r);
-        LEAVE(g, st);
-    }
+    ARRAYS(G, "fmi2GetInteger", vr, v, n)
+    return get_values(G, "fmi2GetInteger", "get_integer", vr, n, v, to_integer,
+                      "an fmi2Integer (32 bits)");
 }
 
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                           fmi2Boolean v[])
 {
-    Instance *g = G;
-    PyObject *r;
-    size_t i;
-    fmi2Status st = fmi2OK;
-    ARRAYS(g, "fmi2GetBoolean", vr, v, n)
-    {
-        ENTER(g, "fmi2GetBoolean", 1)
-        r = get_values(g, "get_boolean", vr, n, "fmi2GetBoolean");
-        if (r == NULL) LEAVE(g, fmi2Error);
-        for (i = 0; i < n && st == fmi2OK; i++) {
-            int x = py.PyObject_IsTrue(py.PyList_GetItem(r, (py_ssize)i));
-            if (x < 0) st = bad_value(g, "fmi2GetBoolean", i, vr[i], "a Boolean");
-            else v[i] = x ? fmi2True : fmi2False;
-        }
-        DECREF(r);
-        LEAVE(g, st);
-    }
+    ARRAYS(G, "fmi2GetBoolean", vr, v, n)
+    return get_values(G, "fmi2GetBoolean", "get_boolean", vr, n, v, to_boolean, "a Boolean");
 }
 
 fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                          fmi2String v[])
 {
-    Instance *g = G;
-    PyObject *r;
-    size_t i;
-    fmi2Status st = fmi2OK;
-    ARRAYS(g, "fmi2GetString", vr, v, n)
-    {
-        ENTER(g, "fmi2GetString", 1)
-        r = get_values(g, "get_string", vr, n, "fmi2GetString");
-        if (r == NULL) LEAVE(g, fmi2Error);
-        for (i = 0; i < n && st == fmi2OK; i++) {
-            const char *x = py.PyUnicode_AsUTF8(py.PyList_GetItem(r, (py_ssize)i));
-            if (x == NULL) st = bad_value(g, "fmi2GetString", i, vr[i], "a UTF-8 string");
-            else v[i] = x;
-        }
-        DECREF(g->strings);      /* the strings stay valid until the next fmi2GetString */
-        g->strings = r;
-        LEAVE(g, st);
-    }
+    ARRAYS(G, "fmi2GetString", vr, v, n)
+    return get_values(G, "fmi2GetString", "get_string", vr, n, v, to_string, "a UTF-8 string");
 }
 
-static fmi2Status set_values(Instance *g, const char *method, PyObject *values, size_t n,
-                             const fmi2ValueReference vr[], const char *fmi)
+/* One value of a set call as a Python object (NULL: it cannot be made). */
+typedef PyObject *make_fn(const void *v, size_t i);
+
+static PyObject *from_real(const void *v, size_t i)
 {
-    return plain(g, method, tuple(2, vr_list(vr, n), values), fmi) == fmi2Error ? fmi2Error
-                                                                                : fmi2OK;
+    return py.PyFloat_FromDouble(((const fmi2Real *)v)[i]);
 }
 
-/* A list of n Python values made by ``make`` from v[i] (NULL when one cannot be made). */
-#define VALUE_LIST(l, n, make)                                                        \
-    do {                                                                              \
-        size_t k_;                                                                    \
-        l = (n) <= (size_t)LONG_MAX ? py.PyList_New((py_ssize)(n)) : NULL;            \
-        for (k_ = 0; l != NULL && k_ < (n); k_++) {                                   \
-            PyObject *x_ = make;                                                      \
-            if (x_ == NULL) {                                                         \
-                DECREF(l);                                                            \
-                l = NULL;                                                             \
-            } else {                                                                  \
-                py.PyList_SetItem(l, (py_ssize)k_, x_);                               \
-            }                                                                         \
-        }                                                                             \
-    } while (0)
+static PyObject *from_integer(const void *v, size_t i)
+{
+    return py.PyLong_FromLong(((const fmi2Integer *)v)[i]);
+}
+
+static PyObject *from_boolean(const void *v, size_t i)
+{
+    return py.PyBool_FromLong(((const fmi2Boolean *)v)[i] != 0);
+}
+
+static PyObject *from_string(const void *v, size_t i)
+{
+    return py.PyUnicode_FromString(((const fmi2String *)v)[i]);
+}
+
+/* The slave's <method>(vrs, values), the values made by ``make``: fmi2Error when the
+ * slave refuses them (it logs why), or when one cannot be made (a string that is not
+ * UTF-8, named; out of memory). */
+static fmi2Status set_values(Instance *g, const char *fmi, const char *method,
+                             const fmi2ValueReference vr[], size_t n, const void *v,
+                             make_fn *make)
+{
+    PyObject *l;
+    size_t i;
+    char msg[256];
+    ENTER(g, fmi, 0)
+    l = n <= (size_t)LONG_MAX ? py.PyList_New((py_ssize)n) : NULL;
+    for (i = 0; l != NULL && i < n; i++) {
+        PyObject *x = make(v, i);
+        if (x == NULL) {
+            if (py.PyErr_Occurred()) py.PyErr_Clear();
+            DECREF(l);
+            l = NULL;
+            if (make == from_string) {
+                snprintf(msg, sizeof msg, "%s: value %zu (of value reference %u) is not UTF-8",
+                         fmi, i, (unsigned)vr[i]);
+                log_error(g, msg);
+                LEAVE(g, fmi2Error);
+            }
+        } else {
+            py.PyList_SetItem(l, (py_ssize)i, x);
+        }
+    }
+    /* a NULL list: the call logs that its arguments could not be made */
+    LEAVE(g, plain(g, method, tuple(2, vr_list(vr, n), l), fmi) == fmi2Error ? fmi2Error
+                                                                              : fmi2OK);
+}
 
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                        const fmi2Real v[])
 {
     Instance *g = G;
-    PyObject *l;
     size_t i;
     ARRAYS(g, "fmi2SetReal", vr, v, n)
     if (g->values != NULL && !g->pending && !g->broken) {
@@ -196,72 +216,38 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
             return fmi2OK;
         }
     }
-    {
-        ENTER(g, "fmi2SetReal", 0)
-        VALUE_LIST(l, n, py.PyFloat_FromDouble(v[k_]));
-        LEAVE(g, set_values(g, "set_real", l, n, vr, "fmi2SetReal"));
-    }
+    return set_values(g, "fmi2SetReal", "set_real", vr, n, v, from_real);
 }
 
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                           const fmi2Integer v[])
 {
-    Instance *g = G;
-    PyObject *l;
-    ARRAYS(g, "fmi2SetInteger", vr, v, n)
-    {
-        ENTER(g, "fmi2SetInteger", 0)
-        VALUE_LIST(l, n, py.PyLong_FromLong(v[k_]));
-        LEAVE(g, set_values(g, "set_integer", l, n, vr, "fmi2SetInteger"));
-    }
+    ARRAYS(G, "fmi2SetInteger", vr, v, n)
+    return set_values(G, "fmi2SetInteger", "set_integer", vr, n, v, from_integer);
 }
 
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                           const fmi2Boolean v[])
 {
-    Instance *g = G;
-    PyObject *l;
-    ARRAYS(g, "fmi2SetBoolean", vr, v, n)
-    {
-        ENTER(g, "fmi2SetBoolean", 0)
-        VALUE_LIST(l, n, py.PyBool_FromLong(v[k_] != 0));
-        LEAVE(g, set_values(g, "set_boolean", l, n, vr, "fmi2SetBoolean"));
-    }
+    ARRAYS(G, "fmi2SetBoolean", vr, v, n)
+    return set_values(G, "fmi2SetBoolean", "set_boolean", vr, n, v, from_boolean);
 }
 
 fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                          const fmi2String v[])
 {
-    Instance *g = G;
-    PyObject *l;
     size_t i;
     char msg[256];
-    ARRAYS(g, "fmi2SetString", vr, v, n)
+    ARRAYS(G, "fmi2SetString", vr, v, n)
     for (i = 0; i < n; i++)
         if (v[i] == NULL) {
             snprintf(msg, sizeof msg, "fmi2SetString: value %zu (of value reference %u) is "
                      "NULL; expected a string", i, (unsigned)vr[i]);
-            g->worst = fmi2OK;
-            log_error(g, msg);
+            G->worst = fmi2OK;
+            log_error(G, msg);
             return fmi2Error;
         }
-    {
-        ENTER(g, "fmi2SetString", 0)
-        l = n <= (size_t)LONG_MAX ? py.PyList_New((py_ssize)n) : NULL;
-        for (i = 0; l != NULL && i < n; i++) {
-            PyObject *s = py.PyUnicode_FromString(v[i]);
-            if (s == NULL) {         /* not UTF-8 */
-                if (py.PyErr_Occurred()) py.PyErr_Clear();
-                snprintf(msg, sizeof msg, "fmi2SetString: value %zu (of value reference %u) "
-                         "is not UTF-8", i, (unsigned)vr[i]);
-                log_error(g, msg);
-                DECREF(l);
-                LEAVE(g, fmi2Error);
-            }
-            py.PyList_SetItem(l, (py_ssize)i, s);
-        }
-        LEAVE(g, set_values(g, "set_string", l, n, vr, "fmi2SetString"));
-    }
+    return set_values(G, "fmi2SetString", "set_string", vr, n, v, from_string);
 }
 
 /* --- FMU states: Python objects of the slave's, live in this binary until freed ---- */

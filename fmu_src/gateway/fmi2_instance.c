@@ -222,6 +222,19 @@ fmi2Status null_argument(Instance *g, const char *fmi, const char *what, size_t 
     return fmi2Error;
 }
 
+/* A call refused on entry: the slave could not be created again (broken = 0), or the
+ * instance had an unexpected Python exception (broken = 1). No GIL needed. */
+fmi2Status refused_call(Instance *g, const char *fmi, int broken)
+{
+    char msg[300];
+    snprintf(msg, sizeof msg, broken ? "%s: refused: the instance had an unexpected Python "
+             "exception; call fmi2Reset or fmi2FreeInstance" : "%s: refused: the FMU's slave "
+             "could not be created again by fmi2Reset; call fmi2Reset or fmi2FreeInstance",
+             fmi);
+    host_log(g, fmi2Error, "logStatusError", msg);
+    return fmi2Error;
+}
+
 /* A call whose result is only its status (None, or True/False). */
 fmi2Status plain(Instance *g, const char *method, PyObject *args, const char *fmi)
 {
@@ -397,25 +410,27 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
     }
 }
 
-fmi2Status fmi2EnterInitializationMode(fmi2Component c)
+/* A call of the call sequence without arguments: its status is the slave's. */
+static fmi2Status sequence(fmi2Component c, const char *fmi, const char *method)
 {
     Instance *g = G;
-    ENTER(g, "fmi2EnterInitializationMode", 0)
-    LEAVE(g, plain(g, "enter_initialization_mode", tuple(0), "fmi2EnterInitializationMode"));
+    ENTER(g, fmi, 0)
+    LEAVE(g, plain(g, method, tuple(0), fmi));
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component c)
+{
+    return sequence(c, "fmi2EnterInitializationMode", "enter_initialization_mode");
 }
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 {
-    Instance *g = G;
-    ENTER(g, "fmi2ExitInitializationMode", 0)
-    LEAVE(g, plain(g, "exit_initialization_mode", tuple(0), "fmi2ExitInitializationMode"));
+    return sequence(c, "fmi2ExitInitializationMode", "exit_initialization_mode");
 }
 
 fmi2Status fmi2Terminate(fmi2Component c)
 {
-    Instance *g = G;
-    ENTER(g, "fmi2Terminate", 0)
-    LEAVE(g, plain(g, "terminate", tuple(0), "fmi2Terminate"));
+    return sequence(c, "fmi2Terminate", "terminate");
 }
 
 fmi2Status fmi2Reset(fmi2Component c)
