@@ -129,8 +129,9 @@ def install_gateway(fmu_path, identifier: str) -> bool:
 
     The binary calls the FMU's Python slave through the Python C API itself, so
     pythonfmu's C++ library is not shipped for linux64. Idempotent: an FMU that
-    has the project's binary already is left as it is. The binary to replace must be
-    pythonfmu's; anything else is refused with ``RuntimeError``.
+    has this binary already is left as it is. The binary to replace must be
+    pythonfmu's or the project's of another build; anything else is refused with
+    ``RuntimeError``.
 
     Parameters
     ----------
@@ -152,7 +153,8 @@ def install_gateway(fmu_path, identifier: str) -> bool:
         current = src.read(target)
         if current == ours:
             return True
-        if b"PySlaveInstance" not in current:
+        # this project's binary of another build names itself in its messages
+        if b"PySlaveInstance" not in current and b"avis binary" not in current:
             raise RuntimeError(f"{target} in {fmu_path} is neither pythonfmu's binary nor "
                                "this project's; refusing to replace it")
     tmp = fmu_path.with_suffix(f".fmu.{os.getpid()}.tmp")
