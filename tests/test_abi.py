@@ -222,7 +222,7 @@ def test_the_two_interpreters_agree_bit_for_bit_on_random_programs(clib):
     assert ran == set(abi.OP_BY_CODE) and flags == {True, False}, (ran, flags)
 
 
-def test_the_binary_carries_this_contract_and_exports_fmi2_alone():
+def test_the_binary_carries_this_contract_and_exports_fmi2_alone(tmp_path):
     """The digest of this module is compiled into the binary the build puts in the FMUs
     (the handshake compares it with the slave's), and the units' functions stay inside."""
     import subprocess
@@ -230,6 +230,11 @@ def test_the_binary_carries_this_contract_and_exports_fmi2_alone():
     from cosim.fmu.gateway import compile_gateway
     lib = compile_gateway()
     assert lib is not None and abi.ABI.encode() in lib.read_bytes()
+    # the same sources give the same bytes, wherever they are compiled (no build folder
+    # in the binary): install_gateway tells the current binary by them
+    again = compile_c(gateway_sources(), tmp_path / "again" / "gateway.so",
+                      ["-fvisibility=hidden"])
+    assert again.read_bytes() == lib.read_bytes()
     assert [p.name for p in gateway_sources()] == sorted(
         ["fmi2_calls.c", "fmi2_instance.c", "program_check.c", "program_run.c",
          "python_calls.c", "python_start.c"])

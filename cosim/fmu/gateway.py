@@ -77,8 +77,10 @@ def compile_c(sources, out: Path, shared_flags=(), portable_only: bool = False) 
     for cmd, portable in _compilers():
         if portable_only and not portable:
             continue
-        # no FMA contraction: the native steps round as the Python path does, op by op
-        full = cmd + ["-shared", "-fPIC", "-O2", "-ffp-contract=off", "-Wall",
+        # no FMA contraction: the native steps round as the Python path does, op by op;
+        # no debug information: it would name the build folder, and the same sources must
+        # give the same bytes (install_gateway compares them)
+        full = cmd + ["-shared", "-fPIC", "-O2", "-g0", "-ffp-contract=off", "-Wall",
                       *shared_flags, f"-I{out.parent}", f"-I{GATEWAY_DIR}", f"-I{include}",
                       "-o", str(out), *map(str, sources), "-ldl", "-lm", "-lpthread"]
         proc = subprocess.run(full, capture_output=True, text=True)

@@ -53,8 +53,23 @@ def _span(idx) -> slice:
 
 
 class PlantVariables(NamedTuple):
-    """Where the plant's variables are: ``u = [f; q_b; v_b]`` and ``y = [q; dq; d; s]``
-    (contiguous), and the parameters' indices."""
+    """Where the plant's variables are in the value array.
+
+    Parameters
+    ----------
+    u, y : slice
+        The inputs ``u = [f; q_b; v_b]`` and the outputs ``y = [q; dq; d; s]``.
+    m : int
+        The mass.
+    J, stiffness, damping, com, noise, gain, fault_value : list of int
+        The inertias, the springs' stiffnesses and dampings, the centre-of-mass offset,
+        the sensor-noise levels (displacement, velocity), the actuator gains and the
+        sensor-fault values.
+    geometry, shifts : dict of str to int
+        The lever arms and the sensors' offsets, by name.
+    force_limit, fault_time, payload_mass, payload_time : int
+        The other parameters.
+    """
 
     u: slice
     y: slice
@@ -148,8 +163,19 @@ def declare_plant(s, p: dict, shifts: dict) -> PlantVariables:
 
 
 class ControllerVariables(NamedTuple):
-    """Where the controller's variables are: ``x = [d; s; q_b; v_b]``, ``r`` and ``f``
-    (contiguous), and the parameters' indices."""
+    """Where the controller's variables are in the value array.
+
+    Parameters
+    ----------
+    x, r, f : slice
+        The inputs ``x = [d; s; q_b; v_b]`` and ``r``, the outputs ``f``.
+    gains : dict of str to list of int
+        ``F``, ``G`` and ``Kff``, row by row.
+    force_limit, max_step : int
+        The saturation and the step limit.
+    geometry, shifts : dict of str to int
+        The lever arms and the sensors' offsets, by name.
+    """
 
     x: slice
     r: slice
@@ -218,8 +244,16 @@ def declare_controller(s, p: dict, shifts: dict, gains: dict, force_limit: float
 
 
 class SourceVariables(NamedTuple):
-    """Where the source's variables are: ``y = [q_b; dq_b]`` (contiguous) and the
-    parameters' indices, by the name of the signal's keyword."""
+    """Where the ground source's variables are in the value array.
+
+    Parameters
+    ----------
+    y : slice
+        The outputs ``[q_b; dq_b]``.
+    params : dict of str to int or list of int
+        The Real parameters, by the keyword of
+        :func:`~cosim.core.ground.make_ground_signal` they are passed as.
+    """
 
     y: slice
     params: dict

@@ -101,7 +101,7 @@ class NativeLink:
         if program is None:
             return
         try:
-            placed = self.native.place(program, self.native_values)
+            placed = self.native.place(program, self.native_values, self.real.size)
             out = self.variables.outputs
             if not set(range(out.start, out.stop)) <= placed.stores:
                 raise ProgramError("it does not store every output")

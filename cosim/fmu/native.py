@@ -79,7 +79,7 @@ class NativeBlock:
         off = self.offsets[name]
         return self.block[off:off + self.sizes[name]]
 
-    def place(self, program, values: Mapping[str, slice]) -> Placed:
+    def place(self, program, values: Mapping[str, slice], n_values: int | None = None) -> Placed:
         """Translate ``program`` into rows, write its constants, and check it.
 
         Raises :class:`ProgramError` (nothing published) when an operation names a region,
@@ -92,9 +92,12 @@ class NativeBlock:
             The core's program.
         values : mapping of str to slice
             Where each value range the program names lies in the value array.
+        n_values : int, optional
+            Doubles in the value array (default: up to the last range).
         """
         self.clear()
-        n_values = max((s.stop for s in values.values()), default=0)
+        if n_values is None:
+            n_values = max((s.stop for s in values.values()), default=0)
         rows = np.zeros((len(program.ops), OP_WIDTH), dtype=np.int64)
         for i, (name, *fields) in enumerate(program.ops):
             op = abi.OP_BY_NAME.get(name)

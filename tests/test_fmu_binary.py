@@ -1,0 +1,122 @@
+"""The FMUs' binary: the arrays it holds, the contract it checks, builds at once, flat memory."""
+
+import zipfile
+
+import pytest
+
+from cosim.core.parameters import CONTROLLER_STEP
+
+from .reference import rewrite_fmu
+from .test_fmus import _open
+
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+
+
+def test_the_slave_hands_its_arrays_to_the_binary(fmu_dir):
+    """The binary takes the slave's arrays through the buffer protocol (no variable of the
+    model description carries addresses); reads and writes through them agree with the
+    Python path, and programs run natively."""
+    with _open(fmu_dir, "AvisPlant") as p:
+        assert [v.name for v in p.md.modelVariables if v.name.startswith("_")] == []
+        assert p.md.modelVariables[0].name == "f_x1" and p.md.modelVariables[0].valueReference == 0
+        y0 = p.get(["x", "d_x1"])
+        p.fmu.setReal(p.vr(["f_x1", "x_b"]), [12.5, 0.001])      # served by the binary
+        # no output depends on an input: the outputs stay fresh, the binary serves them
+        assert p.get(["f_x1", "x_b"]) == [12.5, 0.001]
+        assert p.get(["x", "d_x1"]) == y0
+        p.fmu.doStep(0.0, 2.5e-4)                                 # Python: a new output
+        p.fmu.doStep(2.5e-4, 2.5e-4)                              # native
+        assert p.value("native_steps") == 1 and p.get(["x"])[0] > 0.0
+
+
+def test_a_slave_of_another_contract_turns_the_fast_path_off(fmu_dir, tmp_path):
+    """The binary hands the slave its contract's digest (cosim.fmu.abi.ABI): a slave of
+    another contract refuses its arrays with a warning, and every call goes to Python,
+    with the same values."""
+    member = "resources/avis_plant_core/fmu/abi.py"
+    dst = rewrite_fmu(fmu_dir / "AvisPlant.fmu", tmp_path / "AvisPlant.fmu", member,
+                      lambda b: b.replace(b"CODE_VERSION = 2", b"CODE_VERSION = 3"))
+    # a process of its own: in this one, the FMU's modules are loaded already
+    code = f"""
+from cosim.run.fmi import FmuInstance, fmi2Error
+inst = FmuInstance({str(dst)!r}, "v2", {{}})
+assert any("the FMU's binary was built for the contract 'avis-abi-" in m and
+           "the fast path and native steps are off" in m for m in inst.messages(1)), \
+    inst.messages(0)
+inst.initialize()
+inst.fmu.setReal(inst.vr(["f_x1"]), [12.5])
+assert inst.get(["f_x1"]) == [12.5]
+for k in range(3):
+    inst.fmu.doStep(k * 2.5e-4, 2.5e-4)
+assert inst.value("native_steps") == 0          # no native steps either
+inst.close()
+print("ok")
+"""
+    import subprocess
+    import sys
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr[-2000:]
+
+
+def test_two_first_builds_at_once(fmu_dir, tmp_path):
+    """Two processes building into the same empty folder at once (two first runs): the
+    lock serialises them, each FMU has one linux64 binary, the project's, and the FMUs
+    run. Installing the binary twice changes nothing."""
+    import subprocess
+    import sys
+
+    from cosim.fmu.gateway import install_gateway
+    out = tmp_path / "fmus"
+    code = ("import sys; from cosim.fmu.build import build_all; "
+            f"build_all({str(out)!r}, {str(fmu_dir / 'gains.json')!r}, only_missing=True)")
+    procs = [subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE, text=True)
+             for _ in range(2)]
+    for p in procs:
+        assert p.wait(timeout=600) == 0, p.stderr.read()[-2000:]
+    for name in ("AvisPlant", "GroundVibration", "NoninteractingController", "ItsController"):
+        entries = zipfile.ZipFile(out / f"{name}.fmu").namelist()
+        assert entries.count(f"binaries/linux64/{name}.so") == 1
+        assert not [e for e in entries if e.endswith("_pythonfmu.so")]
+        with zipfile.ZipFile(out / f"{name}.fmu") as z:
+            assert b"PySlaveInstance" not in z.read(f"binaries/linux64/{name}.so")
+        before = (out / f"{name}.fmu").read_bytes()
+        assert install_gateway(out / f"{name}.fmu", name)
+        assert (out / f"{name}.fmu").read_bytes() == before
+    assert not list(out.glob(".build-*"))
+    with _open(out, "AvisPlant") as p:
+        p.fmu.doStep(0.0, CONTROLLER_STEP)
+
+
+def test_memory_is_flat_over_a_thousand_instances(fmu_dir):
+    """Instantiate, step and free: after 1000 warm-up cycles, 2000 more grow resident
+    memory by less than 512 kB (0.25 kB per instance; pythonfmu's binary leaked about
+    1.2 kB, and 48 kB before the slave fixes) and sys.path not at all."""
+    import subprocess
+    import sys
+    code = f"""
+import gc, sys
+from cosim.run.fmi import FmuInstance, fmi2Error
+def rss():
+    for line in open("/proc/self/status"):
+        if line.startswith("VmRSS"):
+            return int(line.split()[1])
+def cycle():
+    inst = FmuInstance({str(fmu_dir / "AvisPlant.fmu")!r}, "x").initialize()
+    inst.fmu.doStep(0.0, 2.5e-4)
+    inst.close()
+for _ in range(1000):
+    cycle()
+gc.collect()
+r0, n0 = rss(), len(sys.path)
+for _ in range(2000):
+    cycle()
+gc.collect()
+print(rss() - r0, len(sys.path) - n0)
+"""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    grown_kb, path_entries = map(int, r.stdout.split())
+    assert path_entries == 0
+    assert grown_kb < 512, grown_kb
