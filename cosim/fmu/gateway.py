@@ -22,7 +22,7 @@ from .abi import c_header
 from .sources import GATEWAY_DIR
 
 __all__ = ["compile_gateway", "compile_c", "install_gateway", "gateway_sources", "GLIBC_TARGET",
-           "glibc_versions", "ABI_HEADER"]
+           "glibc_versions", "ABI_HEADER", "c_compilers", "GATEWAY_DIR"]
 
 #: The generated header's name, as the C sources include it.
 ABI_HEADER = "avis_abi.h"
@@ -45,6 +45,12 @@ def _compilers() -> list[tuple[list[str], bool]]:
     if cc:
         out.append(([cc], False))
     return out
+
+
+def c_compilers() -> list[tuple[list[str], bool]]:
+    """The C compilers found here, best first, as ``(command, portable)``: zig's cc for
+    glibc 2.17 (the ``ziglang`` package), then ``$CC``, ``cc`` or ``gcc``."""
+    return _compilers()
 
 
 def gateway_sources() -> list[Path]:
