@@ -88,11 +88,17 @@ static void fmu_guid(const char *resources, char *out, size_t n)
  * values from that memory without entering Python, and runs published step programs. */
 static void handshake(Instance *g)
 {
-    PyObject *r, *abi = py.PyUnicode_FromString(AVIS_ABI);
+    PyObject *r, *abi, *m = py.PyObject_GetAttrString(g->slave, "_gateway_buffers");
     g->native_refused = 0;
+    if (g->worst >= (int)fmi2Error) g->pending = 1;  /* the constructor's messages */
+    if (m == NULL) {                 /* a slave without the fast path: Python for all */
+        py.PyErr_Clear();
+        return;
+    }
+    DECREF(m);
+    abi = py.PyUnicode_FromString(AVIS_ABI);
     r = call(g, g->slave, "_gateway_buffers", tuple(1, abi), "fmi2Instantiate");
     if (r == NULL) return;
-    if (g->worst >= (int)fmi2Error) g->pending = 1;  /* the constructor's messages */
     if (r != py.None) take_buffers(g, r);
     DECREF(r);
     /* the constructor refused its baked values */
