@@ -43,15 +43,18 @@ def test_ordered_matvec_is_exact_on_integers():
     assert matvec(True) is ordered_matvec
 
 
-def test_ordered_and_blas_cores_agree_to_rounding(designed):
-    """The order changes only rounding: the Fig. 4 loop agrees to 1e-12 of its peak."""
+def test_ordered_and_blas_cores_agree_to_rounding():
+    """The order changes only rounding: the Fig. 4 loop agrees to 1e-12 of its peak (the
+    paper's printed gains: no design run)."""
     from cosim.core.monolithic import sampled_loop
+    from cosim.core.presets import paper_noninteracting
     model = AvisModel()
-    g = designed["noninteracting"]
+    g = paper_noninteracting()
     n = 8000                                    # 2 s at 0.25 ms: the x and y steps
     _, qa, _, fa = sampled_loop(model, g, Steps(), 2.5e-4, n)
     _, qb, _, fb = sampled_loop(model, g, Steps(), 2.5e-4, n,
                                 plant=Plant(model.params, ordered=True))
+    assert np.abs(qa).max() > 1e-6                # the steps moved the table
     assert np.abs(qa - qb).max() <= 1e-12 * np.abs(qa).max()
 
 
