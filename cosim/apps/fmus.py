@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 import tempfile
@@ -87,18 +86,13 @@ def check_gains_file(path) -> None:
     from ..fmu.build import BAKED_GAINS
 
     path = Path(path)
+    if not path.is_file():
+        raise UsageError(f"--gains {str(path)!r} cannot be read: no such file")
     try:
-        text = path.read_bytes().decode("utf-8")
-        json.loads(text)
-    except OSError as exc:
-        raise UsageError(f"--gains {str(path)!r} cannot be read: {exc.strerror or exc}"
-                         ) from None
-    except (UnicodeDecodeError, ValueError) as exc:
-        at = getattr(exc, "start", getattr(exc, "pos", "?"))
-        raise UsageError(f"--gains {str(path)!r}: cannot read gains file: not JSON text "
-                         f"({type(exc).__name__} at byte {at}); expected the gains.json of "
-                         "`cosim design`") from None
-    sets = load_gains(path)
+        sets = load_gains(path)
+    except ValueError as exc:
+        raise UsageError(f"--gains {str(path)!r}: "
+                         f"{str(exc).replace(f' {str(path)!r}', '')}") from None
     missing = [name for name, _ in BAKED_GAINS.values() if name not in sets]
     if missing:
         raise UsageError(f"--gains {str(path)!r} lacks the gain set(s) {missing} that the "

@@ -147,9 +147,14 @@ def read_gains(path) -> tuple[dict[str, GainSet], dict | None]:
     """
     path = Path(path)
     try:
-        data = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
+        data = json.loads(path.read_bytes().decode("utf-8"))
+    except OSError as exc:
         raise ParameterError(f"cannot read gains file {str(path)!r}: {exc}") from exc
+    except (UnicodeDecodeError, ValueError) as exc:
+        at = getattr(exc, "start", getattr(exc, "pos", "?"))
+        raise ParameterError(f"cannot read gains file {str(path)!r}: not JSON text "
+                             f"({type(exc).__name__} at byte {at}); expected the gains.json "
+                             "of `cosim design`") from None
     if not isinstance(data, dict):
         raise ParameterError(f"gains file {str(path)!r} must hold a JSON object keyed by "
                              f"gain-set name, got {type(data).__name__}")

@@ -11,7 +11,6 @@ __all__ = ["parse_assignments", "group_by_instance", "resolve_start_values", "co
            "out_of_range"]
 
 #: Variables no user sets: the gateway's private handshake.
-_HIDDEN = ("_gateway_layout",)
 
 
 def parse_assignments(items, option: str = "--set") -> dict[str, str]:
@@ -156,7 +155,7 @@ def resolve_start_values(spec, mds: dict) -> dict[str, dict]:
     """
     problems, out = [], {}
     for inst in spec.instances:
-        by = {v.name: v for v in mds[inst.name].modelVariables if v.name not in _HIDDEN}
+        by = {v.name: v for v in mds[inst.name].modelVariables}
         settable = [n for n, v in by.items() if v.causality in ("parameter", "input")]
         typed = {}
         for name, value in inst.start_values.items():
