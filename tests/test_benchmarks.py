@@ -1,6 +1,6 @@
 """The benchmark scripts run (tiny sizes): a refactoring that breaks one shows here.
 
-No timing is asserted: the numbers are the benchmarks' business, in the README.
+No timing is asserted: the numbers are the benchmarks' business, in docs/performance.md.
 """
 
 import subprocess

@@ -137,7 +137,7 @@ def test_noninteracting_decoupled_below_1e9(designed):
     c = designed["noninteracting"].certificate
     assert c["decoupling_r_to_Y"] < 1e-9
     assert c["decoupling_ground_to_Y_feedforward"] < 1e-9
-    # without feedforward the springs still couple ground to the tilts (README "Theory")
+    # without feedforward the springs still couple ground to the tilts (docs/theory.md)
     assert c["decoupling_ground_to_Y_no_feedforward"] > 0.1
 
 

@@ -54,7 +54,7 @@ def test_every_variable_has_unit_and_description(fmu_dir, name):
 
 
 def test_interface_contract_names(fmu_dir):
-    """README "The FMUs": identical names connect the FMUs."""
+    """docs/fmus.md: identical names connect the FMUs."""
     def names(name, causality):
         return {sv.get("name") for sv in _md(fmu_dir / f"{name}.fmu").find("ModelVariables")
                 if sv.get("causality") == causality}
@@ -246,7 +246,7 @@ def test_two_controllers_each_with_own_gains(fmu_dir, designed):
 
 
 def test_paper_gains_through_start_values(fmu_dir):
-    """The README example: load paper-noninteracting into the controller FMU."""
+    """The docs/fmus.md example: load paper-noninteracting into the controller FMU."""
     from cosim.core.presets import paper_noninteracting
     g = paper_noninteracting()
     start = {f"{k}[{i + 1},{j + 1}]": float(M[i, j]) for k, M in (("F", g.F), ("G", g.G),

@@ -1,4 +1,4 @@
-"""Model invariants against closed forms from the paper's appendix and README "Theory"."""
+"""Model invariants against closed forms from the paper's appendix and docs/theory.md."""
 
 from types import SimpleNamespace
 
@@ -44,7 +44,7 @@ def test_K_closed_form(model):
     p = model.params
     k = 14180.0
     K = model.K
-    # translational stiffness sums over the four springs (README "Theory")
+    # translational stiffness sums over the four springs (docs/theory.md)
     np.testing.assert_allclose(np.diag(K)[:3], 4 * k, rtol=1e-15)
     np.testing.assert_allclose(K[3, 3], 4 * k * (p.b ** 2 + p.c ** 2), rtol=1e-14)
     np.testing.assert_allclose(K[4, 4], 4 * k * (p.a ** 2 + p.c ** 2), rtol=1e-14)
@@ -70,7 +70,7 @@ def test_natural_frequencies_literal_table1(model):
                         pair(p.Jxx, 4 * k * (p.b ** 2 + p.c ** 2))])
     np.testing.assert_allclose(model.natural_frequencies(), np.sort(w) / (2 * np.pi),
                                rtol=1e-12)
-    # the vertical mode of the text: 2.23 Hz (README "Theory")
+    # the vertical mode of the text: 2.23 Hz (docs/theory.md)
     assert np.sqrt(kt / p.m) / (2 * np.pi) == pytest.approx(2.2335, abs=1e-4)
 
 
@@ -99,7 +99,7 @@ def test_pseudo_inverses(model):
 
 
 def test_R_follows_A4(model):
-    """Rows y1 and y2 differ (Eq. 6 prints them equal; A4 is right, README "Theory")."""
+    """Rows y1 and y2 differ (Eq. 6 prints them equal; A4 is right, docs/theory.md)."""
     p = SimpleNamespace(**model.params.sensor_arms)
     R = model.R
     np.testing.assert_allclose(R[2], [0, 1, 0, p.L_yz, 0, p.L_yx], rtol=1e-15)

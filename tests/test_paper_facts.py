@@ -1,4 +1,4 @@
-"""The two facts of README "Theory" about the paper's LMI (29)."""
+"""The two facts of docs/theory.md about the paper's LMI (29)."""
 
 import numpy as np
 import pytest

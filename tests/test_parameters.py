@@ -14,7 +14,7 @@ def test_table1_defaults():
                                                                0.29, 0.015)
     np.testing.assert_array_equal(p.spring_stiffness, np.full((4, 3), 14180.0))
     np.testing.assert_array_equal(p.spring_damping, np.full((4, 3), 100.0))
-    # sensors default to their actuators (README "Theory")
+    # sensors default to their actuators (docs/theory.md)
     L = p.sensor_arms
     assert L["L_xz"] == pytest.approx(p.c + p.l_xz)
     assert L["L_yz"] == pytest.approx(p.c + p.l_yz)

@@ -26,7 +26,7 @@ def ground_state_matrices(model: AvisModel):
     Returns ``(A, Bf, E, Lw)`` with ``dz/dt = A z + Bf f + E q_b`` and
     ``dq = w + Lw q_b``. In these coordinates ``dq_b`` does not appear, so a step
     of ``q_b`` leaves ``z`` continuous and makes ``dq`` jump by ``Lw Δq_b``:
-    the damper impulse of README "Theory" is transmitted exactly.
+    the damper impulse of docs/theory.md is transmitted exactly.
 
     Parameters
     ----------

@@ -18,7 +18,7 @@ __all__ = ["PAPER_STEPS", "step_schedule", "GroundSignal", "Steps", "Sine", "Chi
 #: Fig. 4: 0.01 m or 0.01 rad in x, y, z, phi_x, phi_y, phi_z at t = 1..6 s.
 PAPER_STEPS = tuple((float(i + 1), i, 0.01) for i in range(6))
 
-#: Output names of the ground source, pose then rates (README "The FMUs").
+#: Output names of the ground source, pose then rates (docs/fmus.md).
 GROUND_NAMES = GROUND_POSE + GROUND_RATE
 
 #: Vibration criteria: RMS velocity per one-third-octave band, 1-80 Hz [m/s].
@@ -60,7 +60,7 @@ def step_schedule(t, steps=PAPER_STEPS, rise_time: float = 0.0):
 
     Each step ``(t_on, axis, amplitude)`` is a raised cosine of duration
     ``rise_time`` starting at ``t_on``; ``rise_time = 0`` is an ideal step
-    (rate zero, the impulse is left to the plant, README "Theory"). The rate is the
+    (rate zero, the impulse is left to the plant, docs/theory.md). The rate is the
     exact derivative of the pose. Returns two arrays of shape ``(len(t), 6)``.
 
     Parameters

@@ -38,7 +38,7 @@ def point_jacobian(p) -> np.ndarray:
 class AvisModel:
     """Matrices of the 6-DoF table for given :class:`AvisParameters`.
 
-    Equation of motion (README "Theory")::
+    Equation of motion (docs/theory.md)::
 
         M ddq = -K (q - q_b) - D (dq - dq_b) + Ba f,     f = Ba⁺ U
 

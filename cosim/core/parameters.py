@@ -21,12 +21,12 @@ CONTROLLER_STEP = 2.5e-4
 
 #: Generalised coordinates of the top plate, in the order of ``q``.
 AXES = ("x", "y", "z", "phi_x", "phi_y", "phi_z")
-#: Top-plate rates, in the order of ``dq`` (README "The FMUs").
+#: Top-plate rates, in the order of ``dq`` (docs/fmus.md).
 RATES = ("v_x", "v_y", "v_z", "omega_x", "omega_y", "omega_z")
-#: Ground (bottom-plate) pose and rate (README "The FMUs").
+#: Ground (bottom-plate) pose and rate (docs/fmus.md).
 GROUND_POSE = ("x_b", "y_b", "z_b", "phi_xb", "phi_yb", "phi_zb")
 GROUND_RATE = ("v_xb", "v_yb", "v_zb", "omega_xb", "omega_yb", "omega_zb")
-#: Pose references of the controller (README "The FMUs").
+#: Pose references of the controller (docs/fmus.md).
 REFERENCES = ("r_x", "r_y", "r_z", "r_phi_x", "r_phi_y", "r_phi_z")
 #: Units of a pose and of a rate, per axis.
 POSE_UNITS = ("m", "m", "m", "rad", "rad", "rad")
@@ -35,9 +35,9 @@ RATE_UNITS = ("m/s", "m/s", "m/s", "rad/s", "rad/s", "rad/s")
 AXIS_WORDS = ("x", "y", "z", "rotation about x", "rotation about y", "rotation about z")
 #: Actuator names, in the order of ``f`` (paper Eq. 4).
 ACTUATORS = ("f_x1", "f_x2", "f_y1", "f_y2", "f_z1", "f_z2", "f_z3", "f_z4")
-#: Displacement sensor names (README "The FMUs").
+#: Displacement sensor names (docs/fmus.md).
 SENSORS_D = ("d_x1", "d_x2", "d_y1", "d_y2", "d_z1", "d_z2", "d_z3", "d_z4")
-#: Velocity sensor names (README "The FMUs").
+#: Velocity sensor names (docs/fmus.md).
 SENSORS_S = ("s_x1", "s_x2", "s_y1", "s_y2", "s_z1", "s_z2", "s_z3", "s_z4")
 
 #: Sizes of the interface, from the names above: pose DoF, actuators, sensors of each
@@ -81,7 +81,7 @@ class AvisParameters:
 
     All lengths are distances from the top plate's centre of mass, in metres.
     Springs sit at ``(±a, ±b, -c)`` in the order (a,-b), (a,b), (-a,b), (-a,-b)
-    (README "Theory").
+    (docs/theory.md).
 
     Parameters
     ----------
@@ -93,16 +93,16 @@ class AvisParameters:
         Spring attachment offsets along x, y and (downwards) z [m].
     spring_stiffness : array_like, shape (4, 3)
         Stiffness ``(k_x, k_y, k_z)`` of each of the four springs [N/m].
-        Default 14180 N/m for every entry (the text's reading, README "Theory").
+        Default 14180 N/m for every entry (the text's reading, docs/theory.md).
     spring_damping : array_like, shape (4, 3)
         Damping ``(c_x, c_y, c_z)`` of each spring [N s/m]. Default 100.
     l_xy, l_xz : float
         x actuators sit at ``y = ∓l_xy``, ``z = -(c + l_xz)`` [m].
     l_yx, l_yz : float
         y actuators sit at ``x = ±l_yx``, ``z = -(c + l_yz)`` [m]. Table 1
-        prints ``l_yx`` as ``l_xx`` (README "Theory").
+        prints ``l_yx`` as ``l_xx`` (docs/theory.md).
     l_zx, l_zy : float
-        z actuators sit at ``(±l_zx, ±l_zy)`` in the order z1..z4 of README "Theory".
+        z actuators sit at ``(±l_zx, ±l_zy)`` in the order z1..z4 of docs/theory.md.
     L_xy, L_xz, L_yx, L_yz, L_zx, L_zy : float or None
         Sensor offsets in the same convention as the actuators, except that the
         ``z`` offsets are measured from the centre of mass (``L_xz = c + l_xz``

@@ -1,4 +1,4 @@
-"""The paper's printed gains, Eq. (32) and (35), read as README "Theory" says."""
+"""The paper's printed gains, Eq. (32) and (35), read as docs/theory.md says."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ PAPER_C_SUM_CX = 0.2 * 100.0
 
 
 def paper_noninteracting() -> GainSet:
-    """Eq. (32): noninteracting gains, with ``G[4,4] = 81818216.496`` (README "Theory")."""
+    """Eq. (32): noninteracting gains, with ``G[4,4] = 81818216.496`` (docs/theory.md)."""
     Fq = np.diag([44984006.525, 44988623.006, 44981212.885,
                   5680686.115, 2547779.731, 8151470.398])
     Fq[3, 1] = -2836.0

@@ -136,7 +136,7 @@ def ground_feedforward(model: AvisModel) -> np.ndarray:
 
     The ground acts on the plate through ``K q_b + D dq_b``. Adding
     ``U_ff = Kff [q_b; dq_b]`` with ``Kff = -[K - diag K, D - diag D]`` leaves
-    each axis driven by its own ground coordinate only (README "Theory"). It is
+    each axis driven by its own ground coordinate only (docs/theory.md). It is
     disturbance decoupling, not isolation: the diagonal part is left to the
     feedback loop.
 

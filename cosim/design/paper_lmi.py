@@ -1,4 +1,4 @@
-"""The paper's LMI (29) as printed, to show why it cannot be used (README "Theory")."""
+"""The paper's LMI (29) as printed, to show why it cannot be used (docs/theory.md)."""
 
 from __future__ import annotations
 

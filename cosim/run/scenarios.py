@@ -1,4 +1,4 @@
-"""The paper's scenarios as system definitions over the built FMUs (README "Co-simulation")."""
+"""The paper's scenarios as system definitions over the built FMUs (docs/scenarios.md)."""
 
 from __future__ import annotations
 

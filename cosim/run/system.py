@@ -59,7 +59,7 @@ class SystemSpec:
     """A system: instances, connections, step and stop time.
 
     Inputs connect to the output of the same name in another instance
-    (README "The FMUs"). ``connections`` maps ``"dst.var"`` to ``"src.var"`` to add or
+    (docs/fmus.md). ``connections`` maps ``"dst.var"`` to ``"src.var"`` to add or
     override a connection, or to ``None`` to leave an input unconnected.
     ``record`` lists ``"instance.variable"`` outputs to record (``None``: every
     output of every instance) every ``output_interval`` (a multiple of
