@@ -19,7 +19,7 @@ def _var(name, type_="Real", causality="parameter"):
 
 MDS = {"plant": SimpleNamespace(modelVariables=[
     _var("m"), _var("Jxx"), _var("noise_seed", "Integer"), _var("x", causality="output"),
-    _var("f_x1", causality="input"), _var("_gateway_layout", "String", "local")]),
+    _var("f_x1", causality="input"), _var("energy", "Real", "local")]),
     "controller": SimpleNamespace(modelVariables=[
         _var("F[1,1]"), _var("ground_feedforward", "Boolean")])}
 
@@ -82,7 +82,7 @@ def test_resolve_types_the_values():
 
 
 def test_resolve_reports_every_problem_at_once_with_close_matches():
-    spec = _spec(plant={"mass": 1, "Jx": 2, "x": 0.1, "m": "heavy", "_gateway_layout": "a",
+    spec = _spec(plant={"mass": 1, "Jx": 2, "x": 0.1, "m": "heavy", "energy": 1,
                         "zzz": 1},
                  controller={"F[1,l]": 0})
     with pytest.raises(ParameterError) as info:
@@ -92,7 +92,8 @@ def test_resolve_reports_every_problem_at_once_with_close_matches():
     for part in ("plant.mass: no such variable", "plant.Jx: no such variable (did you mean "
                  "plant.Jxx?)", "plant.x has causality 'output'; only parameters and inputs "
                  "take start values", "plant.m = 'heavy': expected a real number",
-                 "plant._gateway_layout: no such variable", "plant.zzz: no such variable;",
+                 "plant.energy has causality 'local'", "plant.zzz: no such variable;",
                  "controller.F[1,l]: no such variable (did you mean controller.F[1,1]?)"):
         assert part in msg, part
-    assert "did you mean plant._gateway_layout" not in msg
+    # a local variable is never offered as a close match for a start value
+    assert "did you mean plant.energy" not in msg
