@@ -7,7 +7,8 @@ import pytest
 from cosim.apps.bench_checks import Rows, pose_text
 from cosim.apps.bench_interface import BenchError, close_to
 from cosim.apps.bench_requirements import load_requirements, noise_levels
-from cosim.run.metrics import h1_estimate, settling_time, steady_sine
+from cosim.run.frequency import h1_estimate, steady_sine
+from cosim.run.metrics import settling_time
 
 H = 1e-3
 

@@ -7,7 +7,7 @@ import numpy as np
 
 from ..core.ground import GROUND_NAMES
 from ..core.parameters import AXES
-from ..run.metrics import h1_estimate, steady_sine
+from ..run.frequency import h1_estimate, steady_sine
 from .bench_checks import Rows, unit_of
 from .bench_harness import POSE, record_interval
 from .bench_scenarios import Context, ScenarioResult

@@ -47,25 +47,17 @@ def _q(prefix, tag):
     return f"{prefix}:{tag}"
 
 
-def _xml_value(vtype: str, value) -> str:
-    if vtype == "Real":
-        return repr(float(value))
-    if vtype in ("Integer", "Enumeration"):
-        return str(int(value))
-    if vtype == "Boolean":
-        return "true" if value else "false"
-    return str(value)
-
-
 def _typed(vtype: str, value):
     """``value`` as baked.json holds it for an FMU variable of ``vtype``."""
-    if vtype == "Real":
-        return float(value)
-    if vtype in ("Integer", "Enumeration"):
-        return int(value)
-    if vtype == "Boolean":
-        return bool(value)
-    return str(value)
+    return {"Real": float, "Integer": int, "Enumeration": int, "Boolean": bool}.get(
+        vtype, str)(value)
+
+
+def _xml_value(vtype: str, value) -> str:
+    v = _typed(vtype, value)
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    return repr(v) if isinstance(v, float) else str(v)
 
 
 def _refuse_what_ssp_cannot_carry(spec: SystemSpec, conns) -> None:
@@ -371,14 +363,17 @@ def _component_element(elements, comp: _Component, md, connected: set) -> None:
         SubElement(p, _q("ssv", vtype), attrs)
 
 
+# fmpy's ParameterSet takes Booleans as 0.0 / 1.0
+_FMPY_VALUE = {"Real": float, "Integer": int, "Boolean": lambda v: 1.0 if v == "true" else 0.0}
+
+
 def fmpy_parameter_set(ssp_path):
     """The components' inline parameter bindings as one fmpy ParameterSet.
 
-    Not needed for an SSP written by :func:`export_ssp`, whose components start at
-    these values by themselves; kept for SSPs from elsewhere.
-    ``fmpy.ssp.simulation.simulate_ssp`` applies only a ``parameter_set``
-    argument with names ``component.variable``; String values are left out,
-    as it cannot set them.
+    Not needed for an SSP written by :func:`export_ssp`, whose components start at these
+    values by themselves; kept for SSPs from elsewhere. ``fmpy.ssp.simulation.simulate_ssp``
+    applies only a ``parameter_set`` argument with names ``component.variable``; String
+    values are left out, as it cannot set them.
 
     Parameters
     ----------
@@ -395,9 +390,7 @@ def fmpy_parameter_set(ssp_path):
                 for p in pset.parameters:
                     if p.type == "String":
                         continue
-                    value = {"Real": float, "Integer": int}.get(p.type, lambda x: x)(p.value)
-                    if p.type == "Boolean":
-                        value = 1.0 if p.value == "true" else 0.0
+                    value = _FMPY_VALUE.get(p.type, str)(p.value)
                     out.parameters.append(Parameter(name=f"{comp.name}.{p.name}", type=p.type,
                                                     value=value))
     return out
