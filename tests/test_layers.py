@@ -124,3 +124,32 @@ def test_no_import_circle():
 
 def test_the_circle_check_sees_a_circle():
     assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+
+
+ROOT = PACKAGE.parent
+# rooms a maintainer can read whole: Python files, the FMU shells, the C units
+SIZE_LIMITS = [("cosim/**/*.py", 400), ("tests/**/*.py", 400), ("benchmarks/**/*.py", 400),
+               ("build_fmus.py", 400), ("fmu_src/*.py", 120), ("fmu_src/gateway/*.c", 800)]
+
+
+def _oversized(root: Path, limits) -> list[str]:
+    out = []
+    for pattern, limit in limits:
+        for path in sorted(root.glob(pattern)):
+            if ".venv" in path.parts or "_fmu_src" in path.parts:
+                continue
+            n = len(path.read_text(errors="replace").splitlines())
+            if n > limit:
+                out.append(f"{path.relative_to(root)}: {n} lines > {limit}")
+    return out
+
+
+def test_no_file_passes_its_size_limit():
+    assert _oversized(ROOT, SIZE_LIMITS) == []
+
+
+def test_the_size_check_sees_a_long_file(tmp_path):
+    (tmp_path / "fmu_src").mkdir()
+    (tmp_path / "fmu_src" / "shell.py").write_text("x = 1\n" * 121)
+    (tmp_path / "fmu_src" / "ok.py").write_text("x = 1\n" * 120)
+    assert _oversized(tmp_path, [("fmu_src/*.py", 120)]) == ["fmu_src/shell.py: 121 lines > 120"]
