@@ -6,7 +6,8 @@ __all__ = ["CONTROLLER_STEP", "CONTROLLER_DELAY", "EFFORT_WEIGHT", "EFFORT_CORNE
            "EFFORT_LIMIT", "ISOLATION_BAND_HZ", "MARGIN_DECAY", "MAX_STEP_TARGET",
            "DELAY_MARGIN_TARGET",
            "GAIN_MARGIN_TARGET", "GAIN_PROBES", "FAST_POLE_RADIUS", "ALPHA", "OMEGA_MAX",
-           "ZETA_MIN"]
+           "ZETA_MIN", "REFERENCE_STEP", "REFERENCE_FORCE_LIMIT", "REFERENCE_SETTLING_TIME",
+           "REFERENCE_SETTLING_BAND", "REFERENCE_SPACING", "REFERENCE_FORCE_ROOM"]
 
 #: Steps of computation delay of the controller FMU: its forces over
 #: ``[t_k, t_k+1)`` come from its inputs at ``t_k-1``. The default delay a design
@@ -52,3 +53,21 @@ GAIN_MARGIN_TARGET = (0.5, 2.0)
 #: range to hold: its ends and their geometric midpoints towards 1 (the certificate's
 #: gain margin is then found by its own search).
 GAIN_PROBES = (0.5, 0.5 ** 0.5, 2.0 ** 0.5, 2.0)
+
+#: Positioning requirements of the discrete design, the bench's (``[settling] step``,
+#: ``[force] limit_N``, ``[settling] max_time_s`` and ``band``; its reference steps come
+#: one per axis, 1 s apart): a reference step of ``REFERENCE_STEP`` [m or rad] on any
+#: axis asks at most ``REFERENCE_FORCE_LIMIT`` [N] of any actuator (through ``Ba⁺``, as
+#: the controller FMU maps its forces) and settles to ``REFERENCE_SETTLING_BAND`` of the
+#: step within ``REFERENCE_SETTLING_TIME`` [s]. The loop is linear: only the ratio of the
+#: limit to the step matters.
+REFERENCE_STEP = 1e-3
+REFERENCE_FORCE_LIMIT = 1000.0
+REFERENCE_SETTLING_TIME = 0.5
+REFERENCE_SETTLING_BAND = 0.02
+REFERENCE_SPACING = 1.0
+#: Share of the reference force limit the discrete design leaves free in the nominal
+#: loop, for what it does not model: the bench's sensor noise adds 0.2 N RMS to the
+#: horizontal actuators at 0.25 ms (0.86 N at most over its positioning run, measured),
+#: a 25th of the 5 N kept.
+REFERENCE_FORCE_ROOM = 0.005

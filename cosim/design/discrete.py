@@ -1,4 +1,4 @@
-"""Delay-aware design of the noninteracting chains at the controller step: a search per axis."""
+"""One noninteracting chain on its sampled loop: step maps, responses, steps and requirements."""
 
 from __future__ import annotations
 
@@ -9,9 +9,11 @@ from scipy.linalg import expm
 
 from ..core.errors import DesignError
 from .defaults import DELAY_MARGIN_TARGET, FAST_POLE_RADIUS, GAIN_MARGIN_TARGET, GAIN_PROBES
+from .propagate import trajectory_blocks
 
-__all__ = ["Chain", "ChainDesign", "chain_plant", "chain_loop", "chain_response",
-           "chain_step_peak", "chain_checks", "search_chain"]
+__all__ = ["Chain", "chain_plant", "chain_loop", "chain_response", "chain_step_peak",
+           "chain_reference_step", "chain_checks"]
+
 
 @dataclass(frozen=True)
 class Chain:
@@ -159,18 +161,70 @@ def chain_step_peak(chain: Chain, h: float, gains, delay: int, duration: float,
     g = np.atleast_2d(np.asarray(gains, float))
     plant = chain_plant(chain, h) if plant is None else plant
     M = chain_loop(chain, h, g, delay, plant=plant)
-    n = M.shape[1]
-    x = np.zeros((g.shape[0], n))
-    kick = np.zeros((g.shape[0], n))
-    kick[:, :2] = plant[2]
-    kick[:, 3] = -g[:, 1] * chain.c / chain.m            # from t_1 on: e_end = 1
-    peak = np.zeros(g.shape[0])
-    for k in range(int(np.ceil(duration / h)) + delay + 1):
-        np.maximum(peak, np.abs(x[:, n - 1]), out=peak)
-        x = np.einsum("bij,bj->bi", M, x) + kick
-        if k == 0:
-            x[:, 3] -= kick[:, 3]                         # at t_0 the controller read 0
+    b, n = M.shape[0], M.shape[1]
+    # x_1 = [Gq; 0; 0 ...] (at t_0 the controller read 0), then x+ = M x + kick with
+    # kick = [Gq; 0; -Fv (c/m) ...]: from t_1 on the controller reads e_end = 1
+    Ma = np.zeros((b, n + 1, n + 1))
+    Ma[:, :n, :n] = M
+    Ma[:, :2, n] = plant[2]
+    Ma[:, 3, n] = -g[:, 1] * chain.c / chain.m
+    Ma[:, n, n] = 1.0
+    x1 = np.zeros((b, n + 1))
+    x1[:, :2] = plant[2]
+    x1[:, n] = 1.0
+    peak = np.zeros(b)
+    for _, X in trajectory_blocks(Ma, x1, int(np.ceil(duration / h)) + delay):
+        np.maximum(peak, np.abs(X[:, :, n - 1]).max(axis=0), out=peak)
     return peak / chain.k
+
+
+def chain_reference_step(chain: Chain, h: float, gains, delay: int, duration: float,
+                         band: float = 0.02, plant=None) -> tuple[np.ndarray, np.ndarray]:
+    """``(peak, settling)`` of the sampled axis loop for a unit step of its reference.
+
+    The reference steps from 0 to 1 at ``t_0``; the controller samples it there, so
+    ``v_1 = h``, and the first force it causes, ``G h``, is held over ``[t_1+N,
+    t_2+N)`` (the integrator is the reference's only path, ``u = -Fq y - Fv dy + G v``). ``peak``:
+    the largest ``|U|`` over ``[t_0, t_0 + duration)`` [N per m, or N m per rad];
+    ``settling``: the time from ``t_0`` to the first sample after the last one at
+    which ``|y - 1| > band``, within that window (``inf`` when the last sample is
+    outside, the bench's definition), per candidate.
+
+    Parameters
+    ----------
+    chain : Chain
+        The axis.
+    h : float
+        Step [s].
+    gains : array_like, shape (b, 3)
+        ``(Fq, Fv, G)`` per candidate.
+    delay : int
+        Steps of delay (>= 1).
+    duration : float
+        Length of the window [s].
+    band : float
+        Half-width of the settling band, relative to the step.
+    plant : tuple, optional
+        :func:`chain_plant` at ``h``.
+    """
+    g = np.atleast_2d(np.asarray(gains, float))
+    M = chain_loop(chain, h, g, delay, plant=plant)
+    b, n = M.shape[0], M.shape[1]
+    Ma = np.zeros((b, n + 1, n + 1))                      # the reference as a state: 1
+    Ma[:, :n, :n] = M
+    Ma[:, 2, n] = h                                       # v+ = v + h (r - y), r = 1
+    Ma[:, n, n] = 1.0
+    x0 = np.zeros((b, n + 1))
+    x0[:, n] = 1.0
+    n_steps = int(round(duration / h))
+    peak = np.zeros(b)
+    last = np.full(b, -1)
+    for start, X in trajectory_blocks(Ma, x0, n_steps):
+        np.maximum(peak, np.abs(X[:, :, n - 1]).max(axis=0), out=peak)
+        outside = np.abs(X[:, :, 0] - 1.0) > band                  # (block, b)
+        hit = outside.any(axis=0)
+        last[hit] = start + outside.shape[0] - 1 - np.argmax(outside[::-1, hit], axis=0)
+    return peak, np.where(last == n_steps - 1, np.inf, (last + 1) * h)
 
 
 def _spectral_radius(M):
@@ -242,125 +296,3 @@ def chain_checks(chain: Chain, h: float, gains, delay: int, alpha: float, zeta_m
     out = np.zeros(g.shape[0], bool)
     out[idx] = True
     return out
-
-
-@dataclass(frozen=True)
-class ChainDesign:
-    """The gains the search found for one axis, and its own figures.
-
-    Parameters
-    ----------
-    gains : numpy.ndarray
-        ``(Fq, Fv, G)``: position, rate and integral gain of ``u = -Fq y - Fv dy + G v``.
-    objective_db : float
-        Mean of ``20 log10 |T|`` over the isolation band [dB].
-    effort : float
-        Peak ``|U| / k`` after a unit ideal ground step (:func:`chain_step_peak`).
-    evaluated : int
-        Candidates evaluated.
-    """
-
-    gains: np.ndarray
-    objective_db: float
-    effort: float
-    evaluated: int
-
-
-#: Points of the first search grid in ``(log w, log p1, log p0)``.
-FIRST_GRID = (24, 14, 14)
-
-
-def _to_gains(chain: Chain, p: np.ndarray) -> np.ndarray:
-    """``(log w, log p1, log p0)`` -> ``(Fq, Fv, G)``: the loop's ``s^3 + a2 s^2 + a1 s + a0``
-    with ``a2 = w``, ``a1 = p1 w^2``, ``a0 = p0 w^3`` (the coefficients of the
-    undelayed loop), so that ``w`` sets the speed and ``p1``, ``p0`` the shape."""
-    w, p1, p0 = np.exp(p[:, 0]), np.exp(p[:, 1]), np.exp(p[:, 2])
-    m = chain.m
-    return np.column_stack([m * p1 * w ** 2 - chain.k, m * w - chain.c, m * p0 * w ** 3])
-
-
-def search_chain(chain: Chain, h: float, delay: int, *, alpha: float, zeta_min: float,
-                 margin_decay: float, effort_limit: float, band_hz=(1.0, 100.0),
-                 levels: int = 7, name: str = "axis", step_duration: float = 0.05,
-                 fast_radius: float = FAST_POLE_RADIUS, also_at=()) -> ChainDesign:
-    """The chain's gains with the best isolation that meet every requirement.
-
-    Minimises the mean of ``20 log10 |T(f)|`` over 21 log-spaced frequencies of
-    ``band_hz`` (capped at 0.9 Nyquist), subject to :func:`chain_checks` and to
-    a peak force of at most ``effort_limit`` times the spring force ``k`` after a
-    unit ideal ground step (:func:`chain_step_peak` over ``step_duration``: the
-    damper's impulse is what an ideal step adds). The search runs in
-    ``(log w, log p1, log p0)`` (:func:`_to_gains`): a grid of 24 x 14 x 14
-    points (``w`` from ``alpha`` to ``4/h``, ``p1`` from 0.05 to 2, ``p0`` from 0.002
-    to 1), then ``levels`` grids of 7 x 7 x 7 points, each centred on the best
-    candidate so far and 2.5 times narrower. Every candidate is evaluated
-    exactly (eigenvalues and frequency responses of its loop); the gains are
-    certified afterwards on the full loop, not by these figures.
-
-    Parameters
-    ----------
-    chain : Chain
-        The axis.
-    h : float
-        Controller step [s].
-    delay : int
-        Steps of delay (>= 1).
-    alpha, zeta_min, margin_decay : float
-        See :func:`chain_checks`.
-    effort_limit : float
-        Largest force after a unit ideal ground step, in units of ``k``.
-    band_hz : (float, float)
-        The isolation band [Hz].
-    levels : int
-        Refinement levels after the first grid.
-    name : str
-        The axis's name, for messages.
-    step_duration : float
-        Length of the step response searched for the peak force [s].
-    fast_radius : float
-        Poles within it need not meet ``zeta_min`` (:func:`chain_checks`).
-    also_at : sequence of float
-        Other steps [s] at which the margins must hold (:func:`chain_checks`).
-    """
-    plant = chain_plant(chain, h)
-    nyq = 0.5 / h
-    fb = np.geomspace(band_hz[0], min(band_hz[1], 0.9 * nyq), 21)
-    # log w from the decay rate to beyond Nyquist; the shape around a well-damped cubic
-    lo = np.array([np.log(alpha), np.log(0.05), np.log(2e-3)])
-    hi = np.array([np.log(4.0 / h), np.log(2.0), np.log(1.0)])
-    axes = [np.linspace(lo[i], hi[i], n) for i, n in enumerate(FIRST_GRID)]
-    best, best_p, best_eff, evaluated = np.inf, None, np.nan, 0
-    span = hi - lo
-    for level in range(levels + 1):
-        P = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
-        g = _to_gains(chain, P)
-        evaluated += len(g)
-        ok = chain_checks(chain, h, g, delay, alpha, zeta_min, margin_decay, plant,
-                          fast_radius)
-        if ok.any():
-            gi, Pi = g[ok], P[ok]
-            T, _ = chain_response(chain, h, gi, delay, fb, plant)
-            eff = chain_step_peak(chain, h, gi, delay, step_duration, plant)
-            J = np.mean(20 * np.log10(np.abs(T)), axis=1)
-            J[eff > effort_limit] = np.inf
-            # the other steps' margins, for the candidates that would improve
-            idx = np.flatnonzero(np.isfinite(J) & (J < best))
-            for h2 in also_at:
-                idx = _margins_hold(chain, h2, gi, idx, delay, margin_decay,
-                                    chain_plant(chain, h2))
-            if idx.size:
-                j = idx[np.argmin(J[idx])]
-                best, best_p, best_eff = float(J[j]), Pi[j], float(eff[j])
-        if best_p is None:
-            if level == 0:
-                raise DesignError(
-                    f"noninteracting chain {name}: no gains meet the requirements at "
-                    f"h = {h:g} s with {delay} step(s) of delay (decay >= {alpha:g} rad/s, "
-                    f"damping >= {zeta_min:g}, delay margin {DELAY_MARGIN_TARGET} step, gain "
-                    f"margin {GAIN_MARGIN_TARGET}, effort <= {effort_limit:g}); relax the "
-                    "pole region, raise the effort limit or shorten the step")
-        span = span / 2.5 if level else (hi - lo) / 4.0
-        axes = [np.linspace(best_p[i] - span[i] / 2, best_p[i] + span[i] / 2, 7)
-                for i in range(3)]
-    gains = _to_gains(chain, best_p[None])[0]
-    return ChainDesign(gains, best, best_eff, evaluated)

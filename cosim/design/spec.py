@@ -16,6 +16,9 @@ from .defaults import (
     ISOLATION_BAND_HZ,
     MARGIN_DECAY,
     MAX_STEP_TARGET,
+    REFERENCE_FORCE_LIMIT,
+    REFERENCE_SETTLING_TIME,
+    REFERENCE_STEP,
 )
 from .lmi import PoleRegion, SolverOptions
 
@@ -63,6 +66,17 @@ class DesignSpec:
         The designs must meet the margin targets at every step up to
         :attr:`cover_step` ``= max(controller_step, max_step_target)`` [s], so that
         the certificate's ``max_step`` reaches it.
+    reference_step : float
+        Size of the positioning step [m or rad] the reference requirements are stated
+        for (the bench's ``[settling] step``).
+    reference_force_limit : float
+        Discrete design: largest actuator force [N] (``Ba⁺`` times the generalised
+        forces, as the controller FMU maps them) during a reference step of
+        ``reference_step`` on any axis, the other axes held at theirs, as the
+        bench's positioning steps come; ``inf``: no limit. Only its ratio to
+        ``reference_step`` matters.
+    reference_settling_time : float
+        Discrete design: longest 2 % settling time of such a step [s]; ``inf``: none.
     """
 
     region: PoleRegion = field(default_factory=PoleRegion)
@@ -76,13 +90,20 @@ class DesignSpec:
     isolation_band_hz: tuple = ISOLATION_BAND_HZ
     margin_decay: float = MARGIN_DECAY
     max_step_target: float = MAX_STEP_TARGET
+    reference_step: float = REFERENCE_STEP
+    reference_force_limit: float = REFERENCE_FORCE_LIMIT
+    reference_settling_time: float = REFERENCE_SETTLING_TIME
 
     def __post_init__(self):
         for name in ("effort_weight", "controller_step", "effort_corner_hz", "effort_limit",
-                     "max_step_target"):
+                     "max_step_target", "reference_step"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
                 raise ParameterError(f"{name} must be positive, got {v!r}")
+        for name in ("reference_force_limit", "reference_settling_time"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not (isinstance(v, (int, float)) and v > 0):
+                raise ParameterError(f"{name} must be positive (inf: no limit), got {v!r}")
         if not (isinstance(self.margin_decay, (int, float)) and np.isfinite(self.margin_decay)
                 and 0 <= self.margin_decay < self.region.alpha):
             raise ParameterError(f"margin_decay must be in [0, alpha = {self.region.alpha:g}) "
