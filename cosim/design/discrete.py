@@ -7,8 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
-from ..core.errors import DesignError
-from .defaults import DELAY_MARGIN_TARGET, FAST_POLE_RADIUS, GAIN_MARGIN_TARGET, GAIN_PROBES
+from .defaults import DELAY_MARGIN_TARGET, FAST_POLE_RADIUS, GAIN_PROBES
 from .propagate import trajectory_blocks
 
 __all__ = ["Chain", "chain_plant", "chain_loop", "chain_response", "chain_step_peak",

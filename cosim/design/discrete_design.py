@@ -115,7 +115,6 @@ def design_noninteracting_discrete(model: AvisModel, spec: DesignSpec = DEFAULT_
     h, N, r = spec.controller_step, spec.delay_steps, spec.region
     chains = axis_chains(model)
     limit = spec.reference_force_limit * (1 - REFERENCE_FORCE_ROOM)      # the design's aim
-    referenced = bool(np.isfinite(limit) or np.isfinite(spec.reference_settling_time))
     spread = np.abs(np.asarray(model.Ba_pinv)).max(axis=0)     # actuator N per unit U_i
     # per axis, the peak of its own force per unit step that keeps the actuators in
     budget = reference_budgets(model, limit, spec.reference_step) if np.isfinite(limit) \
