@@ -101,7 +101,8 @@ def test_design_at_1ms_from_the_command_line(model, tmp_path):
     set (the options as the command line parses them; the trade-off grid left out)."""
     from cosim import load_gains
     from cosim.apps.workflow import run_design
-    from cosim.cli import _spec, build_parser
+    from cosim.cli import build_parser
+    from cosim.cli.commands import _spec
     args = build_parser().parse_args(["design", "--controller-step", "1e-3", "--out",
                                       str(tmp_path)])
     run_design(tmp_path, _spec(args), tradeoff=False)

@@ -42,7 +42,12 @@ def _spec_lines(spec: DesignSpec) -> list[str]:
         f"margin covering {GAIN_MARGIN_TARGET[0]:g}..{GAIN_MARGIN_TARGET[1]:g}, both "
         f"still decaying at {spec.margin_decay:g} rad/s, at every step up to "
         f"{spec.cover_step:g} s; peak force after an ideal step "
-        f"of the axis's own ground <= {spec.effort_limit:g} times its static spring force",
+        f"of the axis's own ground <= {spec.effort_limit:g} times its static spring force; "
+        f"a reference step of {spec.reference_step:g} m or rad on any axis (the bench's "
+        f"sequence: one axis after the other, 1 s apart, the earlier ones held) asks at most "
+        f"{spec.reference_force_limit:g} N of an actuator and settles to 2 % within "
+        f"{spec.reference_settling_time:g} s (certified on the assembled loop: "
+        "reference_peak_force, reference_settling_time)",
         f"- ITS (continuous LMI, Eq. 33-34): L2 gain from the ground w = [e; de / "
         f"(K_ii/D_ii)] (springs and dampers, cross terms included) to z = [Y; rho W(s) "
         f"diag(K)^-1 U], rho = {spec.effort_weight:g}, W(s) = s / (s + a), a = 2 pi "

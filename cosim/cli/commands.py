@@ -17,7 +17,10 @@ def _spec(args):
                       args.effort_weight, SolverOptions(),
                       args.controller_step, effort_corner_hz=args.effort_corner,
                       delay_steps=args.delay_steps, effort_limit=args.effort_limit,
-                      max_step_target=args.max_step_target)
+                      max_step_target=args.max_step_target,
+                      reference_step=args.reference_step,
+                      reference_force_limit=args.reference_force_limit,
+                      reference_settling_time=args.reference_settling_time)
 
 
 def _wrote(paths) -> None:
@@ -29,7 +32,9 @@ def design(args, argv) -> int:
     from ..apps.workflow import run_design
     writable_dir(args.out, "--out")
     sets = run_design(args.out, _spec(args))
-    print(f"wrote {args.out / 'gains.json'} ({', '.join(sets)}) and {args.out / 'design.md'}")
+    print(f"wrote {(args.out / 'gains.json').resolve()} ({', '.join(sets)})")
+    _wrote(args.out / name for name in ("design.md", "tradeoff.md", "tradeoff.csv",
+                                        "tradeoff.png"))
     return 0
 
 

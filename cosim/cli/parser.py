@@ -19,6 +19,9 @@ from ..design.defaults import (
     EFFORT_WEIGHT,
     MAX_STEP_TARGET,
     OMEGA_MAX,
+    REFERENCE_FORCE_LIMIT,
+    REFERENCE_SETTLING_TIME,
+    REFERENCE_STEP,
     ZETA_MIN,
 )
 from ..run.scenarios import SCENARIOS
@@ -49,6 +52,17 @@ POSITIVE = _number(float, 0.0, True, "a positive finite number")
 NON_NEGATIVE = _number(float, 0.0, False, "a finite number >= 0")
 POSITIVE_INT = _number(int, 1, False, "a positive integer")
 NON_NEGATIVE_INT = _number(int, 0, False, "a non-negative integer")
+
+
+def _limit(text: str) -> float:
+    """An argparse type: a positive number, or ``inf`` for no limit."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a positive number or inf") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a positive number or inf")
+    return value
 
 
 def _readable_file(text: str) -> Path:
@@ -97,6 +111,22 @@ def _add_design_options(p: argparse.ArgumentParser) -> None:
                    help="the designs also meet their margin targets at every step up to this "
                         "one [s] (if longer than the controller step), so that the FMUs' "
                         f"max_step reaches it (default {MAX_STEP_TARGET:g})")
+    g.add_argument("--reference-force-limit", type=_limit, default=REFERENCE_FORCE_LIMIT,
+                   metavar="N",
+                   help="noninteracting design: largest actuator force [N] during a "
+                        "positioning step of --reference-step on any axis, the earlier axes "
+                        "held at theirs as the bench steps them (inf: no limit; the design "
+                        "keeps 0.5 %% of it free for sensor noise) (default "
+                        f"{REFERENCE_FORCE_LIMIT:g}, the bench's [force] limit_N)")
+    g.add_argument("--reference-step", type=POSITIVE, default=REFERENCE_STEP, metavar="SIZE",
+                   help="size of that positioning step [m or rad]; the loop is linear, so "
+                        "only the ratio of the force limit to it matters (default "
+                        f"{REFERENCE_STEP:g}, the bench's [settling] step)")
+    g.add_argument("--reference-settling-time", type=_limit, default=REFERENCE_SETTLING_TIME,
+                   metavar="S",
+                   help="noninteracting design: longest 2 %% settling time of that step [s] "
+                        f"(inf: no limit) (default {REFERENCE_SETTLING_TIME:g}, the bench's "
+                        "[settling] max_time_s)")
 
 
 def _add_scenario_options(p: argparse.ArgumentParser, seed_alias: bool = False) -> None:
@@ -320,9 +350,12 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     d = sub.add_parser("design", help="design and certify the gain sets",
-                       description="Run the LMI designs (noninteracting and ITS), certify "
-                                   "them and the paper's printed gains, and write "
-                                   "DIR/gains.json and DIR/design.md.")
+                       description="Design the noninteracting set on the sampled loop at the "
+                                   "controller step and the ITS by its LMI, certify them and "
+                                   "the paper's printed gains, and write DIR/gains.json, "
+                                   "DIR/design.md (certificates and trade-off at the step) "
+                                   "and the rate-and-latency trade-off DIR/tradeoff.md, "
+                                   "DIR/tradeoff.csv and DIR/tradeoff.png (docs/design.md).")
     d.add_argument("--out", type=Path, required=True, metavar="DIR",
                    help="output folder (created if missing)")
     _add_design_options(d)

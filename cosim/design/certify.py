@@ -13,6 +13,7 @@ from .continuous import channel_scaling
 from .defaults import DELAY_MARGIN_TARGET, GAIN_MARGIN_TARGET
 from .lmi import hinf_analysis
 from .margins import SampledMargins, step_limits
+from .positioning import reference_steps
 from .sampled import delay_margin_steps, gain_margin
 from .sampled_response import (
     SampledSystem,
@@ -162,7 +163,28 @@ def _sampled(model, gains, spec, cert, arms):
             worst_sampled_decoupling(s, arms, channel, lim, n=300, peaks=3)[0]
     cert["hinf_sampled"] = _norm(*sampled_channel(sys_nf, model, spec.effort_weight,
                                                   spec.effort_corner), discrete=True)
+    steps = reference_steps(model, gains, h, N, spec.reference_step)
+    cert.update(steps.to_dict())
+    cert["reference_force_limit"] = spec.reference_force_limit
+    cert["reference_settling_time_limit"] = spec.reference_settling_time
     return sm
+
+
+def _reference_misses(cert) -> list[str]:
+    """The positioning requirements the sampled loop misses, in words."""
+    out = []
+    step, axes = cert["reference_step"], ("x", "y", "z", "phi_x", "phi_y", "phi_z")
+    force = np.array(cert["reference_peak_force_per_axis"])
+    if force.max() > cert["reference_force_limit"]:
+        i = int(np.argmax(force))
+        out.append(f"a reference step of {step:g} on {axes[i]} asks {force[i]:.1f} N of an "
+                   f"actuator, above the limit of {cert['reference_force_limit']:g} N")
+    ts = np.array(cert["reference_settling_time_per_axis"])
+    if ts.max() > cert["reference_settling_time_limit"]:
+        i = int(np.argmax(ts))
+        out.append(f"a reference step on {axes[i]} settles in {ts[i]:.3g} s, above the limit "
+                   f"of {cert['reference_settling_time_limit']:g} s")
+    return out
 
 
 def certify(model: AvisModel, gains: GainSet, spec: DesignSpec = DEFAULT_SPEC,
@@ -181,7 +203,11 @@ def certify(model: AvisModel, gains: GainSet, spec: DesignSpec = DEFAULT_SPEC,
     decay and equivalent damping of its poles, ``hinf_sampled`` (ab13dd on
     :func:`sampled_channel`), the margins and ``max_step``
     (:func:`~cosim.design.margins.step_limits`; both are there even when the
-    loop is unstable at ``h``, so the FMU never runs a step above them).
+    loop is unstable at ``h``, so the FMU never runs a step above them); the bench's
+    positioning steps of ``spec.reference_step``
+    (:func:`~cosim.design.positioning.reference_steps`): the peak actuator force and
+    the settling time per axis, failed checks above ``spec.reference_force_limit`` or
+    ``spec.reference_settling_time``.
 
     Decoupling, unit-normalised (:data:`NORMALISATION`): the continuous loop over
     0.01-1000 Hz, the sampled loop up to the Nyquist frequency and below 100 Hz, for
@@ -234,6 +260,7 @@ def certify(model: AvisModel, gains: GainSet, spec: DesignSpec = DEFAULT_SPEC,
         if sm.max_step < h:
             misses.append(f"the margin targets do not hold up to h = {h:g} s: max_step "
                           f"{sm.max_step:.4g} s")
+        misses += _reference_misses(cert)
     if discrete:
         if sm is not None and not cert["in_sampled_pole_region"]:
             pr = cert["sampled_pole_region"]

@@ -13,7 +13,8 @@ from ..core.monolithic import sampled_loop
 from ..core.parameters import AXES
 from .analysis import transmissibility
 from .closedloop import open_loop
-from .defaults import CONTROLLER_DELAY
+from .defaults import CONTROLLER_DELAY, REFERENCE_STEP
+from .positioning import reference_steps
 from .sampled import delay_margin_steps, gain_margin, spectral_radius
 from .sampled_response import sampled_freqresp, sampled_system
 
@@ -43,6 +44,9 @@ class TradeoffRow:
         largest 2 % settling time [s] over the axes.
     peak_force_ideal, peak_force_rise : float or None
         Peak actuator force for an ideal and a 20 ms ground step [N].
+    reference_force : float or None
+        Peak actuator force over the bench's positioning steps
+        (:func:`~cosim.design.positioning.reference_steps`, 1 mm or 1 mrad) [N].
     delay_margin_steps : int or None
         Delay margin of the sampled loop [steps].
     gain_margin : (float, float) or None
@@ -66,6 +70,7 @@ class TradeoffRow:
     max_step: float | None
     spectral_radius: float | None
     objective: float | None
+    reference_force: float | None = None
 
 
 def _diag_db(H):
@@ -174,7 +179,7 @@ def tradeoff_row(model: AvisModel, g: GainSet, h: float, delay: int = CONTROLLER
         g.name, T, bw, ts, peak_force(model, g, h, 0.0, duration, delay),
         peak_force(model, g, h, RISE, duration, delay), delay_margin_steps(model, g, h, delay),
         gain_margin(model, g, h, delay), g.certificate.get("max_step"), rho,
-        g.certificate.get("hinf_sampled"))
+        g.certificate.get("hinf_sampled"), reference_steps(model, g, h, delay).worst_force)
 
 
 def passive_row(model: AvisModel) -> TradeoffRow:
@@ -283,13 +288,16 @@ def tradeoff_markdown(rows: list[TradeoffRow], steps: list[dict], routes: list[d
            "is continuous). Positioning r -> Y: the smallest -3 dB bandwidth and the "
            "largest 2 % settling time over the six axes. Peak force: the largest "
            "actuator force for a 0.01 m ground step along x, y or z, ideal and with a "
-           "20 ms rise. Margins: extra delay [steps], uniform actuator-gain range, "
+           f"20 ms rise; reference steps: over the bench's positioning steps of "
+           f"{REFERENCE_STEP:g} m or rad, one axis after the other. Margins: extra delay "
+           "[steps], uniform actuator-gain range, "
            "max_step (targets held). Objective: hinf_sampled, the H-infinity norm of "
            "the sampled design channel (pose and high-passed effort per ground step).", ""]
     head = "| gain set | " + " | ".join(f"{a} @ {freqs}" for a in AXES) + \
         " | r->Y bandwidth [Hz] | settling [s] | peak force ideal / 20 ms [N] | " \
-        "delay margin | gain margin | max_step [ms] | spectral radius | objective |"
-    out += [head, "|" + "---|" * (len(AXES) + 9)]
+        "peak force, reference steps [N] | delay margin | gain margin | max_step [ms] | " \
+        "spectral radius | objective |"
+    out += [head, "|" + "---|" * (len(AXES) + 10)]
     for r in rows:
         cells = [" / ".join(f"{v:.1f}" for v in r.T_dB[:, i]) if np.all(np.isfinite(
             r.T_dB[:, i])) else "unstable" for i in range(6)]
@@ -297,7 +305,8 @@ def tradeoff_markdown(rows: list[TradeoffRow], steps: list[dict], routes: list[d
             f"{r.peak_force_ideal:.0f} / {r.peak_force_rise:.0f}"
         out.append(f"| {r.name} | " + " | ".join(cells) +
                    f" | {_f(r.bandwidth_hz, '.1f')} | {_f(r.settling_s, '.3f')} | {force} | "
-                   f"{_f(r.delay_margin_steps, 'd')} | {_gm(r.gain_margin)} | "
+                   f"{_f(r.reference_force, '.0f')} | {_f(r.delay_margin_steps, 'd')} | "
+                   f"{_gm(r.gain_margin)} | "
                    f"{_f(None if r.max_step is None else 1e3 * r.max_step, '.3f')} | "
                    f"{_f(r.spectral_radius, '.5f')} | {_f(r.objective, '.5g')} |")
     out += ["", "### Controller step", "",

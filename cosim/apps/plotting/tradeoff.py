@@ -18,7 +18,8 @@ def tradeoff_figure(rows, path, title: str = "Noninteracting design per controll
 
     (a) the worst axis's sampled transmissibility at each grid frequency [dB];
     (b) the peak actuator force for a 0.01 m ground step, ideal and with a 20 ms
-    rise [N]; (c) the delay margin [steps], with the target; (d) the gain margin's
+    rise, and over the bench's positioning steps [N]; (c) the delay margin [steps],
+    with the target; (d) the gain margin's
     range, with the target range shaded.
 
     Parameters
@@ -51,6 +52,9 @@ def tradeoff_figure(rows, path, title: str = "Noninteracting design per controll
                label=f"ideal step, latency {delay}")
         b.plot(rate, [r.peak_force_rise for r in sel], ls=ls, marker="s", color="0.5",
                label=f"20 ms rise, latency {delay}")
+        b.plot(rate, [np.nan if r.reference_force is None else r.reference_force
+                      for r in sel], ls=ls, marker="^", color="tab:purple",
+               label=f"reference steps, latency {delay}")
         c.plot(rate, [r.delay_margin_steps for r in sel], ls=ls, marker="o", color="k",
                label=f"latency {delay}")
         gm = np.array([r.gain_margin for r in sel])
