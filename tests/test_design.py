@@ -215,8 +215,10 @@ def test_infeasible_discrete_design_says_what_to_relax(model):
                                           r"requirements at h = 0.001 s with 1 step\(s\) of "
                                           r"delay \(decay >= 3000 rad/s, damping >= 0.7, "
                                           r"delay margin 1 step and gain margin 0.5..2 up to "
-                                          r"0.001 s, effort <= 8\); relax the pole region, "
-                                          r"raise the effort limit"):
+                                          r"0.001 s, effort <= 8, a reference step of 0.001 "
+                                          r"within 1000 N per actuator and 0.5 s\); relax "
+                                          r"the pole region, raise the effort limit or the "
+                                          r"reference force limit"):
         design_noninteracting(model, spec)
 
 
@@ -239,6 +241,14 @@ def test_bad_spec_rejected():
         DesignSpec(isolation_band_hz=(10.0, 1.0))
     with pytest.raises(ParameterError, match=r"margin_decay must be in \[0, alpha = 15\)"):
         DesignSpec(margin_decay=20.0)
+    with pytest.raises(ParameterError, match=r"reference_force_limit must be positive \(inf: "
+                                             r"no limit\), got 0"):
+        DesignSpec(reference_force_limit=0)
+    with pytest.raises(ParameterError, match=r"reference_settling_time must be positive "
+                                             r"\(inf: no limit\), got nan"):
+        DesignSpec(reference_settling_time=float("nan"))
+    with pytest.raises(ParameterError, match=r"reference_step must be positive, got inf"):
+        DesignSpec(reference_step=float("inf"))
 
 
 def test_design_on_other_parameters():
@@ -256,14 +266,17 @@ def test_design_on_other_parameters():
 def test_effort_limit_trades_force_for_isolation(model, spec, designed):
     """The discrete design's effort limit is a trade: half the limit gives a lower ideal-step
     peak force (monolithic loop of the FMUs' cores) and worse isolation at 5 Hz on every
-    axis (sampled loop)."""
+    axis (sampled loop): more than 3 times the transmissibility on the tilts, which only
+    the effort limit holds, and more than twice on the translations, where the
+    positioning bound binds at both limits (7.2 dB, docs/design.md)."""
     from cosim.design.sampled_response import sampled_transmissibility
     from cosim.design.tradeoff import peak_force
     h = spec.controller_step
     tight = design_noninteracting(model, spec.replace(effort_limit=spec.effort_limit / 2))
     T = [np.abs(np.diagonal(sampled_transmissibility(model, g, h, [5.0])[0]))
          for g in (designed["noninteracting"], tight)]
-    assert np.all(T[1] > 3 * T[0])
+    assert np.all(T[1] > 2 * T[0])
+    assert np.all(T[1][3:] > 3 * T[0][3:])
     assert peak_force(model, tight, h, 0.0) < 0.6 * peak_force(model, designed["noninteracting"],
                                                                h, 0.0)
 
