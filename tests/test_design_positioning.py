@@ -111,3 +111,19 @@ def test_1ms_set_meets_the_bench_positioning_limits(model):
     peak, settling = bench_sequence(model, g, 1e-3)
     assert 990.0 <= peak.max() <= 1000.0, peak
     assert settling.max() <= 0.5, settling
+
+
+def test_command_line_options(capsys):
+    """``cosim design --reference-force-limit inf`` turns the bound off; 0 is refused with
+    the option's name."""
+    from cosim.cli import build_parser
+    from cosim.cli.commands import _spec
+    args = build_parser().parse_args(["design", "--out", "d", "--reference-force-limit", "inf",
+                                      "--reference-step", "2e-3"])
+    spec = _spec(args)
+    assert spec.reference_force_limit == np.inf and spec.reference_step == 2e-3
+    assert _spec(build_parser().parse_args(["design", "--out", "d"])) == DesignSpec()
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["design", "--out", "d", "--reference-force-limit", "0"])
+    assert "argument --reference-force-limit: '0' is not a positive number or inf" in \
+        capsys.readouterr().err
