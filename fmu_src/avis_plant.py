@@ -59,7 +59,8 @@ class AvisPlant(_slave.ArraySlave):
                                for i in range(_par.N_CHANNELS)],
                 fault_values=r[v.fault_value], fault_time=float(r[v.fault_time]),
                 payload_mass=float(r[v.payload_mass]), payload_time=float(r[v.payload_time]),
-                state=self.native.region("state"), ordered=True)
+                state=self.native.region("state"), ordered=True,
+                noise_rows=self.native.region("rows"), cursor=self.native.cursor())
         except _err.ParameterError as exc:
             return f"parameters rejected: {exc}"
         if self.plant is not None:
@@ -78,7 +79,7 @@ class AvisPlant(_slave.ArraySlave):
         return None
 
     def native_program(self, h):
-        return self.plant.program(h)
+        return self.plant.program(h, self._time)
 
     def internal_state(self):
         return self.plant.state()

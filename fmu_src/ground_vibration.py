@@ -28,6 +28,10 @@ class GroundVibration(_slave.ArraySlave):
         self.finalize()
         self.native_values = {"y": self.v.y}
         self.signal = None
+        self._t0 = 0.0
+
+    def experiment(self, start_time):
+        self._t0 = start_time
 
     def check_other(self, name, value):
         if name == "seed" and not (isinstance(value, int) and value >= 0):
@@ -76,5 +80,6 @@ class GroundVibration(_slave.ArraySlave):
         return None                  # the time is all the state there is
 
     def native_program(self, h):
-        # the outputs at the new time, looked up in the signal's own table (ideal steps)
-        return self.signal.program(h)
+        # the outputs at the coming points: looked up in the signal's own table (ideal
+        # steps), or evaluated now at the times a master on the grid t0 + k h reaches
+        return self.signal.program(h, _ground.coming_times(self._t0, self._time, h))

@@ -10,7 +10,7 @@ import pytest
 from cosim.fmu import abi
 from cosim.fmu.abi import CODE_HEADER, HEADER, MAX_OPS, OP_WIDTH
 from cosim.fmu.gateway import ABI_HEADER, GATEWAY_DIR, compile_c, gateway_sources
-from cosim.fmu.native import SEMANTICS, check_program, run_program
+from cosim.fmu.native import SEMANTICS, check_program, ready, run_program
 
 from .test_fmu_programs import MALFORMED, malformed_code
 
@@ -75,6 +75,7 @@ def clib(tmp_path_factory):
     c.avis_check_program.argtypes = [i64, ctypes.c_size_t, ctypes.c_size_t, ctypes.c_size_t,
                                      ctypes.c_char_p, ctypes.c_size_t]
     c.avis_run_program.argtypes = [i64, f64, f64, ctypes.c_double, ctypes.c_double]
+    c.avis_program_ready.argtypes = [i64, f64, ctypes.c_double, ctypes.c_double]
     c.avis_dump.argtypes = [ctypes.c_char_p, ctypes.c_size_t]
     c.header = (folder / ABI_HEADER).read_text()
     return c
@@ -125,7 +126,7 @@ def test_the_c_side_sees_the_python_contract(clib):
 
 def test_every_operation_has_its_semantics_on_both_sides():
     run_c = (GATEWAY_DIR / "program_run.c").read_text()
-    cases = set(re.findall(r"case OP_([A-Z]+):", run_c))
+    cases = set(re.findall(r"case OP_([A-Z_]+):", run_c))
     assert cases == set(abi.OP_BY_NAME), cases ^ set(abi.OP_BY_NAME)
     assert set(SEMANTICS) == set(abi.OP_BY_CODE)
     assert len(abi.OP_BY_CODE) == len(abi.OPS) and 0 not in abi.OP_BY_CODE
@@ -154,6 +155,10 @@ def _random_code(rng, n_ops, nw, nv):
         row[0] = op.code if rng.random() < 0.95 else rng.integers(-3, 12)
         for k in range(1, len(op.fields) + 1):
             row[k] = rng.choice(edges) if rng.random() < 0.3 else rng.integers(0, 12)
+        if op.name in abi.STREAM_OPS and rng.random() < 0.6:    # rows clear of dst
+            row[1:len(op.fields) + 1] = [rng.integers(HEADER, HEADER + 8)] + [
+                rng.integers(30, 40) for _ in op.fields[1:-2]] + [rng.integers(0, 4),
+                                                                  rng.integers(0, 5)]
         if rng.random() < 0.05:
             row[OP_WIDTH - 1] = 1
     return code
@@ -190,13 +195,29 @@ def _run_stepwise(code, W, V):
     return finite
 
 
+def _stream_header(rng, code, W, t, h):
+    """A header that accepts a step of ``h`` from ``t``, a stream cursor near its rows, and
+    the keys of STREAM_AT operations mostly at ``t + h``."""
+    W[abi.STEP], W[abi.STEP_RTOL], W[abi.STEP_MAX] = h, 0.0, np.inf
+    W[abi.START_BEFORE] = W[abi.END_BEFORE] = np.inf
+    W[abi.ROW] = rng.choice([-1.0, 0.0, 1.0, 2.0, 0.5, np.nan])
+    W[abi.ROWS] = float(rng.integers(0, 5))
+    k = W[abi.ROW] + 1.0
+    at = abi.OP_BY_NAME["STREAM_AT"].code
+    for r in code[CODE_HEADER:].reshape(-1, OP_WIDTH)[:code[1]]:
+        if r[0] == at and np.isfinite(k) and 0 <= k < r[5] and k == int(k) and \
+                HEADER <= r[2] + int(k) < W.size and rng.random() < 0.8:
+            W[r[2] + int(k)] = t + h
+
+
 def test_the_two_interpreters_agree_bit_for_bit_on_random_programs(clib):
     """Random valid programs (random fields the checker accepts) over data of mixed
-    magnitude, NaN and inf included: the same block, values and finite flag."""
+    magnitude, NaN and inf included, with stream cursors in and out of their rows: the same
+    readiness, then the same block, values and finite flag."""
     rng = np.random.default_rng(27)
     i64, f64 = ctypes.POINTER(ctypes.c_longlong), ctypes.POINTER(ctypes.c_double)
-    ran, flags = set(), set()
-    for k in range(3000):
+    ran, flags, readies = set(), set(), set()
+    for k in range(4000):
         nw, nv = 60, 16
         code = _random_code(rng, int(rng.integers(1, 6)), nw, nv)
         if check_program(code, nw, nv) is not None:
@@ -206,20 +227,29 @@ def test_the_two_interpreters_agree_bit_for_bit_on_random_programs(clib):
         if k % 5 == 0:
             W[rng.integers(HEADER, nw)] = rng.choice([np.nan, np.inf, -np.inf])
         h, t = float(rng.uniform(1e-5, 1.0)), float(rng.uniform(0.0, 10.0))
+        _stream_header(rng, code, W, t, h)
+        is_ready = ready(code, W, t, h)
+        assert bool(clib.avis_program_ready(code.ctypes.data_as(i64), W.ctypes.data_as(f64),
+                                            t, h)) == is_ready, k
+        readies.add(is_ready)
+        if not is_ready:
+            continue
         Wc, Vc, Wp, Vp = W.copy(), V.copy(), W.copy(), V.copy()
         finite = clib.avis_run_program(code.ctypes.data_as(i64), Wc.ctypes.data_as(f64),
-                                       Vc.ctypes.data_as(f64), h, t)
-        Wp[abi.H], Wp[abi.TIME] = h, t
+                                       Vc.ctypes.data_as(f64), h, t + h)
         Wr, Vr = Wp.copy(), Vp.copy()
+        Wp[abi.H], Wp[abi.TIME] = h, t + h
+        Wp[abi.ROW] += 1.0
         with np.errstate(all="ignore"):            # overflow is part of the test
             expect = _run_stepwise(code, Wp, Vp)
-            run_program(code, Wr, Vr)
+            assert run_program(code, Wr, Vr, h, t + h) == expect
         assert Wc.tobytes() == Wp.tobytes() == Wr.tobytes(), k
         assert Vc.tobytes() == Vp.tobytes() == Vr.tobytes(), k
         assert bool(finite) == expect, k
         flags.add(expect)
         ran.update(int(r[0]) for r in code[CODE_HEADER:].reshape(-1, OP_WIDTH)[:code[1]])
     assert ran == set(abi.OP_BY_CODE) and flags == {True, False}, (ran, flags)
+    assert readies == {True, False}
 
 
 def test_the_binary_carries_this_contract_and_exports_fmi2_alone(tmp_path):

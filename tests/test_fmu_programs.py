@@ -28,8 +28,7 @@ def _placed(core_cls, program, values):
 
 
 def _run(nb, V, t_new, h):
-    nb.block[H], nb.block[TIME] = h, t_new        # as the C binary does first
-    run_program(nb.code, nb.block, V)
+    run_program(nb.code, nb.block, V, h, t_new)   # H and TIME written first, as in C
 
 
 # --- each core's program is its own step, bit for bit -----------------------------------
@@ -52,7 +51,7 @@ def test_the_plants_program_is_its_step_and_outputs_bit_for_bit():
         placed = nb.place(plant.program(h), values)
         prog = plant.program(h)
         nb.commit(placed, prog.step, prog.rtol, prog.h_max)
-        assert accepts(nb.block, h)
+        assert accepts(nb.block, t, h)
         V[:20] = u
         _run(nb, V, t + h, h)
         twin.step(t, h, u)
@@ -60,11 +59,8 @@ def test_the_plants_program_is_its_step_and_outputs_bit_for_bit():
         assert nb.region("state").tobytes() == twin.stepper.state.tobytes(), k
         assert V[20:].tobytes() == twin.outputs(t).tobytes(), k
     assert np.abs(V[20:]).max() > 0.0
-    # nothing the program does not cover: noise, faults, saturation, gains, BLAS order
-    for kw in (dict(sensor_noise=(1e-7, 0.0)), dict(force_limit=10.0),
-               dict(actuator_gain=[1.0] * 7 + [0.5]), dict(payload_mass=3.0),
-               dict(sensor_faults=[2] + [0] * 15, fault_values=[1e-4] + [0.0] * 15)):
-        assert Plant(model.params, ordered=True, **kw).program(HSTEP) is None, kw
+    # noise, faults, saturation, gains, payload: tests/test_native_scenarios.py; BLAS's
+    # order has no program
     assert Plant(model.params).program(HSTEP) is None
 
 
@@ -87,7 +83,7 @@ def test_the_controllers_program_is_its_step_bit_for_bit():
         h = HSTEP * rng.uniform(0.2, 1.0)          # any step up to h_max
         prog = law.program(HSTEP, h_max=HSTEP)
         nb.commit(nb.place(prog, values), prog.step, prog.rtol, prog.h_max)
-        assert accepts(nb.block, h) and not accepts(nb.block, 1.01 * HSTEP)
+        assert accepts(nb.block, 0.0, h) and not accepts(nb.block, 0.0, 1.01 * HSTEP)
         V[:34] = rng.standard_normal(34) * 1e-3
         _run(nb, V, k * h, h)
         twin.step(h, V[:28].copy(), V[28:34].copy())
@@ -223,16 +219,23 @@ def test_the_header_accepts_the_steps_the_python_step_would_take():
     prog = StepProgram((("COPY", region("a"), region("b"), 1),), {}, 0.5)
     placed = nb.place(prog, {})
     nb.commit(placed, 0.5, 0.0, np.inf)
-    assert accepts(nb.block, 0.5) and not accepts(nb.block, np.nextafter(0.5, 1.0))
+    assert accepts(nb.block, 0.0, 0.5) and not accepts(nb.block, 0.0, np.nextafter(0.5, 1.0))
     nb.commit(placed, 0.5, 1e-9, np.inf)          # the plant: its discretiser's tolerance
-    assert accepts(nb.block, 0.5 * (1 + 0.9e-9)) and not accepts(nb.block, 0.5 * (1 + 3e-9))
+    assert accepts(nb.block, 0.0, 0.5 * (1 + 0.9e-9))
+    assert not accepts(nb.block, 0.0, 0.5 * (1 + 3e-9))
     nb.commit(placed, 0.5, np.inf, 0.75)          # the controller: any step up to max_step
-    assert accepts(nb.block, 1e-6) and accepts(nb.block, 0.75)
-    assert not accepts(nb.block, 0.76)
+    assert accepts(nb.block, 0.0, 1e-6) and accepts(nb.block, 0.0, 0.75)
+    assert not accepts(nb.block, 0.0, 0.76)
     for h in (0.0, -0.5, np.inf, np.nan):
-        assert not accepts(nb.block, h)
+        assert not accepts(nb.block, 0.0, h)
+    # a switch ahead: steps that start before one time and end before another
+    nb.commit(placed, 0.5, 0.0, np.inf, start_before=2.0, end_before=3.0)
+    assert accepts(nb.block, 1.5, 0.5) and not accepts(nb.block, 2.0, 0.5)
+    assert accepts(nb.block, np.nextafter(2.5, 0.0) - 0.5, 0.5)
+    nb.commit(placed, 0.5, 0.0, np.inf, end_before=3.0)
+    assert accepts(nb.block, 2.0, 0.5) and not accepts(nb.block, 2.5, 0.5)
     nb.clear()
-    assert not accepts(nb.block, 0.5) and nb.code[1] == 0
+    assert not accepts(nb.block, 0.0, 0.5) and nb.code[1] == 0
     # the discretiser tries the last map first with the same test
     from cosim.core.discretize import PlantDiscretizer
     disc = PlantDiscretizer(AvisModel())
@@ -253,20 +256,20 @@ MALFORMED = {
         r"operation 2 \(GEMV\): src overlaps the destination dst"),
     "product size overflows": (
         "AvisPlant", "i = int(np.flatnonzero(rows[:, 0] == 4)[0]); rows[i, 4:6] = 2**40",
-        r"operation 2 \(GEMV\): dst spans more elements than the block of 989 holds"),
+        r"operation 2 \(GEMV\): dst spans more elements than the block of 33931 holds"),
     "product with a huge column count": (
         "AvisPlant", "i = int(np.flatnonzero(rows[:, 0] == 4)[0]); rows[i, 4] = 1; "
                      "rows[i, 5] = 2**62",
-        r"operation 2 \(GEMV\): mat spans more elements than the block of 989 holds"),
+        r"operation 2 \(GEMV\): mat spans more elements than the block of 33931 holds"),
     "negative offset": (
         "AvisPlant", "rows[0, 2] = -1",
-        r"operation 0 \(COPY\): src = -1 with 12 elements is outside the block of 989"),
+        r"operation 0 \(COPY\): src = -1 with 12 elements is outside the block of 33931"),
     "negative count": (
         "AvisPlant", "rows[0, 3] = -5",
         r"operation 0 \(COPY\): n = -5 is negative"),
     "write into the header": (
         "AvisPlant", "rows[3, 1] = 1",
-        r"operation 3 \(COPY\): dst = 1 writes into the block's header of 5"),
+        r"operation 3 \(COPY\): dst = 1 writes into the block's header of 9"),
     "unknown opcode": (
         "AvisPlant", "rows[3, 0] = 42",
         r"operation 3: unknown opcode 42"),
@@ -278,7 +281,7 @@ MALFORMED = {
         r"operation 4 \(SCALE\): s overlaps the destination dst"),
     "table rows past the block": (
         "GroundVibration", "rows[0, 3] += 1; rows[0, 5] = 10**6",
-        r"operation 0 \(TABLE\): dst spans more elements than the block of 107 holds"),
+        r"operation 0 \(TABLE\): dst spans more elements than the block of 13423 holds"),
 }
 
 
@@ -324,21 +327,23 @@ def test_the_python_checker_refuses_each_malformed_program(name):
     msg = check_program(code, nw, nv)
     assert msg is not None and __import__("re").fullmatch(MALFORMED[name][2], msg), msg
     with pytest.raises(ProgramError, match=MALFORMED[name][2]):
-        run_program(code, np.zeros(nw), np.zeros(nv))
+        run_program(code, np.zeros(nw), np.zeros(nv), HSTEP, HSTEP)
 
 
 def test_the_checker_refuses_a_bad_version_or_count():
     code = np.zeros(CODE_HEADER + 2 * OP_WIDTH, dtype=np.int64)
-    code[0], code[1], code[2:5] = abi.CODE_VERSION, 1, [1, 5, 6]     # COPY 0 doubles
-    assert check_program(code, 10, 0) is None
-    code[5] = 5                                  # n = 5: src [6, 11) leaves the block
-    assert check_program(code, 10, 0) == ("operation 0 (COPY): src = 6 with 5 elements is "
-                                          "outside the block of 10")
+    hd = abi.HEADER
+    code[0], code[1], code[2:5] = abi.CODE_VERSION, 1, [1, hd, hd + 1]     # COPY 0 doubles
+    nw = hd + 5
+    assert check_program(code, nw, 0) is None
+    code[5] = 5                                  # n = 5: src leaves the block
+    assert check_program(code, nw, 0) == (f"operation 0 (COPY): src = {hd + 1} with 5 "
+                                          f"elements is outside the block of {nw}")
     code[5] = 1
-    assert check_program(code, 10, 0) is None
+    assert check_program(code, nw, 0) is None
     for count in (0, 3, -1):
         code[1] = count
-        assert check_program(code, 10, 0) == f"{count} operations; expected 1 to 2"
+        assert check_program(code, nw, 0) == f"{count} operations; expected 1 to 2"
     code[0], code[1] = 7, 1
-    assert check_program(code, 10, 0) == "code version 7; expected 2"
-    assert check_program(code[:1], 10, 0) == "a code array of 1 entries; expected at least 2"
+    assert check_program(code, nw, 0) == f"code version 7; expected {abi.CODE_VERSION}"
+    assert check_program(code[:1], nw, 0) == "a code array of 1 entries; expected at least 2"

@@ -3,9 +3,8 @@
 import numpy as np
 import pytest
 
-from cosim.fmu.abi import FLAG_NATIVE, FLAG_READER, TIME
-from cosim.fmu.abi import H as SLOT_H
-from cosim.fmu.native import accepts, run_program
+from cosim.fmu.abi import FLAG_NATIVE, FLAG_READER, ROW, TIME
+from cosim.fmu.native import ready, run_program
 
 from .test_fmu_programs import shell
 
@@ -16,20 +15,54 @@ def _start(slave, **values):
     slave.setup_experiment(0.0)
     slave.enter_initialization_mode()
     for name, value in values.items():
-        slave.set_real([slave.vr_of[name]], [value])
+        if isinstance(value, str):
+            slave.set_string([slave.vr_of[name]], [value])
+        elif isinstance(value, int):
+            slave.set_integer([slave.vr_of[name]], [value])
+        else:
+            slave.set_real([slave.vr_of[name]], [value])
     slave.exit_initialization_mode()
 
 
-@pytest.mark.parametrize("module, cls, h", [("avis_plant", "AvisPlant", H),
-                                            ("avis_controller", "AvisController", H),
-                                            ("ground_vibration", "GroundVibration", 0.25)])
-def test_each_slaves_program_is_its_python_step(module, cls, h):
+_FAULTS = {**{f"sensor_fault[{i + 1}]": m for i, m in enumerate([1, 2, 3, 4, 0, 4, 2, 1])},
+           **{f"sensor_fault_value[{i + 1}]": v for i, v in
+              enumerate([0.0, 1e-4, 0.0, 1e-6, 0.0, 2e-6, -3e-5, 0.0])},
+           "sensor_fault_time": 7 * H}
+#: (module, class, step, start values, steps Python takes at most): every feature a
+#: scenario of the bench turns on, alone and together; the switches at 7 H (faults) and
+#: 12 H (payload) fall inside the run, and the noise block of 1024 rows runs out once.
+CASES = {
+    "plant": ("avis_plant", "AvisPlant", H, {}, 1),
+    "plant noise": ("avis_plant", "AvisPlant", H, {"sensor_noise_d": 1e-7,
+                                                  "sensor_noise_s": 1e-6, "noise_seed": 3}, 2),
+    "plant faults": ("avis_plant", "AvisPlant", H, _FAULTS, 3),
+    "plant everything": ("avis_plant", "AvisPlant", H, {
+        **_FAULTS, "sensor_noise_d": 1e-7, "noise_seed": 5, "force_limit": 0.5,
+        "actuator_gain[8]": 0.25, "actuator_gain[2]": 0.0, "payload_mass": 3.0,
+        "payload_time": 12 * H}, 5),
+    "controller": ("avis_controller", "AvisController", H, {}, 1),
+    "ideal steps": ("ground_vibration", "GroundVibration", 0.25, {}, 1),
+    "raised-cosine steps": ("ground_vibration", "GroundVibration", H,
+                            {"rise_time": 0.02, "step_time[1]": 10 * H}, 2),
+    "sine": ("ground_vibration", "GroundVibration", H,
+             {"mode": "sine", "amplitude[3]": 1e-6, "frequency[3]": 5.0}, 2),
+    "chirp": ("ground_vibration", "GroundVibration", H,
+              {"mode": "chirp", "amplitude[1]": 1e-6, "chirp_duration": 0.1}, 2),
+    "vc": ("ground_vibration", "GroundVibration", H, {"mode": "vc", "seed": 4}, 2),
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_each_slaves_program_is_its_python_step(case):
     """The program a slave publishes, run by the numpy interpreter on copies of its memory,
-    gives the slave's next Python step bit for bit: state, outputs and time. (In this
-    process there is no C binary: every step of the slave itself runs in Python.)"""
+    gives the slave's next Python step bit for bit: state, outputs and time; and it is
+    ready for every step but the few that need Python (a block of a stream used up, a
+    fault or payload switch). (In this process there is no C binary: every step of the
+    slave itself runs in Python.)"""
     from cosim.core.presets import paper_noninteracting
+    module, cls, h, start, python_steps = CASES[case]
     s = shell(module, cls)
-    start = {}
+    start = dict(start)
     if cls == "AvisController":
         g = paper_noninteracting()
         g.Kff = np.random.default_rng(2).standard_normal((6, 12)) * 1e3
@@ -41,29 +74,32 @@ def test_each_slaves_program_is_its_python_step(module, cls, h):
     out_vr = next(vr for vr, v in s.vars.items() if v.causality.name == "output")
     outs = s.variables.outputs
     rng = np.random.default_rng(5)
-    t = 0.0
-    for k in range(40):
+    n, not_ready = 1100, 0
+    for k in range(n):
+        t = k * h                                # the masters' grid
         u = rng.standard_normal(len(ins)) * (1e-3 if cls == "AvisController" else 1.0)
         if ins:
             s.set_real(ins, u.tolist())
-        if k:      # the program published after the last step, on copies
-            assert s._flags[FLAG_NATIVE] == 1 and accepts(s.native.block, h)
+        go = k and s._flags[FLAG_NATIVE] == 1 and ready(s.native.code, s.native.block, t, h)
+        not_ready += not go
+        if go:      # the program published after the last step, on copies
             vals, blk = s.real.copy(), s.native.block.copy()
-            blk[SLOT_H], blk[TIME] = h, t + h
-            run_program(s.native.code.copy(), blk, vals)
+            run_program(s.native.code.copy(), blk, vals, h, t + h)
         assert s.do_step(t, h)
-        t = t + h
         s.get_real([out_vr])                     # a read: the outputs are fresh now
-        if k:
+        if go:
             assert vals[outs].tobytes() == s.real[outs].tobytes(), k
-            assert blk[TIME] == s.native.block[TIME] == t, k
+            assert blk[TIME] == s.native.block[TIME] == t + h, k
             state = (s.plant.stepper.state if cls == "AvisPlant" else
                      s.law.state if cls == "AvisController" else None)
             if state is not None:    # the core's state, which lives in the block
                 assert state.base is s.native.block
                 off = s.native.offsets["state"]
                 assert blk[off:off + state.size].tobytes() == state.tobytes(), k
+            # what the binary reads of its streams: the cursor moves as the Python's
+            assert blk[ROW] == s.native.block[ROW] or s.native.block[ROW] == 0.0, k
     assert np.abs(s.real[outs]).max() > 0.0
+    assert 1 <= not_ready <= python_steps, not_ready
 
 
 def test_a_program_that_leaves_an_output_unstored_is_refused_once():

@@ -2,24 +2,20 @@
 
 from __future__ import annotations
 
-import csv
-from pathlib import Path
-
 import numpy as np
 
 from .errors import ParameterError
-from .parameters import GROUND_POSE, GROUND_RATE
-from .program import StepProgram, region, value
+from .ground_base import GROUND_NAMES, SOURCE_ROWS, STEP_TIME_TOL, GroundSignal, coming_times
+from .ground_base import raised_cosine as _raised_cosine
+from .ground_base import vec6 as _vec6
+from .ground_table import Table
 
 __all__ = ["PAPER_STEPS", "step_schedule", "GroundSignal", "Steps", "Sine", "Chirp",
            "VCFloor", "Table", "VC_CLASSES", "GROUND_NAMES", "third_octave_bands",
-           "make_ground_signal", "MODES"]
+           "make_ground_signal", "MODES", "STEP_TIME_TOL", "SOURCE_ROWS", "coming_times"]
 
 #: Fig. 4: 0.01 m or 0.01 rad in x, y, z, phi_x, phi_y, phi_z at t = 1..6 s.
 PAPER_STEPS = tuple((float(i + 1), i, 0.01) for i in range(6))
-
-#: Output names of the ground source, pose then rates (README "The FMUs").
-GROUND_NAMES = GROUND_POSE + GROUND_RATE
 
 #: Vibration criteria: RMS velocity per one-third-octave band, 1-80 Hz [m/s].
 VC_CLASSES = {"VC-A": 50e-6, "VC-B": 25e-6, "VC-C": 12.5e-6, "VC-D": 6.25e-6,
@@ -38,21 +34,6 @@ def third_octave_bands(f_lo: float = 1.0, f_hi: float = 80.0):
     """
     k = np.arange(np.round(10 * np.log10(f_lo)), np.round(10 * np.log10(f_hi)) + 1)
     return 10 ** (k / 10), 10 ** ((k - 0.5) / 10), 10 ** ((k + 0.5) / 10)
-
-
-#: An ideal step is on at a communication point within this of its time [s]: hosts
-#: compute ``t_k + h`` in floating point, which may land an ulp before ``t_on``.
-STEP_TIME_TOL = 1e-9
-
-
-def _raised_cosine(t, t_on, rise):
-    """Unit raised-cosine step and its exact derivative (ideal step when rise == 0)."""
-    if rise == 0.0:
-        return (t >= t_on - STEP_TIME_TOL) * 1.0, 0.0 * t
-    s = np.clip((t - t_on) / rise, 0.0, 1.0)
-    inside = (t > t_on) & (t < t_on + rise)
-    return 0.5 * (1.0 - np.cos(np.pi * s)), np.where(
-        inside, 0.5 * np.pi / rise * np.sin(np.pi * s), 0.0)
 
 
 def step_schedule(t, steps=PAPER_STEPS, rise_time: float = 0.0):
@@ -84,45 +65,6 @@ def step_schedule(t, steps=PAPER_STEPS, rise_time: float = 0.0):
     return q, dq
 
 
-class GroundSignal:
-    """A ground motion ``(q_b(t), dq_b(t))`` with ``dq_b`` the exact derivative."""
-
-    #: The native block of :meth:`program`: at most 6 thresholds, their 7 rows, the output.
-    PROGRAM_REGIONS = {"thr": 6, "rows": 7 * 12, "y": 12}
-    #: The value range of :meth:`program`: ``[q_b; dq_b]``.
-    PROGRAM_VALUES = {"y": 12}
-
-    def __call__(self, t: float):
-        """Return ``(q_b, dq_b)`` at time ``t``, two arrays of shape (6,)."""
-        raise NotImplementedError
-
-    def tabulated(self):
-        """The signal as a piecewise-constant table, or None if it is not one.
-
-        Returns ``(thresholds, rows)``: ``m`` increasing times and ``m + 1`` rows
-        ``[q_b; dq_b]`` (12), such that the signal at ``t`` is ``rows[k]`` with
-        ``k`` the number of thresholds ``<= t``, bit for bit.
-        """
-        return None
-
-    def program(self, h: float) -> StepProgram | None:
-        """The signal at the time after a step, looked up in :meth:`tabulated`, as a
-        program for any step (None when the signal is not a table).
-
-        Parameters
-        ----------
-        h : float
-            The step size it is built at [s].
-        """
-        table = self.tabulated()
-        if table is None:
-            return None
-        thr, rows = table
-        ops = (("TABLE", region("y"), region("thr"), thr.size, region("rows"), rows.shape[1]),
-               ("STORE", value("y"), region("y"), rows.shape[1]))
-        return StepProgram(ops, {"thr": thr, "rows": rows}, float(h), np.inf)
-
-
 class Steps(GroundSignal):
     """One step per axis: ``amplitude[i]`` at ``time[i]``, raised cosine of ``rise_time``.
 
@@ -142,13 +84,12 @@ class Steps(GroundSignal):
         if not (np.isfinite(rise_time) and rise_time >= 0):
             raise ParameterError(f"rise_time must be >= 0 s, got {rise_time!r}")
         self.rise_time = float(rise_time)
-        self._zero = np.zeros(6)
-        self._zero.setflags(write=False)
 
-    def __call__(self, t):
-        if self.rise_time == 0.0:      # the common, ideal case without temporaries
-            return self.amplitude * (t >= self.time - STEP_TIME_TOL), self._zero
-        u, du = _raised_cosine(np.full(6, float(t)), self.time, self.rise_time)
+    def block(self, t):
+        t = np.asarray(t, dtype=float)[:, None]
+        if self.rise_time == 0.0:
+            return self.amplitude * (t >= self.time - STEP_TIME_TOL), np.zeros((t.size, 6))
+        u, du = _raised_cosine(t, self.time, self.rise_time)
         return self.amplitude * u, self.amplitude * du
 
     def tabulated(self):
@@ -178,9 +119,9 @@ class Sine(GroundSignal):
         self.f = _vec6("frequency", frequency, nonneg=True)
         self.phase = _vec6("phase", phase)
 
-    def __call__(self, t):
+    def block(self, t):
         w = 2 * np.pi * self.f
-        arg = w * t + self.phase
+        arg = w * np.asarray(t, dtype=float)[:, None] + self.phase
         return self.A * np.sin(arg), self.A * w * np.cos(arg)
 
 
@@ -206,13 +147,15 @@ class Chirp(GroundSignal):
             raise ParameterError(f"chirp_duration must be > 0 s, got {duration!r}")
         self.f0, self.f1, self.T = float(f0), float(f1), float(duration)
 
-    def __call__(self, t):
-        t = float(t)
+    def block(self, t):
+        t = np.asarray(t, dtype=float)
         k = (self.f1 - self.f0) / self.T
-        tc = min(t, self.T)
-        theta = 2 * np.pi * (self.f0 * tc + 0.5 * k * tc * tc + self.f1 * max(t - self.T, 0.0))
-        freq = self.f0 + k * tc
-        return self.A * np.sin(theta), self.A * 2 * np.pi * freq * np.cos(theta)
+        tc = np.minimum(t, self.T)
+        theta = 2 * np.pi * (self.f0 * tc + 0.5 * k * tc * tc
+                             + self.f1 * np.maximum(t - self.T, 0.0))
+        freq = (self.f0 + k * tc)[:, None]
+        return (self.A * np.sin(theta)[:, None],
+                self.A * 2 * np.pi * freq * np.cos(theta)[:, None])
 
 
 class VCFloor(GroundSignal):
@@ -258,118 +201,22 @@ class VCFloor(GroundSignal):
         self.phase = rng.uniform(0, 2 * np.pi, size=(3, f.size))
         vel = VC_CLASSES[vc_class] * np.sqrt(2.0 / n)            # per-sinusoid amplitude
         self.vamp = vel * np.array([horizontal_fraction, horizontal_fraction, 1.0])
+        self._qamp = self.vamp[:, None] / self.w                 # (3, m)
 
-    def __call__(self, t):
-        t = float(t)
-        arg = self.w * t + self.phase                            # (3, m)
-        q3 = (self.vamp[:, None] / self.w * np.sin(arg)).sum(axis=1)
-        v3 = (self.vamp[:, None] * np.cos(arg)).sum(axis=1)
-        if self.fade > 0.0:
-            u, du = _raised_cosine(np.array(t), 0.0, self.fade)
-            q3, v3 = u * q3, u * v3 + du * q3
-        q, dq = np.zeros(6), np.zeros(6)
-        q[:3], dq[:3] = q3, v3
+    def block(self, t, chunk: int = 64):
+        t = np.asarray(t, dtype=float)
+        q, dq = np.zeros((t.size, 6)), np.zeros((t.size, 6))
+        for i in range(0, t.size, chunk):      # (chunk, 3, m) at a time: in the cache
+            tc = t[i:i + chunk]
+            arg = (self.w * tc[:, None])[:, None, :] + self.phase       # (n, 3, m)
+            q3 = (self._qamp * np.sin(arg)).sum(axis=2)
+            v3 = (self.vamp[:, None] * np.cos(arg)).sum(axis=2)
+            if self.fade > 0.0:
+                u, du = _raised_cosine(tc, 0.0, self.fade)
+                u, du = u[:, None], du[:, None]
+                q3, v3 = u * q3, u * v3 + du * q3
+            q[i:i + chunk, :3], dq[i:i + chunk, :3] = q3, v3
         return q, dq
-
-
-class Table(GroundSignal):
-    """Recorded motion from a CSV file with a ``time`` column and any ground columns.
-
-    Pose columns are interpolated linearly and their rate is the slope of the
-    segment (the exact derivative of the interpolant, right-continuous at the
-    knots, a knot counting as reached within ``STEP_TIME_TOL``). A rate column without
-    its pose column is interpolated linearly and its pose is the exact integral. Outside
-    the table the ends are held.
-
-    Parameters
-    ----------
-    path : str or Path
-        CSV file with a ``time`` column and any of the twelve ground columns.
-    """
-
-    def __init__(self, path):
-        path = Path(str(path))
-        try:
-            # utf-8-sig: a byte-order mark (Excel's "CSV UTF-8") is dropped
-            with path.open(newline="", encoding="utf-8-sig") as fh:
-                rows = list(csv.reader(fh))
-        except OSError as exc:
-            raise ParameterError(f"table_file {str(path)!r} cannot be read: {exc}") from None
-        except (UnicodeDecodeError, csv.Error) as exc:
-            where = f" at byte {exc.start}" if isinstance(exc, UnicodeDecodeError) else ""
-            raise ParameterError(f"table_file {str(path)!r} is not a UTF-8 CSV text file "
-                                 f"(undecodable{where}); save it as CSV UTF-8") from None
-        if not rows or "time" not in [c.strip() for c in rows[0]]:
-            raise ParameterError(f"table_file {str(path)!r} must start with a header row "
-                                 f"holding 'time' and any of {list(GROUND_NAMES)}")
-        header = [c.strip() for c in rows[0]]
-        unknown = [c for c in header if c != "time" and c not in GROUND_NAMES]
-        if unknown:
-            raise ParameterError(f"table_file {str(path)!r} has unknown column(s) {unknown}; "
-                                 f"expected 'time' and any of {list(GROUND_NAMES)}")
-        try:
-            data = np.array([[float(x) for x in r] for r in rows[1:] if r], dtype=float)
-        except ValueError as exc:
-            raise ParameterError(f"table_file {str(path)!r} holds a non-numeric value: "
-                                 f"{exc}") from None
-        if data.ndim != 2 or data.shape[0] < 2 or data.shape[1] != len(header):
-            raise ParameterError(f"table_file {str(path)!r} needs at least two rows of "
-                                 f"{len(header)} values")
-        if not np.all(np.isfinite(data)):
-            raise ParameterError(f"table_file {str(path)!r} holds NaN or Inf values")
-        t = data[:, header.index("time")]
-        if np.any(np.diff(t) <= 0):
-            raise ParameterError(f"table_file {str(path)!r}: time must increase strictly")
-        self.t = t
-        self.q = np.zeros((t.size, 6))
-        self.slope = np.zeros((t.size - 1, 6))     # pose slope per segment
-        self.vel = np.zeros((t.size, 6))           # rate at knots (rate-only columns)
-        self.rate_only = np.zeros(6, bool)
-        dt = np.diff(t)
-        for i in range(6):
-            pos, rate = GROUND_NAMES[i], GROUND_NAMES[i + 6]
-            if pos in header:
-                self.q[:, i] = data[:, header.index(pos)]
-                self.slope[:, i] = np.diff(self.q[:, i]) / dt
-            elif rate in header:
-                v = data[:, header.index(rate)]
-                self.rate_only[i] = True
-                self.vel[:, i] = v
-                self.q[1:, i] = np.cumsum(0.5 * (v[1:] + v[:-1]) * dt)
-
-    def __call__(self, t):
-        t = float(t)
-        tk = self.t
-        # a knot within STEP_TIME_TOL counts as reached, as an ideal step does: masters
-        # compute t_k + h in floating point, and the rate jumps at a knot
-        if t < tk[0] - STEP_TIME_TOL or t >= tk[-1] - STEP_TIME_TOL:
-            k = 0 if t < tk[0] else tk.size - 1
-            q = self.q[k].copy()
-            dq = np.where(self.rate_only, self.vel[k], 0.0)
-            return q, dq
-        j = int(np.searchsorted(tk, t + STEP_TIME_TOL, side="right")) - 1
-        tau = t - tk[j]
-        h = tk[j + 1] - tk[j]
-        q = self.q[j] + self.slope[j] * tau
-        dq = self.slope[j].copy()
-        if self.rate_only.any():
-            v0, v1 = self.vel[j], self.vel[j + 1]
-            a = (v1 - v0) / h
-            qr = self.q[j] + v0 * tau + 0.5 * a * tau * tau
-            q = np.where(self.rate_only, qr, q)
-            dq = np.where(self.rate_only, v0 + a * tau, dq)
-        return q, dq
-
-
-def _vec6(name, value, nonneg=False):
-    arr = np.array(value, dtype=float).reshape(-1)
-    if arr.shape != (6,):
-        raise ParameterError(f"{name} must have 6 entries (one per axis), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ParameterError(f"{name} must be finite, got {arr.tolist()}")
-    if nonneg and np.any(arr < 0):
-        raise ParameterError(f"{name} must be >= 0, got {arr.tolist()}")
-    return arr
 
 
 def make_ground_signal(mode: str, **p) -> GroundSignal:

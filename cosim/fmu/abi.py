@@ -25,7 +25,8 @@ from typing import NamedTuple
 
 __all__ = ["ABI", "TIME_RTOL", "FLAGS", "N_FLAGS", "FLAG_STALE", "FLAG_ERRORS", "FLAG_NATIVE",
            "FLAG_NATIVE_STEPS", "FLAG_READER", "FAST_INPUT", "FAST_STALES", "HEADER_SLOTS",
-           "HEADER", "TIME", "STEP", "STEP_RTOL", "STEP_MAX", "H", "CODE_VERSION",
+           "HEADER", "TIME", "STEP", "STEP_RTOL", "STEP_MAX", "H", "ROW", "ROWS",
+           "START_BEFORE", "END_BEFORE", "STREAM_OPS", "CODE_VERSION",
            "CODE_HEADER", "OP_WIDTH", "MAX_OPS", "Operand", "Op", "OPS", "OP_BY_NAME",
            "OP_BY_CODE", "BUFFERS", "c_header"]
 
@@ -50,19 +51,25 @@ FAST_INPUT, FAST_STALES = 1, 2
 
 #: Slots of the native block's header (doubles before the first region): the instance's
 #: time, the steps the program accepts (the step it was built for, the relative
-#: tolerance around it, the largest step) and the size of the step being run.
+#: tolerance around it, the largest step, the times before which it runs), the size of
+#: the step being run, and the program's stream: the row of the current point and the
+#: rows filled (a stream is a block of rows, one per point, that Python fills ahead).
 HEADER_SLOTS = (
     ("TIME", "the instance's time (the binary writes t + h before it runs a program)"),
     ("STEP", "the step the program was built for (0: no program)"),
     ("STEP_RTOL", "a step h is accepted when |h - STEP| <= STEP_RTOL * STEP ..."),
-    ("STEP_MAX", "... and h <= STEP_MAX"),
+    ("STEP_MAX", "... and h <= STEP_MAX ..."),
     ("H", "the size of the step being run (the binary writes it)"),
+    ("ROW", "the stream's row of the current point (the binary adds 1 before it runs)"),
+    ("ROWS", "rows of the stream filled: a step needs row ROW + 1 < ROWS"),
+    ("START_BEFORE", "... and a start time t < START_BEFORE ..."),
+    ("END_BEFORE", "... and t + h < END_BEFORE (inf: no limit)"),
 )
 HEADER = len(HEADER_SLOTS)
-TIME, STEP, STEP_RTOL, STEP_MAX, H = range(HEADER)
+TIME, STEP, STEP_RTOL, STEP_MAX, H, ROW, ROWS, START_BEFORE, END_BEFORE = range(HEADER)
 
 #: Version of the code array's format.
-CODE_VERSION = 2
+CODE_VERSION = 3
 #: Header of the code array: the version and the number of operations.
 CODE_HEADER = 2
 #: int64 fields per operation: the opcode and up to five fields.
@@ -155,9 +162,33 @@ OPS = (
     Op("TABLE", 8, ("dst", "thr", "m", "rows", "n"),
        (_w(1, (5, 0)), _r(2, (3, 0)), _r(4, (3, 1), (5, 0))),
        "k = #{j < m : W[TIME] >= W[thr+j]}, W[dst:dst+n] = W[rows+k*n : rows+(k+1)*n]"),
+    Op("MUL", 9, ("dst", "a", "b", "n"),
+       (_w(1, (4, 0)), _r(2, (4, 0), overlap="elementwise"),
+        _r(3, (4, 0), overlap="elementwise")),
+       "W[dst:dst+n] = W[a:a+n] * W[b:b+n]"),
+    Op("CLIP", 10, ("dst", "src", "n", "lo", "hi"),
+       (_w(1, (3, 0)), _r(2, (3, 0), overlap="elementwise"), _r(4), _r(5)),
+       "W[dst:dst+n] = numpy.clip(W[src:src+n], W[lo], W[hi]): x, unless x is not NaN and "
+       "not x > lo: lo; then that, unless it is not NaN and not < hi: hi"),
+    Op("SELECT", 11, ("dst", "mask", "src", "n"),
+       (_w(1, (4, 0)), _r(2, (4, 0)), _r(3, (4, 0), overlap="elementwise")),
+       "W[dst+i] = W[src+i] where W[mask+i] != 0 (NaN included), for i < n"),
+    Op("STREAM", 12, ("dst", "rows", "n", "cap"),
+       (_w(1, (3, 0)), _r(2, (4, 0), (3, 0))),
+       "k = W[ROW], W[dst:dst+n] = W[rows+k*n : rows+(k+1)*n] (a step needs k < cap)"),
+    Op("STREAM_AT", 13, ("dst", "keys", "rows", "n", "cap"),
+       (_w(1, (4, 0)), _r(2, (5, 0)), _r(3, (5, 0), (4, 0))),
+       "k = W[ROW], W[dst:dst+n] = W[rows+k*n : rows+(k+1)*n] (a step needs k < cap and "
+       "W[keys+k] == t + h, the time after the step)"),
 )
 OP_BY_NAME = {op.name: op for op in OPS}
 OP_BY_CODE = {op.code: op for op in OPS}
+#: The operations that read row ``k = ROW + 1`` of a stream (the binary advances ``ROW``
+#: first), by name: the field of their row count and the field of their keys (or None). A
+#: step runs natively only when that row is filled (``k < ROWS``) and among the operation's
+#: rows (``k < cap``), and, with keys, keyed by the time after the step (``W[keys + k] ==
+#: t + h``); otherwise Python takes the step (and refills the stream).
+STREAM_OPS = {"STREAM": ("cap", None), "STREAM_AT": ("cap", "keys")}
 
 #: The arrays a slave hands the binary (``_gateway_buffers``), in order, with their
 #: buffer-protocol format and access.
@@ -175,6 +206,7 @@ def _contract() -> dict:
     return {"time_rtol": TIME_RTOL, "flags": [n for n, _ in FLAGS],
             "fast": [FAST_INPUT, FAST_STALES], "header": [n for n, _ in HEADER_SLOTS],
             "code": [CODE_VERSION, CODE_HEADER, OP_WIDTH, MAX_OPS],
+            "streams": sorted([k, list(v)] for k, v in STREAM_OPS.items()),
             "ops": [[op.name, op.code, list(op.fields),
                      [[o.space, o.write, o.offset, [list(s) for s in o.size], o.overlap]
                       for o in op.operands]] for op in OPS],
@@ -198,8 +230,8 @@ def _operand_c(o: Operand) -> str:
 def c_header() -> str:
     """The C definitions of this contract: ``avis_abi.h``, generated at build time."""
     if any(len(o.size) > 2 for op in OPS for o in op.operands) or \
-            max(len(op.operands) for op in OPS) > 3:
-        raise ValueError("the C operand table holds at most 3 operands of 2 size factors")
+            max(len(op.operands) for op in OPS) > 4:
+        raise ValueError("the C operand table holds at most 4 operands of 2 size factors")
     lines = ["/* Generated from cosim/fmu/abi.py by the build: do not edit. */",
              "#ifndef AVIS_ABI_H", "#define AVIS_ABI_H", "",
              f'#define AVIS_ABI "{ABI}"', f"#define TIME_RTOL {TIME_RTOL!r}", ""]
@@ -235,15 +267,18 @@ def c_header() -> str:
               "    int n_fields;",
               "    const char *field[OP_WIDTH - 1];",
               "    int n_operands;",
-              "    AvisOperand operand[3];",
+              "    AvisOperand operand[4];",
+              "    int stream_cap, stream_keys;   /* fields of a stream's rows and keys, or 0 */",
               "} AvisOp;",
               f"#define N_OPS {len(OPS)}",
               "static const AvisOp AVIS_OPS[N_OPS] = {"]
     for op in OPS:
         fields = ", ".join(f'"{f}"' for f in op.fields)
         operands = ", ".join(_operand_c(o) for o in op.operands)
+        cap, keys = STREAM_OPS.get(op.name, (None, None))
+        stream = [op.fields.index(f) + 1 if f else 0 for f in (cap, keys)]
         lines.append(f'    {{{op.code}, "{op.name}", {len(op.fields)}, {{{fields}}}, '
-                     f"{len(op.operands)}, {{{operands}}}}},")
+                     f"{len(op.operands)}, {{{operands}}}, {stream[0]}, {stream[1]}}},")
     lines += ["};", "", "#endif", ""]
     return "\n".join(lines)
 

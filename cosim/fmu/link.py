@@ -14,7 +14,7 @@ import numpy as np
 from pythonfmu.enums import Fmi2Status
 
 from . import abi
-from .abi import FLAG_NATIVE, FLAG_READER, FLAG_STALE, N_FLAGS, TIME
+from .abi import FLAG_NATIVE, FLAG_READER, FLAG_STALE, N_FLAGS, ROW, ROWS, TIME
 from .native import NativeBlock, ProgramError
 
 __all__ = ["NativeLink"]
@@ -111,7 +111,10 @@ class NativeLink:
             self.log(f"native step program refused: {exc}; this instance runs every step "
                      "in Python", Fmi2Status.warning)
             return
-        self.native.commit(placed, program.step, program.rtol, program.h_max)
+        if program.cursor is not None:        # the stream it brought: its row, its rows
+            self.native.block[ROW], self.native.block[ROWS] = program.cursor
+        self.native.commit(placed, program.step, program.rtol, program.h_max,
+                           program.start_before, program.end_before)
         self._flags[FLAG_NATIVE] = 1
 
     def native_program(self, h: float):

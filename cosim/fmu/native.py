@@ -8,9 +8,10 @@ operations rows of the code array (:mod:`cosim.fmu.abi`), the constants are writ
 into their regions, and the result is checked by :func:`check_program`, the twin of the
 C binary's checker (the same rules, the same messages), before it is published. The C
 binary's ``fmi2DoStep`` runs a published program without Python for a ``doStep`` at the
-instance's time with a positive finite step ``h`` that the header accepts
-(:func:`accepts`); it writes ``h`` into slot ``H`` and ``t + h`` into ``TIME`` first.
-:func:`run_program` is the same semantics in numpy, checked the same way.
+instance's time that the program is ready for (:func:`ready`: the header accepts the
+step, and the rows its streams read are filled); it writes ``h`` into slot ``H`` and
+``t + h`` into ``TIME`` and advances ``ROW`` first. :func:`run_program` is the same
+semantics in numpy, checked the same way.
 """
 
 from __future__ import annotations
@@ -23,10 +24,23 @@ import numpy as np
 
 from ..core.linalg import ordered_matvec
 from . import abi
-from .abi import CODE_HEADER, CODE_VERSION, HEADER, MAX_OPS, OP_WIDTH, STEP, STEP_MAX, STEP_RTOL
+from .abi import (
+    CODE_HEADER,
+    CODE_VERSION,
+    END_BEFORE,
+    HEADER,
+    MAX_OPS,
+    OP_WIDTH,
+    ROW,
+    ROWS,
+    START_BEFORE,
+    STEP,
+    STEP_MAX,
+    STEP_RTOL,
+)
 
-__all__ = ["NativeBlock", "Placed", "check_program", "run_program", "accepts", "SEMANTICS",
-           "ProgramError"]
+__all__ = ["NativeBlock", "Placed", "check_program", "run_program", "accepts", "ready",
+           "SEMANTICS", "ProgramError"]
 
 
 class ProgramError(ValueError):
@@ -78,6 +92,10 @@ class NativeBlock:
         """
         off = self.offsets[name]
         return self.block[off:off + self.sizes[name]]
+
+    def cursor(self) -> np.ndarray:
+        """The header slots ``[ROW, ROWS]`` (a view): the cursor of the block's stream."""
+        return self.block[ROW:ROWS + 1]
 
     def place(self, program, values: Mapping[str, slice], n_values: int | None = None) -> Placed:
         """Translate ``program`` into rows, write its constants, and check it.
@@ -148,20 +166,25 @@ class NativeBlock:
                                    f"{op.fields[o.offset - 1]} = {ref[1]}[{ref[2]}:"
                                    f"{ref[2] + n}] leaves its {ref[0]} range of {hi - lo}")
 
-    def commit(self, placed: Placed, step: float, rtol: float, h_max: float) -> None:
-        """Publish a placed program for the steps ``h`` with ``|h - step| <= rtol * step``
-        and ``h <= h_max``; the step last, so a half-written header accepts nothing.
+    def commit(self, placed: Placed, step: float, rtol: float, h_max: float,
+               start_before: float = np.inf, end_before: float = np.inf) -> None:
+        """Publish a placed program for the steps ``h`` from ``t`` with ``|h - step| <=
+        rtol * step``, ``h <= h_max``, ``t < start_before`` and ``t + h < end_before``; the
+        step last, so a half-written header accepts nothing.
 
         Parameters
         ----------
         placed : Placed
             From :meth:`place`.
         step, rtol, h_max : float
-            The steps it accepts.
+            The step sizes it accepts.
+        start_before, end_before : float
+            The times before which a step must start and end [s].
         """
         rows = placed.rows
         self.code[CODE_HEADER:CODE_HEADER + rows.size] = rows.reshape(-1)
         self.block[STEP_RTOL], self.block[STEP_MAX] = rtol, h_max
+        self.block[START_BEFORE], self.block[END_BEFORE] = start_before, end_before
         self.block[STEP] = step
         self.code[1] = len(rows)
 
@@ -171,20 +194,53 @@ class NativeBlock:
         self.block[STEP] = 0.0
 
 
-def accepts(block: np.ndarray, h: float) -> bool:
-    """Whether the committed program's header accepts a step of ``h`` (as the C binary
-    decides it).
+def accepts(block: np.ndarray, t: float, h: float) -> bool:
+    """Whether the committed program's header accepts a step of ``h`` from ``t`` (as the
+    C binary decides it): its size, and the times before which the program runs.
 
     Parameters
     ----------
     block : numpy.ndarray
         The native block.
-    h : float
-        The step size.
+    t, h : float
+        The step's start and size [s].
     """
     step, rtol, h_max = (float(x) for x in block[STEP:STEP_MAX + 1])
     return (step > 0.0 and 0.0 < h <= h_max and np.isfinite(h)
-            and abs(h - step) <= rtol * step)
+            and abs(h - step) <= rtol * step
+            and t < block[START_BEFORE] and t + h < block[END_BEFORE])
+
+
+def ready(code: np.ndarray, block: np.ndarray, t: float, h: float) -> bool:
+    """Whether a checked program may run for a step of ``h`` from ``t``: :func:`accepts`,
+    and every stream it reads (:data:`~cosim.fmu.abi.STREAM_OPS`) has its next row
+    ``k = ROW + 1`` filled (``k < ROWS``), among the operation's ``cap`` rows, and keyed by
+    ``t + h`` where the operation has keys; as the C binary's ``avis_program_ready``.
+
+    Parameters
+    ----------
+    code : numpy.ndarray
+        A code array that :func:`check_program` accepted.
+    block : numpy.ndarray
+        The native block.
+    t, h : float
+        The step's start and size [s].
+    """
+    if not accepts(block, t, h):
+        return False
+    k, t_new = float(block[ROW]) + 1.0, t + h
+    for i in range(int(code[1])):
+        o = code[CODE_HEADER + i * OP_WIDTH:CODE_HEADER + (i + 1) * OP_WIDTH]
+        op = abi.OP_BY_CODE.get(int(o[0]))
+        if op is None or op.name not in abi.STREAM_OPS:
+            continue
+        cap, keys = abi.STREAM_OPS[op.name]
+        if not (math.isfinite(k) and k >= 0.0 and k == math.floor(k) and k < block[ROWS]
+                and k < float(o[op.fields.index(cap) + 1])):
+            return False
+        if keys is not None and not block[int(o[op.fields.index(keys) + 1]) + int(k)] == t_new:
+            return False
+    return True
 
 
 _SPACE = {"W": "block", "V": "value array"}
@@ -264,6 +320,28 @@ def _table(W, V, a, b, c, d, e):
     W[a:a + e] = W[d + k * e:d + (k + 1) * e]
 
 
+def _clip(W, V, a, b, c, d, e):
+    # numpy's clip, spelled out (its float loop): max(x, lo) keeps a NaN x and takes lo
+    # unless x > lo; min(., hi) keeps a NaN and takes hi unless . < hi
+    x, lo, hi = W[b:b + c], W[d], W[e]
+    x = np.where(np.isnan(x) | (x > lo), x, lo)
+    W[a:a + c] = np.where(np.isnan(x) | (x < hi), x, hi)
+
+
+def _select(W, V, a, b, c, d, e):
+    W[a:a + d] = np.where(W[b:b + d] != 0.0, W[c:c + d], W[a:a + d])
+
+
+def _stream(W, V, a, b, c, d, e):
+    k = int(W[ROW])
+    W[a:a + c] = W[b + k * c:b + (k + 1) * c]
+
+
+def _stream_at(W, V, a, b, c, d, e):
+    k = int(W[ROW])
+    W[a:a + d] = W[c + k * d:c + (k + 1) * d]
+
+
 #: What each opcode does, in numpy (fields a to e; the C binary's program_run.c in C).
 SEMANTICS = {
     1: lambda W, V, a, b, c, d, e: W.__setitem__(slice(a, a + c), W[b:b + c].copy()),
@@ -275,13 +353,21 @@ SEMANTICS = {
     6: lambda W, V, a, b, c, d, e: W.__setitem__(slice(a, a + d), W[b:b + d] - W[c:c + d]),
     7: lambda W, V, a, b, c, d, e: W.__setitem__(slice(a, a + c), W[d] * W[b:b + c]),
     8: _table,
+    9: lambda W, V, a, b, c, d, e: W.__setitem__(slice(a, a + d), W[b:b + d] * W[c:c + d]),
+    10: _clip,
+    11: _select,
+    12: _stream,
+    13: _stream_at,
 }
 
 
-def run_program(code: np.ndarray, block: np.ndarray, values: np.ndarray) -> None:
-    """Run a committed program once, as the C binary does after setting the time and the
-    step size (slots ``TIME`` and ``H``); :class:`ProgramError` if :func:`check_program`
-    refuses it (nothing runs).
+def run_program(code: np.ndarray, block: np.ndarray, values: np.ndarray, h: float,
+                t_new: float) -> bool:
+    """Run a program once for a step of ``h`` that ends at ``t_new``, as the C binary does:
+    ``h`` into slot ``H``, ``t_new`` into ``TIME``, ``ROW`` advanced by one, then the
+    operations. :class:`ProgramError` (nothing changed) if :func:`check_program` refuses
+    it. Returns whether every value it stored is finite. The caller checks :func:`ready`
+    first (the C binary never runs a program that is not).
 
     Parameters
     ----------
@@ -291,10 +377,19 @@ def run_program(code: np.ndarray, block: np.ndarray, values: np.ndarray) -> None
         The native block, changed in place.
     values : numpy.ndarray
         The slave's value array, changed in place.
+    h, t_new : float
+        The step's size and end [s].
     """
     msg = check_program(code, block.size, values.size)
     if msg is not None:
         raise ProgramError(msg)
+    block[abi.H], block[abi.TIME] = h, t_new
+    block[ROW] += 1.0
+    finite = True
+    store = abi.OP_BY_NAME["STORE"].code
     for i in range(int(code[1])):
         o = [int(x) for x in code[CODE_HEADER + i * OP_WIDTH:CODE_HEADER + (i + 1) * OP_WIDTH]]
+        if o[0] == store:
+            finite &= bool(np.isfinite(block[o[2]:o[2] + o[3]]).all())
         SEMANTICS[o[0]](block, values, *o[1:])
+    return finite

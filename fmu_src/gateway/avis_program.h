@@ -14,8 +14,16 @@
 int avis_check_program(const long long *code, size_t n_code, size_t n_block,
                        size_t n_values, char *msg, size_t n);
 
-/* Run a checked program for a step of h that ends at t_new (written into the header's
- * H and TIME slots first); 1 when every value it stored is finite, else 0. */
+/* 1 when a checked program may run for a step of h from t over this block: the header
+ * accepts the step (its size, and the times before which the program runs), and every
+ * stream the program reads has its next row (ROW + 1) filled, inside the operation's
+ * rows, and keyed by t + h where the operation has keys (cosim.fmu.native.ready). 0:
+ * Python takes the step. Reads the block only. */
+int avis_program_ready(const long long *code, const double *block, double t, double h);
+
+/* Run a checked, ready program for a step of h that ends at t_new (written into the
+ * header's H and TIME slots first, and ROW advanced by one); 1 when every value it
+ * stored is finite, else 0. */
 int avis_run_program(const long long *code, double *block, double *values, double h,
                      double t_new);
 

@@ -7,11 +7,12 @@
  * non-finite value, a parameter, stale outputs, state, steps) goes to Python. An input
  * that no output depends on leaves the outputs fresh.
  *
- * Native steps. A slave whose next step is purely linear publishes a step program
+ * Native steps. A slave whose next step runs without Python publishes a step program
  * (cosim/fmu/native.py). fmi2DoStep at the instance's time with a step the program
- * accepts (the slave's own tests, in the same floating-point operations) runs it here,
- * without Python, after program_check.c accepted every field; a malformed program is
- * refused with a warning, once, and the instance goes on in Python.
+ * accepts (the slave's own tests, in the same floating-point operations) and rows of its
+ * streams filled runs it here, without Python, after program_check.c accepted every
+ * field; a malformed program is refused with a warning, once, and the instance goes on
+ * in Python; a step the program is not ready for goes to Python, which refills.
  *
  * FMU states are the slave's state objects, owned by the host, and live in this
  * binary until fmi2FreeFMUstate: a handle that is not live (freed, garbage) is
@@ -467,11 +468,13 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
 }
 
 /* Run the published program for a step of h from t: 1 when it ran and every output it
- * stored is finite, 2 when it ran and an output is not finite, 0 when the program is
- * malformed (nothing ran; the instance runs in Python from now on). A program stores
- * every output (the slave publishes none that does not), so the outputs are fresh after
- * it; outputs that are not finite leave them stale and withdraw the program, and the
- * caller has Python fail the step, with the message of a step of its own. */
+ * stored is finite, 2 when it ran and an output is not finite, 0 when it did not run:
+ * the program is malformed (the instance runs in Python from now on), or it is not
+ * ready for this step (the header does not accept it, or a stream's next row is not
+ * filled: Python takes the step and refills). A program stores every output (the slave
+ * publishes none that does not), so the outputs are fresh after it; outputs that are
+ * not finite leave them stale and withdraw the program, and the caller has Python fail
+ * the step, with the message of a step of its own. */
 static int run_native(Instance *g, double t, double h)
 {
     char why[400], msg[600];
@@ -483,6 +486,7 @@ static int run_native(Instance *g, double t, double h)
         host_log(g, fmi2Warning, "logStatusWarning", msg);
         return 0;
     }
+    if (!avis_program_ready(g->code, g->block, t, h)) return 0;
     finite = avis_run_program(g->code, g->block, g->values, h, t + h);
     g->flags[FLAG_STALE] = finite ? 0 : 1;
     if (!finite) g->flags[FLAG_NATIVE] = 0;
@@ -496,14 +500,11 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
     fmi2Status st;
     int ran = 0;
     (void)noSetPrior;
-    /* the published linear step, at the instance's time, for a step it accepts: the
-     * tests of the slave's Python, in the same floating-point operations */
+    /* the published step, at the instance's time (the test of the slave's Python) */
     if (g != NULL && g->values != NULL && !g->pending && !g->broken && !g->native_refused &&
         g->flags[FLAG_NATIVE] == 1 && isfinite(t) && isfinite(h) && h > 0.0) {
-        const double *W = g->block;
-        double now = W[NATIVE_TIME], step = W[NATIVE_STEP];
-        if (fabs(t - now) <= TIME_RTOL * (fabs(now) > h ? fabs(now) : h) && step > 0.0 &&
-            fabs(h - step) <= W[NATIVE_STEP_RTOL] * step && h <= W[NATIVE_STEP_MAX]) {
+        double now = g->block[NATIVE_TIME];
+        if (fabs(t - now) <= TIME_RTOL * (fabs(now) > h ? fabs(now) : h)) {
             ran = run_native(g, t, h);
             if (ran == 1) {
                 g->last_time = t + h;

@@ -25,7 +25,7 @@ static int check_op(long long i, const long long *o, size_t nw, size_t nv, char 
                     size_t n)
 {
     const AvisOp *op = find_op(o[0]);
-    unsigned long long off[3], len[3];
+    unsigned long long off[4], len[4];
     int j, k;
     if (op == NULL) {
         snprintf(msg, n, "operation %lld: unknown opcode %lld", i, o[0]);
