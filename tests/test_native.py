@@ -114,19 +114,18 @@ CASES = {
         {"ground", "plant", "controller"}),
     "positioning": (dict(name="positioning", stop=3.0), {}, {"ground", "plant",
                                                                "controller"}),
-    "sine ground (in Python)": (dict(name="sine", stop=1.0), {}, {"plant", "controller"}),
-    "raised-cosine steps (in Python)": (dict(stop=2.5, rise_time=0.01), {},
-                                        {"plant", "controller"}),
-    "noise (plant in Python)": (dict(stop=1.0), {"plant": {"sensor_noise_d": 1e-7}},
-                                {"ground", "controller"}),
-    "saturation (in Python)": (dict(stop=2.0), {"plant": {"force_limit": 500.0},
-                                                "controller": {"force_limit": 500.0}},
-                               {"ground"}),
-    "failed actuator (plant in Python)": (dict(stop=1.0), {"plant": {"actuator_gain[3]": 0.0}},
-                                          {"ground", "controller"}),
-    "sensor fault (plant in Python)": (dict(stop=1.5), {"plant": {"sensor_fault[2]": 2,
-                                                                  "sensor_fault_value[2]": 1e-4}},
-                                       {"ground", "controller"}),
+    # every bench scenario: tests/test_native_scenarios.py; these beyond the bench's
+    "saturation of both": (dict(stop=2.0), {"plant": {"force_limit": 500.0},
+                                            "controller": {"force_limit": 500.0}},
+                           {"ground", "plant"}),
+    "noise, faults and a payload together": (
+        dict(stop=1.0, rise_time=0.01), {"plant": {
+            "sensor_noise_d": 1e-7, "sensor_noise_s": 1e-6, "noise_seed": 7,
+            "sensor_fault[2]": 2, "sensor_fault_value[2]": 1e-4, "sensor_fault[9]": 4,
+            "sensor_fault_value[9]": 1e-6, "sensor_fault[4]": 1, "sensor_fault_time": 0.3,
+            "actuator_gain[3]": 0.5, "force_limit": 800.0, "payload_mass": 20.0,
+            "payload_time": 0.6}},
+        {"ground", "plant", "controller"}),
 }
 
 
@@ -139,19 +138,20 @@ def test_sample_of_runs_is_the_same_natively_and_in_python(fmu_dir, case):
     b, _ = _run(fmu_dir, False, start=start, **kw)
     _assert_same_run(a, b)
     n = a.time.size - 1
-    assert {k for k, c in na.items() if c == n - 1} == native
+    # natively but the first step, the refills of a block of 1024 and the switches
+    assert {k for k, c in na.items() if c >= 0.99 * n} == native
     assert all(c == 0 for k, c in na.items() if k not in native)
 
 
 @pytest.mark.integration
 @pytest.mark.slow
-def test_payload_change_goes_native_after_the_switch(fmu_dir):
+def test_payload_change_runs_in_python_at_the_switch_only(fmu_dir):
     start = {"plant": {"payload_mass": 40.0, "payload_time": 0.5}}
     a, na = _run(fmu_dir, True, start=start, stop=1.0)
     b, _ = _run(fmu_dir, False, start=start, stop=1.0)
     _assert_same_run(a, b)
-    # Python up to and including the switch at 0.5 s, natively after it
-    assert na["plant"] == round(0.5 / H) - 1
+    # Python for the first step and the one that starts at the switch (0.5 s)
+    assert na["plant"] == round(1.0 / H) - 2
 
 
 @pytest.mark.integration
