@@ -1,4 +1,4 @@
-"""Every scenario of the bench runs natively (>= 99 % of its steps) with the Python path's numbers."""
+"""Every bench scenario runs natively (>= 99 % of its steps) with the Python path's numbers."""
 
 import numpy as np
 import pytest

@@ -75,8 +75,42 @@ class NativeLink:
                      "and native steps are off (every call goes to Python)",
                      Fmi2Status.warning)
             return None
+        self._keep_fresh()
         return (self.real, self._ridx, self._fast_in, self._flags, self.native.block,
                 self.native.code)
+
+    #: Attributes a reset keeps although a fresh instance has them only later: caches of
+    #: what cannot change while the FMU is loaded (its GUID).
+    _RESET_KEEPS = frozenset({"_fmu_guid"})
+
+    def _keep_fresh(self) -> None:
+        """Remember the state right after construction, for :meth:`_reset_in_place`: the
+        attributes (shallow: a run replaces them, it does not change them in place) and
+        the contents of the arrays the binary shares (a run writes into those)."""
+        shared = (self.real, self._fast_in, self._flags, self.native.block, self.native.code)
+        self._fresh = (dict(self.__dict__), tuple(a.copy() for a in shared))
+
+    def _reset_in_place(self) -> bool:
+        """fmi2Reset without a new slave: the state right after construction again (the
+        values, the parameters, the other variables, the FMI state machine, the native
+        block and program, the flags but ``FLAG_READER``), in the same arrays the binary
+        holds; what a run added (the core objects, caches) is dropped. False when the
+        state after construction was not kept (the binary then creates the slave again).
+        """
+        fresh = getattr(self, "_fresh", None)
+        if fresh is None:
+            return False
+        attrs, contents = fresh
+        shared = (self.real, self._fast_in, self._flags, self.native.block, self.native.code)
+        reader = int(self._flags[FLAG_READER])
+        keep = self._RESET_KEEPS | {"_fresh"}
+        for k in [k for k in self.__dict__ if k not in attrs and k not in keep]:
+            del self.__dict__[k]
+        self.__dict__.update(attrs)
+        for a, c in zip(shared, contents, strict=True):
+            a[:] = c
+        self._flags[FLAG_READER] = reader
+        return True
 
     def withdraw_program(self) -> None:
         """Withdraw the published program: the next step runs in Python."""
