@@ -16,6 +16,10 @@ _slave, _iface = _pkg.fmu.slave, _pkg.fmu.interfaces
 _par, _model, _law, _err = (_pkg.core.parameters, _pkg.core.model, _pkg.core.control_law,
                             _pkg.core.errors)
 SHAPES = _iface.GAIN_SHAPES
+#: The last model built, by its geometry, which every run of a sweep shares: a model costs
+#: milliseconds to build (its matrices once computed are only read), and fmi2Reset would
+#: build the same one again.
+_MODELS: dict = {}
 
 
 class AvisController(_slave.ArraySlave):
@@ -64,10 +68,15 @@ class AvisController(_slave.ArraySlave):
     def apply_parameters(self):
         r, v = self.real, self.v
         try:
-            geo = {n: r[i] for n, i in v.geometry.items()}
-            shifts = {n: r[i] for n, i in v.shifts.items()}
-            model = _model.AvisModel(_par.AvisParameters(
-                **geo, **_par.AvisParameters.sensor_fields(shifts, **geo)))
+            key = b"".join(r[i].tobytes() for d in (v.geometry, v.shifts) for i in d.values())
+            model = _MODELS.get(key)
+            if model is None:
+                geo = {n: r[i] for n, i in v.geometry.items()}
+                shifts = {n: r[i] for n, i in v.shifts.items()}
+                model = _model.AvisModel(_par.AvisParameters(
+                    **geo, **_par.AvisParameters.sensor_fields(shifts, **geo)))
+                _MODELS.clear()
+                _MODELS[key] = model
             F, G, K = (r[v.gains[k]].reshape(SHAPES[k]) for k in ("F", "G", "Kff"))
             if self.law is None or not self.initialised:
                 old = self.law

@@ -131,7 +131,7 @@ class GroundSignal:
         """
         return None
 
-    def program(self, h: float, keys=None) -> StepProgram | None:
+    def program(self, h: float, keys=None, rows=None) -> StepProgram | None:
         """The signal at the time after a step, as a program for any step: looked up in
         :meth:`tabulated` if it is a table, else read from a stream of the signal at the
         times ``keys`` (the current point's first, then the times after the coming
@@ -144,6 +144,9 @@ class GroundSignal:
             The step size it is built at [s].
         keys : array_like, optional
             At most :data:`SOURCE_ROWS` times [s].
+        rows : numpy.ndarray, optional
+            ``[q_b, dq_b]`` at ``keys`` (``len(keys) x 12``), if evaluated already by
+            :meth:`stream_rows` (else evaluated here).
         """
         table = self.tabulated()
         if table is not None:
@@ -155,8 +158,20 @@ class GroundSignal:
         if keys is None:
             return None
         keys = np.array(keys, dtype=float).reshape(-1)
-        q, dq = self.block(keys)
+        rows = self.stream_rows(keys) if rows is None else rows
         ops = (("STREAM_AT", region("y"), region("keys"), region("srows"), 12, keys.size),
                ("STORE", value("y"), region("y"), 12))
-        return StepProgram(ops, {"keys": keys, "srows": np.hstack([q, dq])}, float(h), np.inf,
+        return StepProgram(ops, {"keys": keys, "srows": rows}, float(h), np.inf,
                            cursor=(0, keys.size))
+
+    def stream_rows(self, keys) -> np.ndarray:
+        """``[q_b, dq_b]`` at the times ``keys``, one row each (the stream of
+        :meth:`program`).
+
+        Parameters
+        ----------
+        keys : numpy.ndarray
+            Times [s].
+        """
+        q, dq = self.block(np.asarray(keys, dtype=float))
+        return np.hstack([q, dq])
