@@ -282,7 +282,40 @@ MALFORMED = {
     "table rows past the block": (
         "GroundVibration", "rows[0, 3] += 1; rows[0, 5] = 10**6",
         r"operation 0 \(TABLE\): dst spans more elements than the block of 13423 holds"),
+    # the operations of the scenarios beyond ideal steps, one case each
+    "gain product past the block": (
+        "AvisPlant+", "i = _op(rows, 'MUL'); rows[i, 4] = 2**40",
+        r"operation 2 \(MUL\): dst spans more elements than the block of 33931 holds"),
+    "clip bound inside its destination": (
+        "AvisPlant+", "i = _op(rows, 'CLIP'); rows[i, 4] = rows[i, 1]",
+        r"operation 3 \(CLIP\): lo overlaps the destination dst"),
+    "select mask over its destination": (
+        "AvisPlant+", "i = _op(rows, 'SELECT'); rows[i, 2] = rows[i, 1]",
+        r"operation 11 \(SELECT\): mask overlaps the destination dst"),
+    "stream of 2**40 rows": (
+        "AvisPlant+", "i = _op(rows, 'STREAM'); rows[i, 4] = 2**40",
+        r"operation 9 \(STREAM\): rows spans more elements than the block of 33931 holds"),
+    "stream keys past the block": (
+        "GroundVibration+", "i = _op(rows, 'STREAM_AT'); rows[i, 2] = 10**6",
+        r"operation 0 \(STREAM_AT\): keys = 1000000 with 1024 elements is outside the block "
+        r"of 13423"),
 }
+
+#: Start values of the slaves of :data:`MALFORMED` ("+": every feature's operation on).
+SLAVE_STARTS = {
+    "AvisPlant": ("avis_plant", "AvisPlant", {}),
+    "GroundVibration": ("ground_vibration", "GroundVibration", {}),
+    "AvisPlant+": ("avis_plant", "AvisPlant", {
+        "actuator_gain[2]": 0.5, "force_limit": 100.0, "sensor_noise_d": 1e-7,
+        "sensor_fault[1]": 1, "sensor_fault[2]": 2, "sensor_fault[3]": 3,
+        "sensor_fault[4]": 4, "sensor_fault_value[4]": 1e-6, "sensor_fault_time": 0.0}),
+    "GroundVibration+": ("ground_vibration", "GroundVibration", {"mode": "sine"}),
+}
+
+
+def _op(rows, name):
+    """The row of the first operation ``name``."""
+    return int(np.flatnonzero(rows[:, 0] == abi.OP_BY_NAME[name].code)[0])
 
 
 def shell(module, cls, designed=None):
@@ -303,15 +336,18 @@ def malformed_code(name):
     """``(code, n_block, n_values)`` of case ``name``: the slave's own program, after
     one Python step, changed as the case says."""
     slave, statements, _ = MALFORMED[name]
-    s = shell(*{"AvisPlant": ("avis_plant", "AvisPlant"),
-                "GroundVibration": ("ground_vibration", "GroundVibration")}[slave])
+    module, cls, start = SLAVE_STARTS[slave]
+    s = shell(module, cls)
     s.setup_experiment(0.0)
     s.enter_initialization_mode()
+    for var, x in start.items():
+        setter = {str: s.set_string, int: s.set_integer, float: s.set_real}[type(x)]
+        setter([s.vr_of[var]], [x])
     s.exit_initialization_mode()
-    h = HSTEP if slave == "AvisPlant" else 0.25
+    h = HSTEP if cls == "AvisPlant" else 0.25
     assert s.do_step(0.0, h) and s._flags[FLAG_NATIVE] == 1
     n = int(s.native.code[1])
-    scope = {"np": np, "rows": s.native.code[CODE_HEADER:CODE_HEADER + n * OP_WIDTH]
+    scope = {"np": np, "_op": _op, "rows": s.native.code[CODE_HEADER:CODE_HEADER + n * OP_WIDTH]
              .reshape(n, OP_WIDTH).copy()}
     exec(statements, scope)                      # noqa: S102 - the test's own text
     rows = np.asarray(scope["rows"], dtype=np.int64)

@@ -14,7 +14,7 @@ from cosim.core.linalg import matvec, ordered_matvec
 from cosim.core.model import AvisModel
 from cosim.core.plant import Plant
 
-from .test_fmu_programs import MALFORMED
+from .test_fmu_programs import MALFORMED, SLAVE_STARTS
 
 # --- the fixed summation order --------------------------------------------------------
 
@@ -306,14 +306,17 @@ def test_the_binary_refuses_a_malformed_program_and_runs_in_python(fmu_dir, tmp_
     from cosim.fmu.build import FMU_NAMES
 
     from .reference import rewrite_fmu
-    name, statements, message = MALFORMED[case]
+    slave, statements, message = MALFORMED[case]
+    _, name, start = SLAVE_STARTS[slave]
     old = b"        rows = placed.rows\n"
 
     def edit(text):
         assert text.count(old) == 1
         body = "".join(f"    {line.strip()}\n" for line in statements.split(";"))
+        helper = ("\n\ndef _op(rows, name):\n    return int(np.flatnonzero(rows[:, 0] == "
+                  "abi.OP_BY_NAME[name].code)[0])\n")
         return (text.replace(old, b"        rows = _malform(placed.rows.copy())\n")
-                + f"\n\ndef _malform(rows):\n{body}    return rows\n".encode())
+                + f"{helper}\n\ndef _malform(rows):\n{body}    return rows\n".encode())
     good = fmu_dir / f"{name}.fmu"
     bad = rewrite_fmu(good, tmp_path / f"{name}.fmu",
                       f"resources/{FMU_NAMES[name][1]}_core/fmu/native.py", edit)
@@ -325,7 +328,7 @@ import numpy as np
 from cosim.run.fmi import FmuInstance
 ys = []
 for path, native in (({str(bad)!r}, True), ({str(good)!r}, False)):
-    inst = FmuInstance(path, "p", {{"native_step": native}}).initialize()
+    inst = FmuInstance(path, "p", {{"native_step": native, **{start!r}}}).initialize()
     ins = [v.valueReference for v in inst.md.modelVariables if v.causality == "input"]
     outs = [v.valueReference for v in inst.md.modelVariables if v.causality == "output"]
     rows = []
