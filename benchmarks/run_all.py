@@ -65,16 +65,37 @@ def loop_seconds(fmu_dir, name, n, **kw):
     **kw
         More scenario options.
     """
-    controller = "none" if name == "vc" else "noninteracting"
-    spec = scenario(name, fmu_dir, controller, step=H, stop=n * H, record=["plant.x"], **kw)
+    return loop_times(fmu_dir, name, n, **kw)[0]
+
+
+def loop_times(fmu_dir, name, n, **kw):
+    """``(wall, cpu)``: the master's step loop for ``n`` steps of scenario ``name`` [s],
+    and the process's CPU time of the whole run (every thread; loading included).
+
+    Parameters
+    ----------
+    fmu_dir : Path
+        The FMUs.
+    name : str
+        The scenario.
+    n : int
+        Steps.
+    **kw
+        More scenario options.
+    """
+    spec = scenario(name, fmu_dir, "noninteracting", step=H, stop=n * H,
+                    record=["plant.x"], **kw)
     m = Master(spec)
+    cpu = time.process_time()
     m.run()
+    cpu = time.process_time() - cpu
     assert m.loop_backend == "c", m.loop_fallback
-    return m.loop_seconds
+    return m.loop_seconds, cpu
 
 
-def per_step(fmu_dir, name, n, **kw):
-    """The master's cost per step of scenario ``name``, from two stop times [s].
+def per_step(fmu_dir, name, n, cpu=False, **kw):
+    """The master's cost per step of scenario ``name``, from two stop times [s]: wall
+    time of the step loop, or (``cpu``) the process's CPU time, every thread.
 
     Parameters
     ----------
@@ -84,11 +105,14 @@ def per_step(fmu_dir, name, n, **kw):
         The scenario.
     n : int
         Steps of the longer run (the shorter one has ``n // 4``).
+    cpu : bool
+        CPU time instead of wall time.
     **kw
         More scenario options.
     """
-    short = loop_seconds(fmu_dir, name, n // 4, **kw)
-    return (loop_seconds(fmu_dir, name, n, **kw) - short) / (n - n // 4)
+    k = 1 if cpu else 0
+    short = loop_times(fmu_dir, name, n // 4, **kw)[k]
+    return (loop_times(fmu_dir, name, n, **kw)[k] - short) / (n - n // 4)
 
 
 def c_master_process(exe, plan_file):
@@ -246,6 +270,9 @@ def main(argv=None):
         "C master": lambda: c_master_per_step(exe, plan),
         "master, ideal steps (by difference)": lambda: per_step(a.fmus, "paper-steps", n),
         "master, vc floor (by difference)": lambda: per_step(a.fmus, "vc", n),
+        "CPU, ideal steps (by difference)": lambda: per_step(a.fmus, "paper-steps", n, True),
+        "CPU, vc floor (by difference, every thread)": lambda: per_step(a.fmus, "vc", n,
+                                                                         True),
         "C master, 28 000 steps, loop": lambda: c_master_per_step(exe, plan28) * FIG4_STEPS,
         "C master, 28 000 steps, process": lambda: c_master_process(exe, plan28),
         "sweep, serial, per 7 s run": lambda: sweep_per_run(a.fmus, a.runs),
@@ -273,6 +300,10 @@ def main(argv=None):
     print(f"  1. master / C master                          = {m / c:6.3f}   (target <= 2)")
     print(f"  2. VC per step / ideal steps per step         = {vc / ideal:6.3f}   "
           "(target <= 1.5)")
+    cpu_ratio = (res["CPU, vc floor (by difference, every thread)"]
+                 / res["CPU, ideal steps (by difference)"])
+    print(f"     CPU: VC per step / ideal steps per step    = {cpu_ratio:6.3f}"
+          "   (the VC floor's blocks are evaluated in a thread, on the other core)")
     print(f"  3. sweep per run / C master's 28 000 steps    = "
           f"{sw / res['C master, 28 000 steps, loop']:6.3f}   (loop alone; target <= 4)")
     print(f"     sweep per run / C master process, 28 000   = "
