@@ -17,6 +17,7 @@ BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
 @pytest.mark.parametrize("script, args", [
     ("bench_master.py", ["--steps", "200", "--repeat", "1"]),
     ("bench_sweep.py", ["--runs", "4", "--chunk", "2"]),
+    ("run_all.py", ["--steps", "400", "--repeat", "1", "--runs", "1", "--no-foreign"]),
 ])
 def test_benchmark_runs(fmu_dir, script, args):
     r = subprocess.run([sys.executable, str(BENCH / script), "--fmus", str(fmu_dir), *args],
