@@ -50,24 +50,6 @@ H = CONTROLLER_STEP
 FIG4_STEPS = 28_000
 
 
-def loop_seconds(fmu_dir, name, n, **kw):
-    """The master's step loop for ``n`` steps of scenario ``name`` [s] (its C loop;
-    loading and initialisation excluded).
-
-    Parameters
-    ----------
-    fmu_dir : Path
-        The FMUs.
-    name : str
-        The scenario.
-    n : int
-        Steps.
-    **kw
-        More scenario options.
-    """
-    return loop_times(fmu_dir, name, n, **kw)[0]
-
-
 def loop_times(fmu_dir, name, n, **kw):
     """``(wall, cpu)``: the master's step loop for ``n`` steps of scenario ``name`` [s],
     and the process's CPU time of the whole run (every thread; loading included).
@@ -266,7 +248,7 @@ def main(argv=None):
     plan.write_text(c_master_plan(a.fmus, n))
     plan28.write_text(c_master_plan(a.fmus, FIG4_STEPS))
     cases = {
-        "master": lambda: loop_seconds(a.fmus, "paper-steps", n) / n,
+        "master": lambda: loop_times(a.fmus, "paper-steps", n)[0] / n,
         "C master": lambda: c_master_per_step(exe, plan),
         "master, ideal steps (by difference)": lambda: per_step(a.fmus, "paper-steps", n),
         "master, vc floor (by difference)": lambda: per_step(a.fmus, "vc", n),

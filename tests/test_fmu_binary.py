@@ -35,7 +35,7 @@ def test_a_slave_of_another_contract_turns_the_fast_path_off(fmu_dir, tmp_path):
     with the same values."""
     member = "resources/avis_plant_core/fmu/abi.py"
     dst = rewrite_fmu(fmu_dir / "AvisPlant.fmu", tmp_path / "AvisPlant.fmu", member,
-                      lambda b: b.replace(b"CODE_VERSION = 2", b"CODE_VERSION = 3"))
+                      lambda b: b.replace(b"CODE_VERSION = 3", b"CODE_VERSION = 4"))
     # a process of its own: in this one, the FMU's modules are loaded already
     code = f"""
 from cosim.run.fmi import FmuInstance, fmi2Error

@@ -256,14 +256,14 @@ MALFORMED = {
         r"operation 2 \(GEMV\): src overlaps the destination dst"),
     "product size overflows": (
         "AvisPlant", "i = int(np.flatnonzero(rows[:, 0] == 4)[0]); rows[i, 4:6] = 2**40",
-        r"operation 2 \(GEMV\): dst spans more elements than the block of 33931 holds"),
+        r"operation 2 \(GEMV\): dst spans more elements than the block of 9355 holds"),
     "product with a huge column count": (
         "AvisPlant", "i = int(np.flatnonzero(rows[:, 0] == 4)[0]); rows[i, 4] = 1; "
                      "rows[i, 5] = 2**62",
-        r"operation 2 \(GEMV\): mat spans more elements than the block of 33931 holds"),
+        r"operation 2 \(GEMV\): mat spans more elements than the block of 9355 holds"),
     "negative offset": (
         "AvisPlant", "rows[0, 2] = -1",
-        r"operation 0 \(COPY\): src = -1 with 12 elements is outside the block of 33931"),
+        r"operation 0 \(COPY\): src = -1 with 12 elements is outside the block of 9355"),
     "negative count": (
         "AvisPlant", "rows[0, 3] = -5",
         r"operation 0 \(COPY\): n = -5 is negative"),
@@ -285,7 +285,7 @@ MALFORMED = {
     # the operations of the scenarios beyond ideal steps, one case each
     "gain product past the block": (
         "AvisPlant+", "i = _op(rows, 'MUL'); rows[i, 4] = 2**40",
-        r"operation 2 \(MUL\): dst spans more elements than the block of 33931 holds"),
+        r"operation 2 \(MUL\): dst spans more elements than the block of 9355 holds"),
     "clip bound inside its destination": (
         "AvisPlant+", "i = _op(rows, 'CLIP'); rows[i, 4] = rows[i, 1]",
         r"operation 3 \(CLIP\): lo overlaps the destination dst"),
@@ -294,7 +294,7 @@ MALFORMED = {
         r"operation 11 \(SELECT\): mask overlaps the destination dst"),
     "stream of 2**40 rows": (
         "AvisPlant+", "i = _op(rows, 'STREAM'); rows[i, 4] = 2**40",
-        r"operation 9 \(STREAM\): rows spans more elements than the block of 33931 holds"),
+        r"operation 9 \(STREAM\): rows spans more elements than the block of 9355 holds"),
     "stream keys past the block": (
         "GroundVibration+", "i = _op(rows, 'STREAM_AT'); rows[i, 2] = 10**6",
         r"operation 0 \(STREAM_AT\): keys = 1000000 with 1024 elements is outside the block "

@@ -30,16 +30,17 @@ _FAULTS = {**{f"sensor_fault[{i + 1}]": m for i, m in enumerate([1, 2, 3, 4, 0, 
            "sensor_fault_time": 7 * H}
 #: (module, class, step, start values, steps Python takes at most): every feature a
 #: scenario of the bench turns on, alone and together; the switches at 7 H (faults) and
-#: 12 H (payload) fall inside the run, and the noise block of 1024 rows runs out once.
+#: 12 H (payload) fall inside the run, the plant's noise blocks of 256 rows run out four
+#: times and the source's of 1024 once.
 CASES = {
     "plant": ("avis_plant", "AvisPlant", H, {}, 1),
     "plant noise": ("avis_plant", "AvisPlant", H, {"sensor_noise_d": 1e-7,
-                                                  "sensor_noise_s": 1e-6, "noise_seed": 3}, 2),
-    "plant faults": ("avis_plant", "AvisPlant", H, _FAULTS, 3),
+                                                  "sensor_noise_s": 1e-6, "noise_seed": 3}, 6),
+    "plant faults": ("avis_plant", "AvisPlant", H, _FAULTS, 7),
     "plant everything": ("avis_plant", "AvisPlant", H, {
         **_FAULTS, "sensor_noise_d": 1e-7, "noise_seed": 5, "force_limit": 0.5,
         "actuator_gain[8]": 0.25, "actuator_gain[2]": 0.0, "payload_mass": 3.0,
-        "payload_time": 12 * H}, 5),
+        "payload_time": 12 * H}, 9),
     "controller": ("avis_controller", "AvisController", H, {}, 1),
     "ideal steps": ("ground_vibration", "GroundVibration", 0.25, {}, 1),
     "raised-cosine steps": ("ground_vibration", "GroundVibration", H,

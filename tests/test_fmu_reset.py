@@ -19,7 +19,7 @@ STARTS = {
     "NoninteractingController": {},
     "ItsController": {},
 }
-STEPS = 1500           # past a block of 1024 rows of the streams
+STEPS = 1500           # past a block of the streams (256 rows of noise, 1024 of a signal)
 
 
 def _instance(fmu_dir, name):
@@ -88,7 +88,9 @@ def test_reset_in_place_keeps_the_arrays_the_binary_holds(module, cls):
     """In this process: the same array objects (the binary's views stay valid), with the
     contents and attributes of a fresh slave, and what a run added dropped."""
     s, fresh = shell(module, cls), shell(module, cls)
-    held = s._fresh[1]
+    held = [np.zeros_like(a) if c is None else c for a, c in zip(
+        (s.real, s._fast_in, s._flags, s.native.block, s.native.code), s._fresh[2],
+        strict=True)]
     arrays = (s.real, s._fast_in, s._flags, s.native.block, s.native.code)
     s.setup_experiment(0.0)
     s.enter_initialization_mode()

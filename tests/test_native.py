@@ -138,7 +138,7 @@ def test_sample_of_runs_is_the_same_natively_and_in_python(fmu_dir, case):
     b, _ = _run(fmu_dir, False, start=start, **kw)
     _assert_same_run(a, b)
     n = a.time.size - 1
-    # natively but the first step, the refills of a block of 1024 and the switches
+    # natively but the first step, the refills of a stream's block and the switches
     assert {k for k, c in na.items() if c >= 0.99 * n} == native
     assert all(c == 0 for k, c in na.items() if k not in native)
 

@@ -11,7 +11,7 @@ from .test_native import H, _assert_same_run, _spec
 
 #: The plant's sensor noise of the bench's controlled runs.
 NOISE = noise_levels(DEFAULT_REQUIREMENTS, H)
-#: A step runs in Python at most once per this many (the blocks of 1024 rows, a switch).
+#: A step runs in Python at most once per this many (the blocks of 256 or 1024 rows, a switch).
 NATIVE_SHARE = 0.99
 STOP = 1.5
 

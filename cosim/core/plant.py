@@ -32,7 +32,7 @@ _NZ = 2 * _NQ
 #: Rows of the sensor-noise stream in the plant FMU's native block (one per point: the
 #: noise and the fault noise of the 16 channels): one step in this many runs in Python,
 #: which draws the next block.
-NOISE_ROWS = 1024
+NOISE_ROWS = 256
 _NW = 4 * _NS                                  # a row: noise (16), fault noise (16)
 #: The payload is added at the first step that starts within this of its time [s].
 PAYLOAD_TOL = 1e-9

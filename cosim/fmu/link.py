@@ -19,6 +19,10 @@ from .native import NativeBlock, ProgramError
 
 __all__ = ["NativeLink"]
 
+#: Values a reset restores by assignment: the FMI state, flags, times, the other
+#: variables, the ``None`` of the core objects before parameters are applied.
+_PLAIN = (type(None), bool, int, float, str, bytes)
+
 
 class NativeLink:
     """Mixin of :class:`~cosim.fmu.slave.ArraySlave`: the flags, the native block, the
@@ -85,10 +89,20 @@ class NativeLink:
 
     def _keep_fresh(self) -> None:
         """Remember the state right after construction, for :meth:`_reset_in_place`: the
-        attributes (shallow: a run replaces them, it does not change them in place) and
-        the contents of the arrays the binary shares (a run writes into those)."""
+        attributes' names and their plain values (a run replaces those; the objects a
+        slave holds from construction on, it does not replace or change, but for the
+        arrays) and the contents of the arrays the binary shares (a run writes into
+        those)."""
         shared = (self.real, self._fast_in, self._flags, self.native.block, self.native.code)
-        self._fresh = (dict(self.__dict__), tuple(a.copy() for a in shared))
+        # an array of zero bits (the native block, after construction) is kept as None
+        contents = tuple(None if not (a.view(np.int64) if a.dtype == np.float64 else a).any()
+                         else a.copy() for a in shared)
+        # the attributes: the names, and the values a run may replace (plain values: the
+        # variables, the FMI state, the core objects' None); no reference to anything else
+        # (tuples, not a dict or a set: small objects, which fragment no heap over many
+        # instances)
+        plain = tuple((k, v) for k, v in self.__dict__.items() if isinstance(v, _PLAIN))
+        self._fresh = (tuple(self.__dict__), plain, contents)
 
     def _reset_in_place(self) -> bool:
         """fmi2Reset without a new slave: the state right after construction again (the
@@ -100,15 +114,15 @@ class NativeLink:
         fresh = getattr(self, "_fresh", None)
         if fresh is None:
             return False
-        attrs, contents = fresh
+        names, plain, contents = fresh
         shared = (self.real, self._fast_in, self._flags, self.native.block, self.native.code)
         reader = int(self._flags[FLAG_READER])
         keep = self._RESET_KEEPS | {"_fresh"}
-        for k in [k for k in self.__dict__ if k not in attrs and k not in keep]:
+        for k in [k for k in self.__dict__ if k not in names and k not in keep]:
             del self.__dict__[k]
-        self.__dict__.update(attrs)
+        self.__dict__.update(plain)
         for a, c in zip(shared, contents, strict=True):
-            a[:] = c
+            a[:] = 0 if c is None else c
         self._flags[FLAG_READER] = reader
         return True
 
