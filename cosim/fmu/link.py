@@ -14,10 +14,14 @@ import numpy as np
 from pythonfmu.enums import Fmi2Status
 
 from . import abi
-from .abi import FLAG_NATIVE, FLAG_READER, FLAG_STALE, N_FLAGS, TIME
+from .abi import FLAG_NATIVE, FLAG_READER, FLAG_STALE, N_FLAGS, ROW, ROWS, TIME
 from .native import NativeBlock, ProgramError
 
 __all__ = ["NativeLink"]
+
+#: Values a reset restores by assignment: the FMI state, flags, times, the other
+#: variables, the ``None`` of the core objects before parameters are applied.
+_PLAIN = (type(None), bool, int, float, str, bytes)
 
 
 class NativeLink:
@@ -75,8 +79,52 @@ class NativeLink:
                      "and native steps are off (every call goes to Python)",
                      Fmi2Status.warning)
             return None
+        self._keep_fresh()
         return (self.real, self._ridx, self._fast_in, self._flags, self.native.block,
                 self.native.code)
+
+    #: Attributes a reset keeps although a fresh instance has them only later: caches of
+    #: what cannot change while the FMU is loaded (its GUID).
+    _RESET_KEEPS = frozenset({"_fmu_guid"})
+
+    def _keep_fresh(self) -> None:
+        """Remember the state right after construction, for :meth:`_reset_in_place`: the
+        attributes' names and their plain values (a run replaces those; the objects a
+        slave holds from construction on, it does not replace or change, but for the
+        arrays) and the contents of the arrays the binary shares (a run writes into
+        those)."""
+        shared = (self.real, self._fast_in, self._flags, self.native.block, self.native.code)
+        # an array of zero bits (the native block, after construction) is kept as None
+        contents = tuple(None if not (a.view(np.int64) if a.dtype == np.float64 else a).any()
+                         else a.copy() for a in shared)
+        # the attributes: the names, and the values a run may replace (plain values: the
+        # variables, the FMI state, the core objects' None); no reference to anything else
+        # (tuples, not a dict or a set: small objects, which fragment no heap over many
+        # instances)
+        plain = tuple((k, v) for k, v in self.__dict__.items() if isinstance(v, _PLAIN))
+        self._fresh = (tuple(self.__dict__), plain, contents)
+
+    def _reset_in_place(self) -> bool:
+        """fmi2Reset without a new slave: the state right after construction again (the
+        values, the parameters, the other variables, the FMI state machine, the native
+        block and program, the flags but ``FLAG_READER``), in the same arrays the binary
+        holds; what a run added (the core objects, caches) is dropped. False when the
+        state after construction was not kept (the binary then creates the slave again).
+        """
+        fresh = getattr(self, "_fresh", None)
+        if fresh is None:
+            return False
+        names, plain, contents = fresh
+        shared = (self.real, self._fast_in, self._flags, self.native.block, self.native.code)
+        reader = int(self._flags[FLAG_READER])
+        keep = self._RESET_KEEPS | {"_fresh"}
+        for k in [k for k in self.__dict__ if k not in names and k not in keep]:
+            del self.__dict__[k]
+        self.__dict__.update(plain)
+        for a, c in zip(shared, contents, strict=True):
+            a[:] = 0 if c is None else c
+        self._flags[FLAG_READER] = reader
+        return True
 
     def withdraw_program(self) -> None:
         """Withdraw the published program: the next step runs in Python."""
@@ -111,7 +159,10 @@ class NativeLink:
             self.log(f"native step program refused: {exc}; this instance runs every step "
                      "in Python", Fmi2Status.warning)
             return
-        self.native.commit(placed, program.step, program.rtol, program.h_max)
+        if program.cursor is not None:        # the stream it brought: its row, its rows
+            self.native.block[ROW], self.native.block[ROWS] = program.cursor
+        self.native.commit(placed, program.step, program.rtol, program.h_max,
+                           program.start_before, program.end_before)
         self._flags[FLAG_NATIVE] = 1
 
     def native_program(self, h: float):
