@@ -102,7 +102,7 @@ class AvisController(_slave.ArraySlave):
         if self.max_step > 0.0 and h > self.max_step * (1.0 + 1e-9):
             return (f"doStep: communicationStepSize = {h:.6g} s at t = {t:.6g} s exceeds "
                     f"max_step = {self.max_step:.6g} s, the largest step at which the loop "
-                    "with these gains is certified stable; use a smaller step, or set "
+                    "with these gains keeps its certified margins; use a smaller step, or set "
                     "max_step (0 = no limit) at your own risk")
         self.law.step(h, self.real[self.v.x], self.real[self.v.r])
         return None

@@ -229,8 +229,9 @@ def declare_controller(s, p: dict, shifts: dict, gains: dict, force_limit: float
                    ["N", "s"], ["saturate each force command at this magnitude, with "
                                 "anti-windup (0 = off)",
                                 "largest communication step at which the loop with these "
-                                "gains is certified stable; a larger doStep is refused (0 = "
-                                "no limit)"], variability=V.tunable, lower=0)
+                                "gains keeps the design's margin targets (delay and gain "
+                                "margins); a larger doStep is refused (0 = no limit)"],
+                   variability=V.tunable, lower=0)
     names = ("c", "l_xy", "l_xz", "l_yx", "l_yz", "l_zx", "l_zy")
     geo = dict(zip(names, R(names, [p[n] for n in names], C.parameter, "m",
                             "actuator/sensor lever arm, for Ba⁺ and R⁺ (as the plant)",
