@@ -66,7 +66,7 @@ def test_two_first_builds_at_once(fmu_dir, tmp_path):
     import subprocess
     import sys
 
-    from cosim.fmu.gateway import install_gateway
+    from cosim.fmu.gateway import compile_gateway, install_gateway
     out = tmp_path / "fmus"
     code = ("import sys; from cosim.fmu.build import build_all; "
             f"build_all({str(out)!r}, {str(fmu_dir / 'gains.json')!r}, only_missing=True)")
@@ -80,6 +80,9 @@ def test_two_first_builds_at_once(fmu_dir, tmp_path):
         assert not [e for e in entries if e.endswith("_pythonfmu.so")]
         with zipfile.ZipFile(out / f"{name}.fmu") as z:
             assert b"PySlaveInstance" not in z.read(f"binaries/linux64/{name}.so")
+            shipped = z.read(f"binaries/linux64/{name}.so")
+        assert shipped == compile_gateway().read_bytes(), \
+            f"{name}: the build's binary differs from this process's compile of the same sources"
         before = (out / f"{name}.fmu").read_bytes()
         assert install_gateway(out / f"{name}.fmu", name)
         assert (out / f"{name}.fmu").read_bytes() == before

@@ -126,6 +126,9 @@ def test_the_study_merges_an_explicit_sample(fmu_dir, tmp_path, capsys):
 
 
 VARY = "plant.m=" + ",".join(str(250 + 10 * i) for i in range(10))
+# runs long enough (160 000 native steps, a few tenths of a second each) that a SIGINT
+# after the second lands while the others still run
+LONG = "40"
 
 
 def test_resume_from_the_folder_alone_after_sigint(fmu_dir, tmp_path, capsys):
@@ -133,7 +136,7 @@ def test_resume_from_the_folder_alone_after_sigint(fmu_dir, tmp_path, capsys):
     tables equal those of an uninterrupted sweep, byte for byte."""
     out = tmp_path / "int"
     p = subprocess.Popen([sys.executable, "-m", "cosim", "sweep", "--vary", VARY, "--stop",
-                          "1.5", "--fmus", str(fmu_dir), "--out", str(out), "--workers", "2",
+                          LONG, "--fmus", str(fmu_dir), "--out", str(out), "--workers", "2",
                           "--chunk", "1", "--no-plot"], stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True, start_new_session=True)
     deadline = time.monotonic() + 300
@@ -152,11 +155,11 @@ def test_resume_from_the_folder_alone_after_sigint(fmu_dir, tmp_path, capsys):
     assert main(["sweep", "--resume", "--out", str(out), "--stop", "2", "--seed", "3",
                  "--fmus", str(empty)]) == 2
     assert ("the options given differ from the sweep in sweep.json (seed: 0 there, 3 here; "
-            "stop: 1.5 there, 2.0 here)") in capsys.readouterr().err
+            "stop: 40.0 there, 2.0 here)") in capsys.readouterr().err
     assert not empty.exists()
     assert main(["sweep", "--resume", "--out", str(out), "--no-plot"]) == 0
     ref = tmp_path / "ref"
-    assert main(["sweep", "--vary", VARY, "--stop", "1.5", "--fmus", str(fmu_dir),
+    assert main(["sweep", "--vary", VARY, "--stop", LONG, "--fmus", str(fmu_dir),
                  "--out", str(ref), "--scheduler", "serial", "--no-plot"]) == 0
     for name in ("runs.csv", "runs.parquet", "summary.csv", "summary.md", "sweep.json"):
         assert (out / name).read_bytes() == (ref / name).read_bytes(), name

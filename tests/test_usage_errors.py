@@ -109,7 +109,7 @@ def test_ctrl_c_on_a_sweep(fmu_dir, tmp_path):
     out = tmp_path / "s"
     p = subprocess.Popen([sys.executable, "-m", "cosim", "sweep", "--vary",
                           "plant.m=" + ",".join(str(250 + 10 * i) for i in range(12)),
-                          "--stop", "1.5", "--fmus", str(fmu_dir), "--out", str(out),
+                          "--stop", "40", "--fmus", str(fmu_dir), "--out", str(out),
                           "--workers", "2", "--chunk", "1", "--no-plot"],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                          start_new_session=True)

@@ -90,6 +90,10 @@ def compile_c(sources, out: Path, shared_flags=(), portable_only: bool = False) 
                       *shared_flags, f"-I{out.parent}", f"-I{GATEWAY_DIR}", f"-I{include}",
                       "-o", str(out), *map(str, sources), "-ldl", "-lm", "-lpthread"]
         proc = subprocess.run(full, capture_output=True, text=True)
+        if proc.returncode != 0 and portable:
+            # zig's shared cache can refuse a compile that races another zig process:
+            # once more before falling back to a binary bound to this machine's glibc
+            proc = subprocess.run(full, capture_output=True, text=True)
         if proc.returncode == 0:
             if not portable:
                 warnings.warn("compiled the FMU binary with the system compiler: it needs "
