@@ -2,12 +2,11 @@
 
 import importlib
 import os
-import threading
 
 # the FMU's own copy of the core (this file is <module>_core/shell.py there), or cosim
 _pkg = importlib.import_module(__package__ if (__package__ or "").endswith("_core") else "cosim")
 _slave, _iface = _pkg.fmu.slave, _pkg.fmu.interfaces
-_ground, _err = _pkg.core.ground, _pkg.core.errors
+_ground, _err, _stream = _pkg.core.ground, _pkg.core.errors, _pkg.core.ground_feed
 
 
 class GroundVibration(_slave.ArraySlave):
@@ -29,10 +28,10 @@ class GroundVibration(_slave.ArraySlave):
         self.finalize()
         self.native_values = {"y": self.v.y}
         self.signal = None
-        self._t0 = 0.0
+        self._feed = None            # the stream's feed, made for the experiment's start
 
     def experiment(self, start_time):
-        self._t0 = start_time
+        self._feed = _stream.StreamFeed(start_time)
 
     def check_other(self, name, value):
         if name == "seed" and not (isinstance(value, int) and value >= 0):
@@ -82,35 +81,9 @@ class GroundVibration(_slave.ArraySlave):
 
     def native_program(self, h):
         # the outputs at the coming points: looked up in the signal's own table (ideal
-        # steps), or evaluated at the times a master on the grid t0 + k h reaches
+        # steps), or read from a stream of the points a master on the grid reaches
         if self.signal.tabulated() is not None:
             return self.signal.program(h)
-        keys = _ground.coming_times(self._t0, self._time, h)
-        program = self.signal.program(h, keys, self._prefetched(keys))
-        # the block after this one, evaluated meanwhile in a thread (numpy's loops and
-        # the master's C loop leave the interpreter free): the rows are the same numbers
-        # whenever they are computed, and they are used only for the same keys
-        # (Python takes the step from the last key; the next block starts after it)
-        after = _ground.coming_times(self._t0, keys[-1], h, 2)[1]
-        self._prefetch(_ground.coming_times(self._t0, after, h))
-        return program
-
-    def _prefetch(self, keys):
-        box = {"keys": keys, "signal": self.signal}
-
-        def work():
-            box["rows"] = box["signal"].stream_rows(keys)
-        box["thread"] = threading.Thread(target=work, name="avis-ground-prefetch",
-                                         daemon=True)
-        self._ahead = box
-        box["thread"].start()
-
-    def _prefetched(self, keys):
-        """The rows computed ahead for exactly these keys and this signal, or None."""
-        box = getattr(self, "_ahead", None)
-        self._ahead = None
-        if box is None or box["signal"] is not self.signal or \
-                box["keys"].tobytes() != keys.tobytes():
-            return None
-        box["thread"].join()
-        return box.get("rows")
+        if self._feed is None:
+            self._feed = _stream.StreamFeed(0.0)
+        return self._feed.program(self.signal, self._time, h)

@@ -23,7 +23,7 @@ __all__ = ["build_all", "build_fmu", "CORE_MODULES", "FMU_NAMES", "BAKED_GAINS",
 #: Modules of ``cosim`` bundled into every FMU: numpy/scipy only, no cvxpy or plotting.
 CORE_MODULES = {"core": ("lazy", "errors", "parameters", "linalg", "program", "model",
                          "discretize", "gains", "plant", "control_law", "ground", "ground_base",
-                         "ground_table", "faults"),
+                         "ground_table", "ground_feed", "faults"),
                 "fmu": ("abi", "state", "native", "snapshot", "description", "variables",
                         "access", "declare", "machine", "link", "interfaces", "slave")}
 #: The four FMUs: model identifier -> (template script, module name)
