@@ -166,7 +166,18 @@ class VCFloor(GroundSignal):
     carry together the class's RMS velocity (flat in velocity). Vertical
     ``z_b`` gets the full level, ``x_b`` and ``y_b`` the ``horizontal_fraction``
     of it, the rotations none. A raised-cosine fade-in over ``fade_time``
-    avoids a start-up transient; the rate is the exact derivative throughout.
+    avoids a start-up transient.
+
+    The multisine is sampled at the nodes ``t_j = j NODE_STEP`` (2 kHz; ``j`` any integer),
+    pose and exact rate, and between two nodes the signal is the cubic Hermite interpolant
+    of those: C1, its rate the interpolant's exact derivative (times the fade, by the
+    product rule). Its distance to the multisine, per sinusoid of amplitude ``A`` and
+    angular frequency ``w``, is at most ``A (w D)^4 / 384`` in pose and
+    ``A w sqrt(3) (w D)^3 / 216`` in rate (``D = NODE_STEP``): at the top band's upper
+    edge (89 Hz) 1.6e-5 and 1.8e-4 of that sinusoid (:meth:`hermite_bound`). The nodes
+    are evaluated ``NODE_BLOCK`` at a time in blocks aligned at fixed indices, each as
+    one complex matrix product, so that a node's value depends on its index only and a
+    time's value is the same bits in any block of times.
 
     Parameters
     ----------
@@ -181,6 +192,13 @@ class VCFloor(GroundSignal):
     fade_time : float
         Fade-in time [s].
     """
+
+    #: Time between two nodes [s].
+    NODE_STEP = 5e-4
+    #: Nodes per node block (the blocks start at the node indices ``b NODE_BLOCK``).
+    NODE_BLOCK = 256
+    #: Node blocks kept.
+    CACHED_BLOCKS = 4
 
     def __init__(self, vc_class="VC-A", horizontal_fraction=0.3, seed=0, n_per_band=4,
                  fade_time=1.0):
@@ -202,20 +220,83 @@ class VCFloor(GroundSignal):
         vel = VC_CLASSES[vc_class] * np.sqrt(2.0 / n)            # per-sinusoid amplitude
         self.vamp = vel * np.array([horizontal_fraction, horizontal_fraction, 1.0])
         self._qamp = self.vamp[:, None] / self.w                 # (3, m)
+        # [sin | cos](w_m k D): a node block's offsets from its first node, multiplied by
+        # rows of at most 2^17 / 12 m: OpenBLAS runs a product that small in this thread
+        # (a threaded one on a busy machine costs a hundred times more)
+        wk = np.outer(np.arange(self.NODE_BLOCK) * self.NODE_STEP, self.w)
+        self._SC = np.concatenate([np.sin(wk), np.cos(wk)], axis=1)        # (B, 2m)
+        self._rows = max(1, 2 ** 17 // (12 * f.size))
+        self._cache = ()                       # ((b, nodes), ...), replaced whole (threads)
 
-    def block(self, t, chunk: int = 64):
+    def hermite_bound(self):
+        """The bound of the distance to the multisine, per axis x, y, z: ``(pose, rate)``
+        [m, m/s], the sums over the sinusoids of the class docstring's bounds."""
+        wd = self.w * self.NODE_STEP
+        return ((self._qamp * wd ** 4 / 384).sum(axis=1),
+                (self.vamp[:, None] * np.sqrt(3) / 216 * wd ** 3).sum(axis=1))
+
+    def nodes(self, b: int) -> np.ndarray:
+        """Node block ``b``: pose and rate x, y, z (``NODE_BLOCK x 6``) of the multisine at
+        the nodes ``j = b NODE_BLOCK ... (b + 1) NODE_BLOCK - 1``, the same bits each time.
+
+        Parameters
+        ----------
+        b : int
+            The block's index (negative before 0).
+        """
+        t0 = float(b * self.NODE_BLOCK) * self.NODE_STEP
+        psi = self.w * t0 + self.phase                                      # (3, m)
+        c, sn = np.cos(psi), np.sin(psi)
+        qa, va = self._qamp, self.vamp[:, None]
+        M = np.concatenate([np.concatenate([qa * c, qa * sn], axis=1),
+                            np.concatenate([-va * sn, va * c], axis=1)]).T   # (2m, 6)
+        r = self._rows
+        return np.concatenate([self._SC[i:i + r] @ M for i in range(0, self.NODE_BLOCK, r)])
+
+    def _intervals(self, b: int) -> np.ndarray:
+        """The Hermite polynomials of the intervals ``[t_j, t_j+1]`` of node block ``b``
+        (``NODE_BLOCK x 21``): ``q0, D v0, c2, c3`` and ``v0, 2 c2 / D, 3 c3 / D`` per axis,
+        for ``q = q0 + s (D v0 + s (c2 + s c3))``, ``dq = v0 + s (2 c2 / D + s 3 c3 / D)``
+        at ``t = t_j + s D``; the last interval's end is the next block's first node."""
+        for bb, arr in self._cache:
+            if bb == b:
+                return arr
+        D = self.NODE_STEP
+        n = self.nodes(b)
+        n1 = np.concatenate([n[1:], self.nodes(b + 1)[:1]])
+        q0, v0 = n[:, :3], n[:, 3:]
+        d, a1, v1 = n1[:, :3] - q0, D * v0, D * n1[:, 3:]
+        c2, c3 = 3.0 * d - (2.0 * a1 + v1), (a1 + v1) - 2.0 * d
+        arr = np.concatenate([q0, a1, c2, c3, v0, 2.0 * c2 / D, 3.0 * c3 / D], axis=1)
+        self._cache = ((b, arr),) + self._cache[:self.CACHED_BLOCKS - 1]
+        return arr
+
+    def block(self, t):
         t = np.asarray(t, dtype=float)
+        B = self.NODE_BLOCK
+        x = t / self.NODE_STEP
+        j = np.floor(x)
+        s = (x - j)[:, None]
+        j = j.astype(np.int64)
+        jb = j // B
+        lo, hi = (int(jb.min()), int(jb.max())) if t.size else (0, 0)
+        if hi - lo < self.CACHED_BLOCKS:
+            blocks, at = range(lo, hi + 1), jb - lo
+        else:                                  # far apart times: only the blocks used
+            blocks = np.unique(jb)
+            at = np.searchsorted(blocks, jb)
+        c = self._intervals(lo) if hi == lo else np.concatenate(
+            [self._intervals(int(b)) for b in blocks])
+        c = c[at * B + (j - jb * B)]
+        q3 = c[:, 0:3] + s * (c[:, 3:6] + s * (c[:, 6:9] + s * c[:, 9:12]))
+        v3 = c[:, 12:15] + s * (c[:, 15:18] + s * c[:, 18:21])
         q, dq = np.zeros((t.size, 6)), np.zeros((t.size, 6))
-        for i in range(0, t.size, chunk):      # (chunk, 3, m) at a time: in the cache
-            tc = t[i:i + chunk]
-            arg = (self.w * tc[:, None])[:, None, :] + self.phase       # (n, 3, m)
-            q3 = (self._qamp * np.sin(arg)).sum(axis=2)
-            v3 = (self.vamp[:, None] * np.cos(arg)).sum(axis=2)
-            if self.fade > 0.0:
-                u, du = _raised_cosine(tc, 0.0, self.fade)
-                u, du = u[:, None], du[:, None]
-                q3, v3 = u * q3, u * v3 + du * q3
-            q[i:i + chunk, :3], dq[i:i + chunk, :3] = q3, v3
+        q[:, :3], dq[:, :3] = q3, v3
+        fading = t < self.fade                 # the fade-in (product rule), a point at a time
+        if self.fade > 0.0 and fading.any():
+            u, du = _raised_cosine(t[fading], 0.0, self.fade)
+            u, du = u[:, None], du[:, None]
+            q[fading, :3], dq[fading, :3] = u * q3[fading], u * v3[fading] + du * q3[fading]
         return q, dq
 
 
