@@ -196,7 +196,7 @@ class VCFloor(GroundSignal):
     #: Time between two nodes [s].
     NODE_STEP = 5e-4
     #: Nodes per node block (the blocks start at the node indices ``b NODE_BLOCK``).
-    NODE_BLOCK = 256
+    NODE_BLOCK = 1024
     #: Node blocks kept.
     CACHED_BLOCKS = 4
 
@@ -225,8 +225,9 @@ class VCFloor(GroundSignal):
         # (a threaded one on a busy machine costs a hundred times more)
         wk = np.outer(np.arange(self.NODE_BLOCK) * self.NODE_STEP, self.w)
         self._SC = np.concatenate([np.sin(wk), np.cos(wk)], axis=1)        # (B, 2m)
-        self._rows = max(1, 2 ** 17 // (12 * f.size))
-        self._cache = ()                       # ((b, nodes), ...), replaced whole (threads)
+        self._rows = 1 << max(0, (2 ** 17 // (12 * f.size)).bit_length() - 1)
+        self._cache = ()                       # ((b, intervals), ...), replaced whole (threads)
+        self._node_cache = ()
 
     def hermite_bound(self):
         """The bound of the distance to the multisine, per axis x, y, z: ``(pose, rate)``
@@ -253,26 +254,37 @@ class VCFloor(GroundSignal):
         r = self._rows
         return np.concatenate([self._SC[i:i + r] @ M for i in range(0, self.NODE_BLOCK, r)])
 
+    def _nodes_cached(self, b: int) -> np.ndarray:
+        """:meth:`nodes`, the last two blocks kept (an interval block needs the next's
+        first node)."""
+        for bb, arr in self._node_cache:
+            if bb == b:
+                return arr
+        arr = self.nodes(b)
+        self._node_cache = ((b, arr),) + self._node_cache[:1]
+        return arr
+
     def _intervals(self, b: int) -> np.ndarray:
         """The Hermite polynomials of the intervals ``[t_j, t_j+1]`` of node block ``b``
-        (``NODE_BLOCK x 21``): ``q0, D v0, c2, c3`` and ``v0, 2 c2 / D, 3 c3 / D`` per axis,
-        for ``q = q0 + s (D v0 + s (c2 + s c3))``, ``dq = v0 + s (2 c2 / D + s 3 c3 / D)``
-        at ``t = t_j + s D``; the last interval's end is the next block's first node."""
+        (``NODE_BLOCK x 24``): the coefficients of ``s^0 ... s^3`` (``t = t_j + s D``), six
+        columns each, pose x, y, z then rate x, y, z: ``q0, D v0, c2, c3`` and ``v0,
+        2 c2 / D, 3 c3 / D, 0``; the last interval's end is the next block's first node."""
         for bb, arr in self._cache:
             if bb == b:
                 return arr
         D = self.NODE_STEP
-        n = self.nodes(b)
-        n1 = np.concatenate([n[1:], self.nodes(b + 1)[:1]])
+        n = self._nodes_cached(b)
+        n1 = np.concatenate([n[1:], self._nodes_cached(b + 1)[:1]])
         q0, v0 = n[:, :3], n[:, 3:]
         d, a1, v1 = n1[:, :3] - q0, D * v0, D * n1[:, 3:]
         c2, c3 = 3.0 * d - (2.0 * a1 + v1), (a1 + v1) - 2.0 * d
-        arr = np.concatenate([q0, a1, c2, c3, v0, 2.0 * c2 / D, 3.0 * c3 / D], axis=1)
+        arr = np.concatenate([q0, v0, a1, 2.0 * c2 / D, c2, 3.0 * c3 / D, c3,
+                              np.zeros_like(c3)], axis=1)
         self._cache = ((b, arr),) + self._cache[:self.CACHED_BLOCKS - 1]
         return arr
 
-    def block(self, t):
-        t = np.asarray(t, dtype=float)
+    def stream_rows(self, keys) -> np.ndarray:
+        t = np.asarray(keys, dtype=float)
         B = self.NODE_BLOCK
         x = t / self.NODE_STEP
         j = np.floor(x)
@@ -288,16 +300,20 @@ class VCFloor(GroundSignal):
         c = self._intervals(lo) if hi == lo else np.concatenate(
             [self._intervals(int(b)) for b in blocks])
         c = c[at * B + (j - jb * B)]
-        q3 = c[:, 0:3] + s * (c[:, 3:6] + s * (c[:, 6:9] + s * c[:, 9:12]))
-        v3 = c[:, 12:15] + s * (c[:, 15:18] + s * c[:, 18:21])
-        q, dq = np.zeros((t.size, 6)), np.zeros((t.size, 6))
-        q[:, :3], dq[:, :3] = q3, v3
+        y = c[:, 0:6] + s * (c[:, 6:12] + s * (c[:, 12:18] + s * c[:, 18:24]))
+        rows = np.zeros((t.size, 12))
+        rows[:, 0:3], rows[:, 6:9] = y[:, :3], y[:, 3:]
         fading = t < self.fade                 # the fade-in (product rule), a point at a time
         if self.fade > 0.0 and fading.any():
             u, du = _raised_cosine(t[fading], 0.0, self.fade)
             u, du = u[:, None], du[:, None]
-            q[fading, :3], dq[fading, :3] = u * q3[fading], u * v3[fading] + du * q3[fading]
-        return q, dq
+            q3, v3 = y[fading, :3], y[fading, 3:]
+            rows[fading, 0:3], rows[fading, 6:9] = u * q3, u * v3 + du * q3
+        return rows
+
+    def block(self, t):
+        rows = self.stream_rows(t)
+        return rows[:, :6], rows[:, 6:]
 
 
 def make_ground_signal(mode: str, **p) -> GroundSignal:
