@@ -36,6 +36,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
@@ -76,8 +78,11 @@ def loop_times(fmu_dir, name, n, **kw):
 
 
 def per_step(fmu_dir, name, n, cpu=False, **kw):
-    """The master's cost per step of scenario ``name``, from two stop times [s]: wall
-    time of the step loop, or (``cpu``) the process's CPU time, every thread.
+    """The master's cost of scenario ``name`` at two stop times, ``n // 4`` and ``n``
+    steps [s]: wall time of the step loop, or (``cpu``) the process's CPU time, every
+    thread. ``main`` keeps the best of each over the repeats, then divides their
+    difference by the steps between them (the best of the differences would keep the
+    noisiest repeat: a short run slowed down by the machine's load).
 
     Parameters
     ----------
@@ -93,8 +98,8 @@ def per_step(fmu_dir, name, n, cpu=False, **kw):
         More scenario options.
     """
     k = 1 if cpu else 0
-    short = loop_times(fmu_dir, name, n // 4, **kw)[k]
-    return (loop_times(fmu_dir, name, n, **kw)[k] - short) / (n - n // 4)
+    return np.array([loop_times(fmu_dir, name, n // 4, **kw)[k],
+                     loop_times(fmu_dir, name, n, **kw)[k]])
 
 
 def c_master_process(exe, plan_file):
@@ -269,7 +274,10 @@ def main(argv=None):
     res = {k: float("inf") for k in cases}
     for _ in range(a.repeat):                 # interleaved, best of each
         for k, f in cases.items():
-            res[k] = min(res[k], f())
+            res[k] = np.minimum(res[k], f())
+    for k, v in res.items():                  # the two stop times' best: the difference
+        if np.ndim(v):
+            res[k] = float(v[1] - v[0]) / (n - n // 4)
     print(f"three FMUs (ground, plant, noninteracting controller), h = {H:g} s, "
           f"{n} steps, best of {a.repeat}")
     for k, sec in res.items():
