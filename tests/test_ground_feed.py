@@ -37,6 +37,16 @@ def test_a_master_on_the_grid_gets_a_stream_every_block():
     assert built == 5 and feed._skip == 0
 
 
+def test_python_steps_on_the_keys_keep_their_stream():
+    """Steps taken in Python that end on the stream's keys (no binary, or a program
+    withdrawn) are a master on the grid: the stream is built again each time."""
+    feed, sig = StreamFeed(0.0), _signal()
+    for k in range(50):
+        t = (k - 1) * H + H if k else 0.0    # a step's end as the masters compute it
+        assert feed.program(sig, t, H) is not None, k
+    assert feed._skip == 0
+
+
 def test_a_master_off_the_grid_is_not_charged_a_block_per_step():
     """Every step in Python (the stream's keys missed): the feed tries again after 1, 2,
     4, ... steps, at most MAX_SKIP, so the rows evaluated stay a small multiple of the
@@ -44,7 +54,7 @@ def test_a_master_off_the_grid_is_not_charged_a_block_per_step():
     feed, sig = StreamFeed(0.0), _signal()
     n, built = 20_000, 0
     for k in range(n):
-        t = k * H * (1 + 1e-12)             # a master that counts its time otherwise
+        t = k * H + (1e-10 if k % 2 else 0.0)   # a master whose times are not the keys
         built += feed.program(sig, t, H) is not None
     # tries at steps 0, 2, 5, 10, ... : about log2(MAX_SKIP) + 2 tries, then one per MAX_SKIP
     assert built <= np.log2(MAX_SKIP) + 2 + n / MAX_SKIP
@@ -58,7 +68,7 @@ def test_a_master_off_the_grid_is_not_charged_a_block_per_step():
 def test_a_served_stream_ends_the_back_off():
     feed, sig = StreamFeed(0.0), _signal()
     for k in range(40):                     # off the grid: backing off
-        feed.program(sig, k * H * (1 + 1e-12), H)
+        feed.program(sig, k * H + (1e-10 if k % 2 else 0.0), H)
     assert feed._skip > 1
     t = 40 * H
     while (program := feed.program(sig, t, H)) is None:

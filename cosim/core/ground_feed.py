@@ -22,8 +22,9 @@ class StreamFeed:
     A master whose times miss the keys (one that adds ``h`` step after step, or counts
     in integer nanoseconds) takes every step in Python. Building a block of rows for
     each of those steps would cost the block each step; so a stream whose first step
-    was taken in Python is not built again for 1, 2, 4, … up to :data:`MAX_SKIP`
-    steps, and a stream that served a step resets that.
+    was taken in Python and ended off its next key is not built again for 1, 2, 4, …
+    up to :data:`MAX_SKIP` steps, and a stream that served a step, or whose keys the
+    master met, resets that.
 
     Parameters
     ----------
@@ -45,7 +46,8 @@ class StreamFeed:
             The current point and the step size [s].
         """
         if self._last is not None:
-            missed = abs(t - self._last[1]) < 0.5 * h      # one Python step since
+            # one step since, in Python, that did not end on the next key
+            missed = t != self._last[1] and abs(t - self._last[1]) < 0.5 * h
             self._skip = min(max(2 * self._skip, 1), MAX_SKIP) if missed else 0
             self._wait, self._last = self._skip, None
         if self._wait > 0:
