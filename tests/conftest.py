@@ -32,3 +32,15 @@ def fmu_dir(tmp_path_factory, designed, model):
     gains = save_gains(out / "gains.json", list(designed.values()), model.params.to_dict())
     build_all(out, gains)
     return out
+
+
+#: The longest files (a fresh clone's demo and tests, the wheel, the third-party masters,
+#: the bench), run first: with one file per worker (`./run test`), the workers then end
+#: together instead of one finishing a long file alone.
+LONG_FIRST = ("test_quickstart.py", "test_wheel.py", "test_ssp.py", "test_bench.py",
+              "test_bench_foreign.py", "test_design.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: i for i, name in enumerate(LONG_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(LONG_FIRST)))   # stable
