@@ -25,6 +25,14 @@ def test_the_page_holds_three_lines():
     assert len(lines) == 3 and lines[-1].startswith("df = res.to_pandas()")
 
 
+def test_the_readme_shows_the_same_three_lines():
+    """The README's notebook example is the page's block, which the next test runs."""
+    readme = (DOC.parents[1] / "README.md").read_text()
+    section = readme[readme.index("From a notebook:"):]
+    [block] = re.findall(r"```python\n(.*?)```", section, re.S)[:1]
+    assert block == _three_lines()
+
+
 def test_the_three_lines_run_as_written(fmu_dir, tmp_path):
     """The page's block, in a fresh process in an empty folder that has the demo's FMUs
     (demo-output/fmus) and nothing else: the default folder is found, the start value
