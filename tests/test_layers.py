@@ -119,7 +119,9 @@ def _cycles(graph):
 
 
 def test_no_import_circle():
-    assert _cycles(_module_graph()) == []
+    graph = _module_graph()
+    assert "fmu.gateway" in graph["fmu.build"]          # the graph sees the imports
+    assert _cycles(graph) == []
 
 
 def test_the_circle_check_sees_a_circle():
