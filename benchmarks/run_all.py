@@ -10,7 +10,14 @@ best repeat of each reported:
    the same calls (see ``bench_master.py``), per macro step; target <= 2;
 2. **VC per step / ideal steps per step**: the master's per-step cost on the ``vc``
    floor and on ``paper-steps`` (ideal ground steps), each by the difference of two stop
-   times (``N`` and ``N/4`` steps), so that the runs' fixed costs cancel; target <= 1.5;
+   times (``N`` and ``N/4`` steps), so that the runs' fixed costs cancel; target <= 1.5.
+   ``N`` is 400 000 by default (100 s), so that the shorter run holds every start cost:
+   the source's first blocks (1024, 2048, 4096 rows, then 8192 at a time), and the
+   tenth of a second for which OpenBLAS's worker threads spin after the plant's
+   discretisation at the first step, taking a core that the source's thread then
+   shares. Runs within that tenth (``--steps`` of some 40 000) measure the VC floor's
+   thread against that spin: 1.3 to 1.8 here, where a process with one OpenBLAS
+   thread gives 1.1 to 1.3 at the same length;
 3. **sweep per run / C master's 28 000 steps**: a serial sweep of 7 s Fig. 4 runs
    (``run_chunk``, as ``cosim sweep`` runs a chunk: the FMUs loaded once, then per run
    ``fmi2Reset``, start values, initialisation, 28 000 steps, metrics) against the C
@@ -233,8 +240,9 @@ def main(argv=None):
     p.add_argument("--fmus", type=Path, default=Path("build/fmus"),
                    help="folder with the four FMUs and gains.json (default build/fmus; "
                         "built if missing)")
-    p.add_argument("--steps", type=int, default=8000,
-                   help="macro steps of the longer run of each per-step figure")
+    p.add_argument("--steps", type=int, default=400_000,
+                   help="macro steps of the longer run of each per-step figure (default "
+                        "400000; the shorter has a quarter, past every start cost)")
     p.add_argument("--repeat", type=int, default=3, help="repeats; the best is reported")
     p.add_argument("--runs", type=int, default=8, help="runs of the serial sweep")
     p.add_argument("--before", type=Path, default=None,

@@ -246,6 +246,9 @@ def test_the_header_accepts_the_steps_the_python_step_would_take():
 
 # --- malformed programs: the Python checker (the C binary's: tests/test_abi.py, test_native.py)
 
+#: The source's native block [doubles]: its header and regions.
+_GROUND_BLOCK = NativeBlock(GroundSignal.PROGRAM_REGIONS).block.size
+
 # (slave, statements on ``rows``, the placed program's (n, OP_WIDTH) int64 rows, the message)
 MALFORMED = {
     "store past the value array": (
@@ -281,7 +284,8 @@ MALFORMED = {
         r"operation 4 \(SCALE\): s overlaps the destination dst"),
     "table rows past the block": (
         "GroundVibration", "rows[0, 3] += 1; rows[0, 5] = 10**6",
-        r"operation 0 \(TABLE\): dst spans more elements than the block of 13423 holds"),
+        r"operation 0 \(TABLE\): dst spans more elements than the block of "
+        rf"{_GROUND_BLOCK} holds"),
     # the operations of the scenarios beyond ideal steps, one case each
     "gain product past the block": (
         "AvisPlant+", "i = _op(rows, 'MUL'); rows[i, 4] = 2**40",
@@ -298,7 +302,7 @@ MALFORMED = {
     "stream keys past the block": (
         "GroundVibration+", "i = _op(rows, 'STREAM_AT'); rows[i, 2] = 10**6",
         r"operation 0 \(STREAM_AT\): keys = 1000000 with 1024 elements is outside the block "
-        r"of 13423"),
+        rf"of {_GROUND_BLOCK}"),
 }
 
 #: Start values of the slaves of :data:`MALFORMED` ("+": every feature's operation on).

@@ -3,7 +3,7 @@
 import numpy as np
 
 from cosim.core.ground import SOURCE_ROWS, Sine
-from cosim.core.ground_feed import MAX_SKIP, StreamFeed
+from cosim.core.ground_feed import FIRST_ROWS, MAX_SKIP, StreamFeed
 
 H = 2.5e-4
 
@@ -23,18 +23,50 @@ def _signal():
     return Counted([1e-3] * 6, [2.0] * 6)
 
 
+def _end(k):
+    """The end of step ``k`` as the masters compute it: ``(t0 + k h) + h``."""
+    return k * H + H if k >= 0 else 0.0
+
+
+def _served(feed, sig, k, blocks):
+    """The key counts of ``blocks`` streams from the end of step ``k - 1``, each run to
+    its end by the binary, then a step in Python; and the step after them."""
+    sizes = []
+    for _ in range(blocks):
+        program = feed.program(sig, _end(k - 1), H)
+        assert program is not None
+        keys = program.constants["keys"]
+        assert keys[0] == _end(k - 1)
+        sizes.append(keys.size)
+        k += keys.size                      # the binary ran the block, Python the step after
+    return sizes, k
+
+
 def test_a_master_on_the_grid_gets_a_stream_every_block():
     """After a served block the next Python step starts at its last key: the feed
-    builds the next stream at once (the one evaluated ahead), never backing off."""
-    feed, sig, t, built = StreamFeed(0.0), _signal(), 0.0, 0
-    for _ in range(5):
-        program = feed.program(sig, t, H)
-        assert program is not None
-        built += 1
-        keys = program.constants["keys"]
-        assert keys[0] == t and keys.size == SOURCE_ROWS
-        t = keys[-1] + H                    # the binary ran the block, Python the step after
-    assert built == 5 and feed._skip == 0
+    builds the next stream at once (the one evaluated ahead), never backing off; each
+    block twice the last, up to SOURCE_ROWS, and every row evaluated once."""
+    feed, sig = StreamFeed(0.0), _signal()
+    sizes, _ = _served(feed, sig, 0, 6)
+    assert sizes == [FIRST_ROWS, 2 * FIRST_ROWS, 4 * FIRST_ROWS] + [SOURCE_ROWS] * 3
+    assert SOURCE_ROWS == 8 * FIRST_ROWS and feed._skip == 0
+    feed._ahead["thread"].join()
+    # the blocks, and the one ahead: none evaluated twice (each stream was the one ahead)
+    assert Counted.rows == sum(sizes) + SOURCE_ROWS
+
+
+def test_a_stream_that_does_not_continue_starts_small():
+    """A master that goes back to an earlier point (a restored state) gets streams of
+    FIRST_ROWS, not a growing block per step."""
+    feed, sig = StreamFeed(0.0), _signal()
+    _, k = _served(feed, sig, 0, 3)
+    assert feed.program(sig, _end(k - 1), H).constants["keys"].size == SOURCE_ROWS
+    for _ in range(4):                      # one step, then back to its start each time
+        assert feed.program(sig, _end(k), H).constants["keys"].size == FIRST_ROWS
+        assert feed.program(sig, _end(k - 1), H).constants["keys"].size == FIRST_ROWS
+    # the last of them run to its end: then on, growing again
+    sizes, _ = _served(feed, sig, k + FIRST_ROWS, 3)
+    assert sizes == [FIRST_ROWS, 2 * FIRST_ROWS, 4 * FIRST_ROWS]
 
 
 def test_python_steps_on_the_keys_keep_their_stream():
@@ -58,7 +90,8 @@ def test_a_master_off_the_grid_is_not_charged_a_block_per_step():
         built += feed.program(sig, t, H) is not None
     # tries at steps 0, 2, 5, 10, ... : about log2(MAX_SKIP) + 2 tries, then one per MAX_SKIP
     assert built <= np.log2(MAX_SKIP) + 2 + n / MAX_SKIP
-    assert Counted.rows <= 2 * SOURCE_ROWS * built
+    # a try: a stream of FIRST_ROWS and the one ahead (FIRST_ROWS, 2 FIRST_ROWS the first)
+    assert Counted.rows <= FIRST_ROWS * (2 * built + 1)
     # 20 000 steps: about 3 rows a step (mostly the first doublings), where a block a
     # step would be 2 x 1024
     assert Counted.rows / n <= 4

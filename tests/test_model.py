@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from cosim import AvisModel, AvisParameters
+from cosim.core.errors import ParameterError
 from cosim.core.model import point_jacobian, skew
 
 
@@ -138,3 +139,25 @@ def test_com_offset_moves_every_point():
     assert AvisModel(p1).K[1, 5] == pytest.approx(-4 * 14180.0 * dx, rel=1e-12)
     with pytest.raises(Exception, match=r"'com_offset' must be 3 finite numbers"):
         AvisParameters(com_offset=[0.0, np.nan, 0.0])
+
+
+def test_a_geometry_is_computed_once_and_only_the_mass_changes():
+    """Models of one geometry share its matrices (a sweep over the mass builds one a
+    run); another mass changes M and A, another geometry its own K, and a geometry
+    that leaves an axis unobserved is still refused after a good one was kept."""
+    from cosim.core import model as model_mod
+    a, b = AvisModel(AvisParameters(m=250.0)), AvisModel(AvisParameters(m=350.0))
+    for name in AvisModel.GEOMETRY:
+        assert getattr(a, name) is getattr(b, name), name
+    np.testing.assert_array_equal(b.M[0, 0], 350.0)
+    np.testing.assert_allclose(b.A[6:, :6], -np.linalg.inv(b.M) @ b.K, rtol=1e-15)
+    assert not np.array_equal(a.A, b.A)
+    fresh = model_mod.AvisModel.__new__(model_mod.AvisModel)     # no cache: computed
+    fresh.params = AvisParameters(m=350.0)
+    for name in AvisModel.GEOMETRY:
+        np.testing.assert_array_equal(getattr(b, name), getattr(fresh, name), name)
+    stiff = AvisModel(AvisParameters(spring_stiffness=2e4))
+    assert stiff.K is not a.K and not np.array_equal(stiff.K, a.K)
+    with pytest.raises(ParameterError, match="R has rank"):
+        AvisModel(AvisParameters(L_xy=0.0, L_yx=0.0, L_zx=0.0, L_zy=0.0))
+    assert len(model_mod._GEOMETRY) <= model_mod._GEOMETRY_KEPT

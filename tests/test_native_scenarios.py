@@ -35,9 +35,9 @@ def _bench_cases():
 CASES = _bench_cases()
 
 
-def _run(fmu_dir, native, kw, plant, delays):
+def _run(fmu_dir, native, kw, plant, delays, stop=STOP):
     from cosim.run.master import Session, simulate
-    spec = _spec(fmu_dir, native, start={"plant": {**NOISE, **plant}}, stop=STOP, **kw)
+    spec = _spec(fmu_dir, native, start={"plant": {**NOISE, **plant}}, stop=stop, **kw)
     spec.delays = dict(delays)
     with Session() as session:
         res = simulate(spec, session=session)
@@ -83,3 +83,23 @@ def test_the_cases_cover_every_bench_scenario_and_fault():
     assert sum(k.startswith("fault: ") for k in CASES) == len(FAULTS)
     assert sum(k.startswith("sine ") for k in CASES) == len(
         DEFAULT_REQUIREMENTS["attenuation"]["frequencies_hz"])
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_the_vc_floor_over_blocks_of_every_size(fmu_dir):
+    """The VC floor past its blocks of 1024, 2048, 4096 and two of SOURCE_ROWS (8192)
+    rows, each the one evaluated ahead: bit for bit against native_step = false, and the
+    source takes one step in Python per block (a block that did not continue the last
+    would start again at 1024 rows: about 25 steps in Python here)."""
+    from cosim.core.ground_base import SOURCE_ROWS
+    from cosim.core.ground_feed import FIRST_ROWS
+    sizes = [FIRST_ROWS, 2 * FIRST_ROWS, 4 * FIRST_ROWS, SOURCE_ROWS, SOURCE_ROWS]
+    stop = (sum(sizes) + 500) * H
+    kw = dict(name="vc", seed=2)
+    a, na = _run(fmu_dir, True, kw, {}, {}, stop)
+    b, _ = _run(fmu_dir, False, kw, {}, {}, stop)
+    _assert_same_run(a, b)
+    n = a.time.size - 1
+    # the first step, and the step after each block (the last block not used up)
+    assert n - na["ground"] == len(sizes) + 1, (n, na)

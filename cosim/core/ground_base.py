@@ -18,9 +18,10 @@ GROUND_NAMES = GROUND_POSE + GROUND_RATE
 #: compute ``t_k + h`` in floating point, which may land an ulp before ``t_on``.
 STEP_TIME_TOL = 1e-9
 
-#: Rows of a signal's stream in the source FMU's native block: the signal at the coming
-#: points, evaluated ahead in one block.
-SOURCE_ROWS = 1024
+#: Rows of a signal's stream in the source FMU's native block at most: the signal at the
+#: coming points, evaluated ahead in one block (a feed starts with fewer and doubles them,
+#: :class:`~cosim.core.ground_feed.StreamFeed`).
+SOURCE_ROWS = 8192
 
 
 def coming_times(t0: float, t: float, h: float, n: int = SOURCE_ROWS) -> np.ndarray:

@@ -4,12 +4,16 @@ from __future__ import annotations
 
 import threading
 
-from .ground_base import GroundSignal, coming_times
+from .ground_base import SOURCE_ROWS, GroundSignal, coming_times
 
-__all__ = ["StreamFeed", "MAX_SKIP"]
+__all__ = ["StreamFeed", "MAX_SKIP", "FIRST_ROWS"]
 
 #: Longest run of Python steps between two tries of a stream that missed [steps].
 MAX_SKIP = 1024
+#: Rows of a feed's first stream, and of a stream that does not continue the one before;
+#: each stream that does has twice the rows of that one, up to
+#: :data:`~cosim.core.ground_base.SOURCE_ROWS`.
+FIRST_ROWS = 1024
 
 
 class StreamFeed:
@@ -25,6 +29,13 @@ class StreamFeed:
     was taken in Python and ended off its next key is not built again for 1, 2, 4, …
     up to :data:`MAX_SKIP` steps, and a stream that served a step, or whose keys the
     master met, resets that.
+
+    The first stream has :data:`FIRST_ROWS` rows, and each stream that starts where the
+    one before ended (the block evaluated ahead) twice the rows of that one, up to
+    :data:`~cosim.core.ground_base.SOURCE_ROWS`: a long run hands over a block every
+    8192 steps, while a short one, or a master that restores an earlier state, pays for
+    no more rows than it uses. A stream that does not continue the one before (a restore,
+    a new signal, a back-off) starts again at :data:`FIRST_ROWS`.
 
     Parameters
     ----------
@@ -53,11 +64,16 @@ class StreamFeed:
         if self._wait > 0:
             self._wait -= 1
             return None
-        keys = coming_times(self.t0, t, h)
-        program = signal.program(h, keys, self._prefetched(signal, keys))
+        box, self._ahead = self._ahead, None
+        follows = box is not None and box["signal"] is signal and box["keys"][0] == t
+        size = box["keys"].size if follows else FIRST_ROWS
+        keys = coming_times(self.t0, t, h, size)
+        program = signal.program(h, keys, self._rows_of(box, keys) if follows else None)
         self._last = keys
+        # the next block twice as long when this one continues the last (or is the first)
+        size = min(2 * size, SOURCE_ROWS) if follows or box is None else FIRST_ROWS
         after = coming_times(self.t0, keys[-1], h, 2)[1]
-        self._prefetch(signal, coming_times(self.t0, after, h))
+        self._prefetch(signal, coming_times(self.t0, after, h, size))
         return program
 
     def _prefetch(self, signal, keys):
@@ -70,11 +86,10 @@ class StreamFeed:
         self._ahead = box
         box["thread"].start()
 
-    def _prefetched(self, signal, keys):
-        """The rows computed ahead for exactly these keys and this signal, or None."""
-        box, self._ahead = self._ahead, None
-        if box is None or box["signal"] is not signal or \
-                box["keys"].tobytes() != keys.tobytes():
+    @staticmethod
+    def _rows_of(box, keys):
+        """The rows computed ahead in ``box`` if they are for exactly these keys, or None."""
+        if box["keys"].tobytes() != keys.tobytes():
             return None
         box["thread"].join()
         return box.get("rows")

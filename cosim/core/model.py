@@ -35,6 +35,11 @@ def point_jacobian(p) -> np.ndarray:
     return np.hstack([np.eye(3), -skew(p)])
 
 
+#: geometry key -> its matrices (read-only), the oldest dropped past _GEOMETRY_KEPT
+_GEOMETRY: dict = {}
+_GEOMETRY_KEPT = 8
+
+
 class AvisModel:
     """Matrices of the 6-DoF table for given :class:`AvisParameters`.
 
@@ -60,12 +65,23 @@ class AvisModel:
 
     n = 12
     m_out = 6
+    #: The matrices that depend on the geometry alone (not on the mass or inertias).
+    GEOMETRY = ("K", "D", "Ba", "R")
 
     def __init__(self, params: AvisParameters | None = None):
         self.params = AvisParameters() if params is None else params
         if not isinstance(self.params, AvisParameters):
             raise ParameterError(
                 f"params must be an AvisParameters, got {type(self.params).__name__}")
+        # a sweep over the mass builds a model a run: its geometry's matrices once
+        p = self.params
+        key = b"".join(np.ascontiguousarray(a).tobytes() for a in (
+            p.spring_positions, p.spring_stiffness, p.spring_damping,
+            p.actuator_positions, p.sensor_positions))
+        known = _GEOMETRY.get(key)
+        if known is not None:
+            self.__dict__.update(known)
+            return
         for name, mat in (("Ba", self.Ba), ("R", self.R)):
             rank = np.linalg.matrix_rank(mat)
             if rank < 6:
@@ -73,6 +89,9 @@ class AvisModel:
                     f"{name} has rank {rank}, expected 6: the actuator/sensor geometry "
                     f"leaves an axis {'unactuated' if name == 'Ba' else 'unobserved'}; "
                     "check the lever arms (l_* for Ba, L_* for R)")
+        if len(_GEOMETRY) >= _GEOMETRY_KEPT:
+            _GEOMETRY.pop(next(iter(_GEOMETRY)))
+        _GEOMETRY[key] = {name: getattr(self, name) for name in self.GEOMETRY}
 
     # --- mechanical matrices ----------------------------------------------------------
     @cached_property
