@@ -252,13 +252,15 @@ def test_bad_spec_rejected():
 
 
 def test_design_on_other_parameters():
-    """Stiffness per spring is a parameter; the design follows it and stays decoupled."""
-    from cosim import AvisParameters, design_all
+    """Stiffness per spring is a parameter; the design follows it and stays decoupled
+    (the noninteracting design, certified as design_all certifies it; the ITS design of
+    this coupled table is a 50 s LMI that adds nothing here)."""
+    from cosim import AvisParameters
+    from cosim.design.certify import certify
     k = np.full((4, 3), 14180.0)
     k[0] *= 1.5
     model = AvisModel(AvisParameters(spring_stiffness=k, m=320.0))
-    sets, _ = design_all(model)
-    ni = sets[0].certificate
+    ni = certify(model, design_noninteracting(model, DesignSpec()), DesignSpec()).certificate
     assert ni["certified"] and ni["decoupling_r_to_Y"] < 1e-9
     assert ni["decoupling_ground_to_Y_feedforward"] < 1e-9
 

@@ -123,3 +123,43 @@ print(rss() - r0, len(sys.path) - n0)
     grown_kb, path_entries = map(int, r.stdout.split())
     assert path_entries == 0
     assert grown_kb < 512, grown_kb
+
+
+def test_zig_compiles_wait_for_each_other(tmp_path):
+    """Two zig compiles at once can race in zig's shared cache, and the loser would fall
+    back to the system compiler (other bytes, this machine's glibc): a compile waits
+    while another holds the per-user lock, then gives the same bytes."""
+    import fcntl
+    import os
+    import subprocess
+    import sys
+    import time
+
+    from cosim.fmu import gateway
+    if not any(portable for _, portable in gateway.c_compilers()):
+        pytest.skip("no zig here (the ziglang package)")
+    ours = gateway.compile_gateway().read_bytes()
+    got = tmp_path / "got.so"
+    code = ("from pathlib import Path; from cosim.fmu import gateway; "
+            f"Path({str(got)!r}).write_bytes(gateway.compile_gateway().read_bytes())")
+    env = {**os.environ, "TMPDIR": str(tmp_path)}
+    lock = tmp_path / f"avis-cosim-zig-{os.getuid()}.lock"
+    fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o600)
+    fcntl.flock(fd, fcntl.LOCK_EX)
+    inode = os.fstat(fd).st_ino
+    try:
+        proc = subprocess.Popen([sys.executable, "-c", code], env=env,
+                                stderr=subprocess.PIPE)
+        # the compile must come to wait on the lock (a blocked waiter in /proc/locks,
+        # "->"), not finish past it
+        waiting = False
+        while not waiting and proc.poll() is None:
+            time.sleep(0.05)
+            waiting = any("->" in line and f":{inode} " in line
+                          for line in open("/proc/locks").read().splitlines())
+        assert waiting, "the compile ran without waiting for the lock"
+    finally:
+        os.close(fd)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err.decode()[-2000:]
+    assert got.read_bytes() == ours and b"system compiler" not in err

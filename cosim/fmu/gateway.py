@@ -8,6 +8,7 @@ slaves it is put next to.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 import shutil
@@ -28,6 +29,24 @@ __all__ = ["compile_gateway", "compile_c", "install_gateway", "gateway_sources",
 ABI_HEADER = "avis_abi.h"
 #: The oldest glibc the binary must run on: the manylinux2014 baseline.
 GLIBC_TARGET = (2, 17)
+
+
+@contextlib.contextmanager
+def _one_zig_at_a_time():
+    """An exclusive lock, per user, on a file in the temporary folder (none where
+    ``fcntl`` is missing: no zig compile there)."""
+    try:
+        import fcntl
+    except ImportError:
+        yield
+        return
+    path = Path(tempfile.gettempdir()) / f"avis-cosim-zig-{os.getuid()}.lock"
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o600)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)             # releases the lock
 
 
 def _compilers() -> list[tuple[list[str], bool]]:
@@ -89,10 +108,16 @@ def compile_c(sources, out: Path, shared_flags=(), portable_only: bool = False) 
         full = cmd + ["-shared", "-fPIC", "-O2", "-g0", "-ffp-contract=off", "-Wall",
                       *shared_flags, f"-I{out.parent}", f"-I{GATEWAY_DIR}", f"-I{include}",
                       "-o", str(out), *map(str, sources), "-ldl", "-lm", "-lpthread"]
-        proc = subprocess.run(full, capture_output=True, text=True)
-        if proc.returncode != 0 and portable:
-            # zig's shared cache can refuse a compile that races another zig process:
-            # once more before falling back to a binary bound to this machine's glibc
+        if portable:
+            # zig's shared cache can refuse a compile that races another zig process
+            # (two builds, or test workers, at once): one zig compile at a time per
+            # user, and once more, before falling back to a binary bound to this
+            # machine's glibc (which would also differ from the other builds' bytes)
+            with _one_zig_at_a_time():
+                proc = subprocess.run(full, capture_output=True, text=True)
+                if proc.returncode != 0:
+                    proc = subprocess.run(full, capture_output=True, text=True)
+        else:
             proc = subprocess.run(full, capture_output=True, text=True)
         if proc.returncode == 0:
             if not portable:
