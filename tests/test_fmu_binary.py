@@ -128,7 +128,9 @@ print(rss() - r0, len(sys.path) - n0)
 def test_zig_compiles_wait_for_each_other(tmp_path):
     """Two zig compiles at once can race in zig's shared cache, and the loser would fall
     back to the system compiler (other bytes, this machine's glibc): a compile waits
-    while another holds the per-user lock, then gives the same bytes."""
+    while another holds the per-user lock, then gives the same bytes, from another
+    folder and with a zig cache of its own (the symbol table, which named both, is
+    stripped)."""
     import fcntl
     import os
     import subprocess
@@ -142,13 +144,13 @@ def test_zig_compiles_wait_for_each_other(tmp_path):
     got = tmp_path / "got.so"
     code = ("from pathlib import Path; from cosim.fmu import gateway; "
             f"Path({str(got)!r}).write_bytes(gateway.compile_gateway().read_bytes())")
-    env = {**os.environ, "TMPDIR": str(tmp_path)}
+    env = {**os.environ, "TMPDIR": str(tmp_path), "ZIG_GLOBAL_CACHE_DIR": str(tmp_path / "zig")}
     lock = tmp_path / f"avis-cosim-zig-{os.getuid()}.lock"
     fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o600)
     fcntl.flock(fd, fcntl.LOCK_EX)
     inode = os.fstat(fd).st_ino
     try:
-        proc = subprocess.Popen([sys.executable, "-c", code], env=env,
+        proc = subprocess.Popen([sys.executable, "-c", code], env=env, cwd=tmp_path,
                                 stderr=subprocess.PIPE)
         # the compile must come to wait on the lock (a blocked waiter in /proc/locks,
         # "->"), not finish past it

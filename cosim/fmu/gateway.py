@@ -103,9 +103,11 @@ def compile_c(sources, out: Path, shared_flags=(), portable_only: bool = False) 
         if portable_only and not portable:
             continue
         # no FMA contraction: the native steps round as the Python path does, op by op;
-        # no debug information: it would name the build folder, and the same sources must
-        # give the same bytes (install_gateway compares them)
-        full = cmd + ["-shared", "-fPIC", "-O2", "-g0", "-ffp-contract=off", "-Wall",
+        # no debug information and no symbol table (-s): they name the build folder and,
+        # zig's, the path of the libc stubs as first compiled into zig's shared cache
+        # (by whichever checkout, from whichever folder), and the same sources must give
+        # the same bytes (install_gateway compares them); the exports stay
+        full = cmd + ["-shared", "-fPIC", "-O2", "-g0", "-s", "-ffp-contract=off", "-Wall",
                       *shared_flags, f"-I{out.parent}", f"-I{GATEWAY_DIR}", f"-I{include}",
                       "-o", str(out), *map(str, sources), "-ldl", "-lm", "-lpthread"]
         if portable:
