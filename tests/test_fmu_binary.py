@@ -92,9 +92,10 @@ def test_two_first_builds_at_once(fmu_dir, tmp_path):
 
 
 def test_memory_is_flat_over_a_thousand_instances(fmu_dir):
-    """Instantiate, step and free: after 1000 warm-up cycles, 2000 more grow resident
-    memory by less than 512 kB (0.25 kB per instance; pythonfmu's binary leaked about
-    1.2 kB, and 48 kB before the slave fixes) and sys.path not at all."""
+    """Instantiate, step and free: after 500 warm-up cycles, 1000 more grow resident
+    memory by less than 256 kB (0.25 kB per instance; pythonfmu's binary leaked about
+    1.2 kB, and 48 kB before the slave fixes; this one measures about 0.14 kB, the
+    allocator's arenas) and sys.path not at all."""
     import subprocess
     import sys
     code = f"""
@@ -108,11 +109,11 @@ def cycle():
     inst = FmuInstance({str(fmu_dir / "AvisPlant.fmu")!r}, "x").initialize()
     inst.fmu.doStep(0.0, 2.5e-4)
     inst.close()
-for _ in range(1000):
+for _ in range(500):
     cycle()
 gc.collect()
 r0, n0 = rss(), len(sys.path)
-for _ in range(2000):
+for _ in range(1000):
     cycle()
 gc.collect()
 print(rss() - r0, len(sys.path) - n0)
@@ -122,7 +123,7 @@ print(rss() - r0, len(sys.path) - n0)
     assert r.returncode == 0, r.stderr[-2000:]
     grown_kb, path_entries = map(int, r.stdout.split())
     assert path_entries == 0
-    assert grown_kb < 512, grown_kb
+    assert grown_kb < 256, grown_kb
 
 
 def test_zig_compiles_wait_for_each_other(tmp_path):

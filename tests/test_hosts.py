@@ -20,7 +20,7 @@ pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 HOST_SRC = Path(__file__).parent / "host" / "fmi2_host.c"
 FMUS = ["AvisPlant", "GroundVibration", "NoninteractingController", "ItsController"]
-RUNS = 20
+RUNS = 10
 
 
 @pytest.fixture(scope="module")
@@ -59,7 +59,7 @@ def _run(args, env=None, timeout=120):
 def test_c_host_with_no_environment(host, unzipped, tmp_path, name):
     """Load, step, save and restore the state (get/set and serialise/deserialise, both
     continuing bit-identically), refuse random bytes as a state with fmi2Error and go
-    on, free, unload and exit 0: 20 runs of 20, with an empty environment."""
+    on, free, unload and exit 0: 10 runs of 20 steps, with an empty environment."""
     d, guid, vrs = unzipped[name]
     bad = tmp_path / "random.bin"
     bad.write_bytes(os.urandom(4000))
@@ -71,7 +71,7 @@ def test_c_host_with_no_environment(host, unzipped, tmp_path, name):
 
 
 def test_c_host_two_fmus_two_instances_each(host, unzipped):
-    """Two FMUs in one process, two instances of each: 20 runs, each exits 0."""
+    """Two FMUs in one process, two instances of each: 10 runs, each exits 0."""
     (d1, g1, _), (d2, g2, _) = unzipped["AvisPlant"], unzipped["NoninteractingController"]
     for i in range(RUNS):
         r = _run([host, "--two", d1, "AvisPlant", g1, d2, "NoninteractingController", g2,

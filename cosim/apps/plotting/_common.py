@@ -35,12 +35,19 @@ def _db(H):
         return 20 * np.log10(np.maximum(np.abs(H), 1e-300))
 
 
-def _finish_grid(fig, handles, labels, title, path):
-    """One legend above a grid of axes, the title, and the file; returns its path."""
+def _finish_grid(fig, handles, labels, title, path, margins=None):
+    """One legend above a grid of axes, the title, and the file; returns its path.
+
+    ``margins`` (``Figure.subplots_adjust``'s arguments) place the axes where a grid's
+    labels are known to fit; without them the layout is measured (``tight_layout``,
+    which costs seconds on a 6 x 6 grid of log axes)."""
     fig.legend(handles, labels, loc="upper center", ncol=len(labels), fontsize=10,
                bbox_to_anchor=(0.5, 0.985))
     fig.suptitle(title, y=0.998, fontsize=12)
-    fig.tight_layout(rect=(0, 0, 1, 0.965))
+    if margins is None:
+        fig.tight_layout(rect=(0, 0, 1, 0.965))
+    else:
+        fig.subplots_adjust(**margins)
     path = Path(path)
     fig.savefig(path, dpi=110)
     plt.close(fig)

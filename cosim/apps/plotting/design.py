@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from matplotlib.ticker import LogLocator
 
 from ...core.parameters import AXES
 from ._common import _TEX, _UNIT, STYLES, _db, _finish_grid, plt
@@ -50,8 +51,13 @@ def bode_grid(freqs_hz, responses: dict, path, title: str, input_names, floor_db
             if i == 5:
                 ax.set_xlabel("frequency [Hz]")
             ax.tick_params(labelsize=7)
+    # minor lines at 2 and 5 of each decade (the shared axes share the locator): the
+    # full 2..9 set is 5000 tick objects over the grid, most of the figure's time
+    axes[0, 0].xaxis.set_minor_locator(LogLocator(base=10.0, subs=(2.0, 5.0)))
     handles, labels = axes[0, 0].get_legend_handles_labels()
-    return _finish_grid(fig, handles, labels, title, path)
+    # shared axes: tick labels on the outer ones only, so the margins are fixed
+    return _finish_grid(fig, handles, labels, title, path, margins=dict(
+        left=0.045, right=0.995, bottom=0.045, top=0.93, wspace=0.06, hspace=0.1))
 
 
 def step_figure(t, ground, responses: dict, path, title: str, zoom=("its", "noninteracting"),
