@@ -38,6 +38,31 @@ def test_sweep_on_local_cluster(fmu_dir, tmp_path):
     assert table.num_rows == 6 and "peak_phi_y" in table.column_names
 
 
+def test_a_second_sweep_at_once_gives_no_port_warning(fmu_dir, tmp_path):
+    """Two sweeps on one machine: the LocalCluster's HTTP server takes a free port, so
+    one that finds dask's default port (8787) taken says nothing about it (dask warned
+    "Port 8787 is already in use. Perhaps you already have a cluster running?")."""
+    import socket
+    import warnings
+    taken = socket.socket()
+    try:
+        taken.bind(("127.0.0.1", 8787))
+        taken.listen()
+    except OSError:                # taken already, by another process: the same case
+        pass
+    sweep = SweepSpec("paper-steps", ["noninteracting"], vary={"plant.m": [300.0]},
+                      scenario_kwargs={"stop": 0.05})
+    try:
+        with warnings.catch_warnings(record=True) as seen:
+            warnings.simplefilter("always")
+            rows, failed = run_sweep(sweep, fmu_dir, tmp_path, workers=1, progress=False)
+    finally:
+        taken.close()
+    assert failed == 0 and len(rows) == 1
+    assert not [w for w in seen if "already in use" in str(w.message)], \
+        [str(w.message) for w in seen]
+
+
 def test_failure_isolated_and_counted(fmu_dir, tmp_path):
     """A bad parameter fails its run with the FMU's message; the sweep goes on; the exit
     code is the number of failed runs."""

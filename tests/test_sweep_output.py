@@ -15,6 +15,8 @@ import pytest
 
 from cosim.cli import main
 
+from .terminal import foreground, sigint_state
+
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "sweeps.md"
 
@@ -135,18 +137,19 @@ def test_resume_from_the_folder_alone_after_sigint(fmu_dir, tmp_path, capsys):
     """Interrupted by SIGINT midway, `sweep --resume --out DIR` alone completes it; the
     tables equal those of an uninterrupted sweep, byte for byte."""
     out = tmp_path / "int"
-    p = subprocess.Popen([sys.executable, "-m", "cosim", "sweep", "--vary", VARY, "--stop",
-                          LONG, "--fmus", str(fmu_dir), "--out", str(out), "--workers", "2",
-                          "--chunk", "1", "--no-plot"], stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True, start_new_session=True)
+    p = foreground([sys.executable, "-m", "cosim", "sweep", "--vary", VARY, "--stop", LONG,
+                    "--fmus", str(fmu_dir), "--out", str(out), "--workers", "2", "--chunk",
+                    "1", "--no-plot"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                   text=True)
     deadline = time.monotonic() + 300
     while time.monotonic() < deadline and p.poll() is None:
         if (out / "runs.csv").exists() and len((out / "runs.csv").read_text().splitlines()) >= 3:
             break
         time.sleep(0.05)
+    state = sigint_state(p.pid)               # what the child does with it, when sent
     os.killpg(p.pid, signal.SIGINT)
     _, err = p.communicate(timeout=300)
-    assert p.returncode == 130, err
+    assert p.returncode == 130, (state, err)
     kept = len(_rows(out / "runs.csv"))
     assert 2 <= kept < 10, kept                            # interrupted midway
     assert not (out / "runs.parquet").exists()

@@ -13,6 +13,8 @@ import pytest
 
 from cosim.cli import main
 
+from .terminal import foreground, sigint_state
+
 pytestmark = pytest.mark.integration
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -107,12 +109,11 @@ def test_ctrl_c_on_a_sweep(fmu_dir, tmp_path):
     """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) while dask
     workers run: no traceback, no dask warnings, one line with the --resume hint, 130."""
     out = tmp_path / "s"
-    p = subprocess.Popen([sys.executable, "-m", "cosim", "sweep", "--vary",
-                          "plant.m=" + ",".join(str(250 + 10 * i) for i in range(12)),
-                          "--stop", "40", "--fmus", str(fmu_dir), "--out", str(out),
-                          "--workers", "2", "--chunk", "1", "--no-plot"],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         start_new_session=True)
+    p = foreground([sys.executable, "-m", "cosim", "sweep", "--vary",
+                    "plant.m=" + ",".join(str(250 + 10 * i) for i in range(12)),
+                    "--stop", "40", "--fmus", str(fmu_dir), "--out", str(out),
+                    "--workers", "2", "--chunk", "1", "--no-plot"],
+                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 300
     while time.monotonic() < deadline and p.poll() is None:
         csv = out / "runs.csv"
@@ -120,9 +121,10 @@ def test_ctrl_c_on_a_sweep(fmu_dir, tmp_path):
             break
         time.sleep(0.05)
     assert p.poll() is None, p.communicate()
+    state = sigint_state(p.pid)               # what the child does with it, when sent
     os.killpg(p.pid, signal.SIGINT)
     stdout, stderr = p.communicate(timeout=300)
-    assert p.returncode == 130, stderr
+    assert p.returncode == 130, (state, stderr)
     assert "Traceback" not in stderr and "CancelledError" not in stderr, stderr
     assert "WARNING" not in stderr and "KeyboardInterrupt" not in stderr, stderr
     [hint] = [ln for ln in stderr.splitlines() if ln.startswith("interrupted: ")]

@@ -1,10 +1,12 @@
 """A non-editable install (a wheel) builds the FMUs and runs the demo, outside the checkout."""
 
 import os
+import re
 import shutil
 import subprocess
 import sys
 import sysconfig
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -24,6 +26,15 @@ def _source_copy(dest: Path) -> Path:
             (dest / name).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(src, dest / name)
     return dest
+
+
+def _members(fmu: Path) -> dict:
+    """An FMU's files, but for what each build makes new (the GUID and the date)."""
+    with zipfile.ZipFile(fmu) as z:
+        files = {n: z.read(n) for n in z.namelist() if n != "resources/guid.txt"}
+    files["modelDescription.xml"] = re.sub(rb'(guid|generationDateAndTime)="[^"]*"', rb"\1",
+                                           files["modelDescription.xml"])
+    return files
 
 
 @pytest.mark.skipif(not (ROOT / ".git").exists(), reason="needs a git checkout")
@@ -56,11 +67,14 @@ def test_installed_wheel_builds_fmus_and_runs_the_demo(tmp_path):
     where = subprocess.run([str(py), "-c", "import cosim; print(cosim.__file__)"], cwd=work,
                            env=env, capture_output=True, text=True, check=True).stdout
     assert where.startswith(site), where              # the installed copy, not the checkout
-    run("build", "--out", "fmus")
-    for name in ("AvisPlant", "GroundVibration", "NoninteractingController", "ItsController"):
-        assert (work / "fmus" / f"{name}.fmu").is_file()
-    run("simulate", "paper-steps", "--stop", "1.2", "--fmus", "fmus", "--out", "r.csv")
-    assert (work / "r.csv").read_text().startswith("time,")
     run("demo", "--out", "demo")
     for name in ("gains.json", "design.md", "fig4_cosim_rise20ms.png", "summary.md"):
         assert (work / "demo" / name).is_file(), name
+    # the demo's design, built again by the build command (a second design would test
+    # nothing the demo did not)
+    run("build", "--out", "fmus", "--gains", "demo/gains.json")
+    for name in ("AvisPlant", "GroundVibration", "NoninteractingController", "ItsController"):
+        assert _members(work / "fmus" / f"{name}.fmu") == \
+            _members(work / "demo" / "fmus" / f"{name}.fmu"), name
+    run("simulate", "paper-steps", "--stop", "1.2", "--fmus", "fmus", "--out", "r.csv")
+    assert (work / "r.csv").read_text().startswith("time,")

@@ -25,6 +25,9 @@ __all__ = ["run_chunk", "run_sweep", "run_system", "SweepInterrupted", "CHUNK_RE
 
 #: Seconds to wait for an existing dask scheduler.
 SCHEDULER_TIMEOUT = 10
+#: A LocalCluster's HTTP server (no dashboard): any free loopback port, not dask's 8787,
+#: which a second sweep at once would find taken and warn about.
+_HTTP_ADDRESS = "127.0.0.1:0"
 #: How often a chunk whose worker died (or whose task was lost) is submitted again
 #: before its runs are recorded as failed.
 CHUNK_RETRIES = 2
@@ -293,7 +296,8 @@ def run_sweep(sweep, fmu_dir, out_dir, scheduler: str | None = None,
                 n = workers or os.cpu_count() or 1
                 with _worker_start():
                     cluster = LocalCluster(n_workers=n, threads_per_worker=1,
-                                           processes=processes, dashboard_address=None)
+                                           processes=processes, dashboard_address=None,
+                                           scheduler_kwargs={"dashboard_address": _HTTP_ADDRESS})
                 client = Client(cluster)
             else:
                 try:

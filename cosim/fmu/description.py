@@ -6,7 +6,7 @@ from xml.etree.ElementTree import Element, SubElement
 
 from pythonfmu import Fmi2Causality
 
-__all__ = ["UNIT_DEFINITIONS", "unit_ratio", "ModelDescription"]
+__all__ = ["UNIT_DEFINITIONS", "BASE_UNITS", "unit_ratio", "ModelDescription"]
 
 #: SI base-unit exponents of every unit the FMUs use (FMI 2.0 UnitDefinitions).
 UNIT_DEFINITIONS = {
@@ -21,10 +21,14 @@ UNIT_DEFINITIONS = {
 }
 
 _derived: dict[str, dict] = {"N.m": {"kg": 1, "m": 2, "s": -2}}
+#: BaseUnit's exponents in FMI 2.0's order: a unit's attributes in this order, not a
+#: set's, which changes with the process's hash seed (and the XML with it).
+BASE_UNITS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
 
 
 def _parse_unit(name: str) -> dict:
-    return dict(UNIT_DEFINITIONS[name]) if name in UNIT_DEFINITIONS else _derived[name]
+    exps = UNIT_DEFINITIONS[name] if name in UNIT_DEFINITIONS else _derived[name]
+    return {k: exps[k] for k in BASE_UNITS if k in exps}
 
 
 def unit_ratio(num: str, den: str) -> str:
@@ -40,7 +44,7 @@ def unit_ratio(num: str, den: str) -> str:
     name = f"{num}/{den}" if "/" not in den and "." not in den else f"{num}/({den})"
     if name not in UNIT_DEFINITIONS and name not in _derived:
         a, b = _parse_unit(num), _parse_unit(den)
-        exps = {k: a.get(k, 0) - b.get(k, 0) for k in set(a) | set(b)}
+        exps = {k: a.get(k, 0) - b.get(k, 0) for k in BASE_UNITS}
         _derived[name] = {k: v for k, v in exps.items() if v}
     return name
 
