@@ -31,9 +31,11 @@ def foreground(cmd, **kwargs) -> subprocess.Popen:
     as an interactive shell starts a foreground job.
 
     A child inherits an ignored or blocked SIGINT (across exec, and Python keeps it so),
-    and would then never see Ctrl-C; this test process can come to hold either from a
-    library it loaded (said as a warning). Here the state is reset in this thread first
-    (no ``preexec_fn``, which is unsafe with threads), and the child starts from it."""
+    and would then never see Ctrl-C. The test run itself can hold one: a non-interactive
+    shell starts its background jobs (``./run test &``) with SIGINT ignored, and every
+    process under them inherits that (said as a warning). Here the state is reset in this
+    thread first (no ``preexec_fn``, which is unsafe with threads), and the child starts
+    from it."""
     if os.path.exists("/proc/self/task"):
         state = sigint_state()
         if state["ignored"] or state["blocked"]:

@@ -27,9 +27,10 @@ def _child_state(start):
 
 @pytest.mark.parametrize("held", ["ignored", "blocked"])
 def test_a_child_gets_sigint_back_whatever_this_process_held(held):
-    """An ignored SIGINT set by C code (Python's record unchanged) or a blocked one is
-    inherited by a plain Popen, and the child never sees Ctrl-C; foreground() resets
-    this thread first, so the child holds Python's own handler."""
+    """An ignored SIGINT (a background job of a non-interactive shell; here set by C
+    code, behind Python's record) or a blocked one is inherited by a plain Popen, and
+    the child never sees Ctrl-C; foreground() resets this thread first, so the child
+    holds Python's own handler."""
     libc = ctypes.CDLL(None, use_errno=True)
     libc.signal.restype = ctypes.c_void_p
     libc.signal.argtypes = [ctypes.c_int, ctypes.c_void_p]
