@@ -228,9 +228,10 @@ def test_a_controller_that_turns_nan_gets_a_complete_report(fmu_dir, tmp_path):
 
 
 def test_a_controller_too_slow_for_real_time_fails_under_realtime(fmu_dir, tmp_path):
-    """The PD sleeping 2 ms in each 1 ms step, paced: the real-time row fails with the
-    figures on the console; without --realtime it is n/a with the compute time."""
-    fmu = _build("colocated_pd.py", tmp_path / "build", sleep_s=0.002)
+    """The PD sleeping 1.25 ms in each 1 ms step, paced: the real-time row fails with
+    the figures on the console (every step late, the last by 7000 x 0.25 ms = 1.75 s or
+    more); without --realtime it is n/a with the compute time."""
+    fmu = _build("colocated_pd.py", tmp_path / "build", sleep_s=0.00125)
     r = subprocess.run([sys.executable, "-m", "cosim", "bench", str(fmu), "--fmus",
                         str(fmu_dir), "--out", str(tmp_path / "out"), "--scenarios",
                         "paper-steps", "--no-faults", "--step", "0.001", "--realtime"],
@@ -240,7 +241,7 @@ def test_a_controller_too_slow_for_real_time_fails_under_realtime(fmu_dir, tmp_p
     assert line, r.stdout
     m = re.search(r"(\d+) of (\d+) steps missed \(([0-9.e-]+)\); worst ([0-9.e+]+) s late",
                   line[0])
-    assert m and int(m[2]) == 7001 and int(m[1]) > 0.9 * 7001 and float(m[4]) > 5.0, line
+    assert m and int(m[2]) == 7001 and int(m[1]) > 0.9 * 7001 and float(m[4]) > 1.7, line
     assert "compute time:" not in r.stdout          # paced: the row is the verdict
 
 

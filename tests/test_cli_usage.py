@@ -116,11 +116,15 @@ def test_sweep_and_bench_input_errors(fmu_dir, tmp_path, capsys):
         assert re.search(match, capsys.readouterr().err), argv
 
 
-def test_sweep_on_an_unreachable_scheduler_is_a_message(fmu_dir, tmp_path, capsys):
+def test_sweep_on_an_unreachable_scheduler_is_a_message(fmu_dir, tmp_path, capsys,
+                                                        monkeypatch):
+    import cosim.apps.sweep_run as sweep_run
+    assert sweep_run.SCHEDULER_TIMEOUT == 10
+    monkeypatch.setattr(sweep_run, "SCHEDULER_TIMEOUT", 1)    # the same path, 9 s sooner
     code = main(["sweep", "--scheduler", "tcp://127.0.0.1:1", "--fmus", str(fmu_dir),
                  "--out", str(tmp_path / "o"), "--vary", "plant.m=288", "--stop", "1.01"])
     assert code == 2
-    assert "cannot reach a dask scheduler there within 10 s" in capsys.readouterr().err
+    assert "cannot reach a dask scheduler there within 1 s" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("content, match", [
