@@ -73,11 +73,13 @@ class AvisModel:
         if not isinstance(self.params, AvisParameters):
             raise ParameterError(
                 f"params must be an AvisParameters, got {type(self.params).__name__}")
-        # a sweep over the mass builds a model a run: its geometry's matrices once
+        # a sweep over the mass builds a model a run: its geometry's matrices once (keyed
+        # on every input of K, D, Ba and R)
         p = self.params
         key = b"".join(np.ascontiguousarray(a).tobytes() for a in (
             p.spring_positions, p.spring_stiffness, p.spring_damping,
-            p.actuator_positions, p.sensor_positions))
+            p.actuator_positions, p.actuator_directions, p.sensor_positions,
+            p.sensor_directions))
         known = _GEOMETRY.get(key)
         if known is not None:
             self.__dict__.update(known)
